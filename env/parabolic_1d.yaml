@@ -1,0 +1,34 @@
+# Paper case "1D Parabolic": a 0.6 m Ku-band dish (14.25 GHz, (1-r^2)^1 taper, HPBW 2.55 deg),
+# 2 UAVs on a 1D cut. Calibration: see docs/calibration.md.
+name: parabolic_1d
+aut:
+  kind: parabolic
+  diameter_m: 0.6
+  frequency_hz: 14.25e9
+  taper_p: 1
+geometry:
+  dims: 1
+  n_uavs: 2
+  area_halfwidth_deg: 5.0
+  max_step_deg: 0.1
+  collision_distance_deg: 0.1
+noise:
+  peak_snr_db: 30.0
+  n_samples: 1
+  extra_sigma_db: 0.0
+  position_error_deg: 0.0
+motion:
+  step_s: 0.1
+  natural_freq_hz: 0.05
+  damping: 0.5
+  rms_deg: 0.6
+estimator:
+  search_halfwidth_deg: 1.5
+  prior: centre
+  refine: false
+reward:
+  start_step: 50
+  collision_penalty: 0.1
+episode:
+  length: 1000
+  history: 5

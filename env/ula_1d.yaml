@@ -1,0 +1,36 @@
+# Paper case "1D ULA": a 20-element half-wavelength uniform linear array (an ESA) evaluated at 5 deg,
+# 2 UAVs on the array plane; one reference pattern per steering angle every 0.01 deg. See docs/calibration.md.
+name: ula_1d
+aut:
+  kind: ula
+  n_elements: 20
+  spacing_wl: 0.5
+  taper: uniform
+  element_exponent_q: 1.0
+  evaluation_angle_deg: 5.0
+geometry:
+  dims: 1
+  n_uavs: 2
+  area_halfwidth_deg: 5.0
+  max_step_deg: 0.1
+  collision_distance_deg: 0.1
+noise:
+  peak_snr_db: 30.0
+  n_samples: 1
+  extra_sigma_db: 0.0
+  position_error_deg: 0.0
+motion:
+  step_s: 0.1
+  natural_freq_hz: 0.05
+  damping: 0.5
+  rms_deg: 0.8
+estimator:
+  search_halfwidth_deg: 1.5
+  prior: centre
+  refine: false
+reward:
+  start_step: 50
+  collision_penalty: 0.1
+episode:
+  length: 1000
+  history: 5

@@ -1,0 +1,27 @@
+# Centralized critic, decentralized actors (paper III-B): actor i sees the estimated state of all
+# UAVs, a_i = mu_i(s_1..s_N); one critic shared by the team on the joint state and action, team reward.
+name: ctde_joint
+structure: ctde_joint
+td3:            # Fujimoto et al. 2018 defaults
+  gamma: 0.99
+  tau: 0.005
+  actor_lr: 3.0e-4
+  critic_lr: 3.0e-4
+  batch_size: 256
+  hidden: [256, 256]
+  policy_delay: 2
+  target_noise: 0.2
+  target_noise_clip: 0.5
+  exploration_noise: 0.1
+  warmup_steps: 5000
+  updates_per_env_step: 1.0
+  buffer_capacity: 1000000
+estimator:      # GRU de-pointing estimator (paper III-C, Fig. 3)
+  kind: gru
+  hidden: 64
+  num_layers: 1
+  lr: 1.0e-3
+  use_rate: true
+  train_every: episode
+  epochs: 2
+  batch_size: 256

@@ -1,0 +1,13 @@
+"""The multi-agent de-pointing environment: config, batched core, PettingZoo/gymnasium views, RLlib names."""
+
+from .batched import BatchedDepointEnv, ObsLayout, obs_layout, pair_collisions
+from .config import ScenarioConfig, load_scenario
+from .parallel import DepointParallelEnv, DepointTeamEnv
+from .rllib import MULTI_AGENT_ENV, TEAM_ENV, register_envs
+from .scenario import Scenario, build_scenario
+
+__all__ = [
+    "BatchedDepointEnv", "DepointParallelEnv", "DepointTeamEnv", "MULTI_AGENT_ENV", "ObsLayout", "Scenario",
+    "ScenarioConfig", "TEAM_ENV", "build_scenario", "load_scenario", "obs_layout", "pair_collisions",
+    "register_envs",
+]

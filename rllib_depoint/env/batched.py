@@ -1,0 +1,164 @@
+"""The de-pointing measurement environment, stepping E copies in lockstep as arrays.
+
+One step:
+1. each UAV moves by its action (in [-1, 1] per axis, times ``max_step_deg``), perfect control, clipped to
+   the test area;
+2. the AUT beam de-pointing advances by its random-acceleration motion;
+3. every probe measures the received power (dB) from its (possibly mis-known) position;
+4. the pattern matcher turns powers and positions into the measured de-pointing, using the previous
+   estimate as the prior of its main-lobe search window;
+5. the shared reward, paper eq. (5)-(7): 0 before step ``start_step``, then -|error| - penalty * M, with M
+   the number of UAV pairs closer than ``collision_distance_deg``.
+
+Steps are numbered 0 .. length-1 within an episode; episodes end by truncation after ``length`` steps.
+All copies reset together, so a batch never mixes episode phases.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import ScenarioConfig, load_scenario
+from .scenario import Scenario, build_scenario
+
+
+@dataclass(frozen=True)
+class ObsLayout:
+    """Column slices of one observation row: [positions_deg (N*d, UAV-major), powers_db (N), eval_deg (d)]."""
+
+    n_uavs: int
+    dims: int
+    positions: slice
+    powers: slice
+    eval_angle: slice | None
+    width: int
+    history: int
+
+
+def obs_layout(cfg: ScenarioConfig) -> ObsLayout:
+    n, d = cfg.geometry.n_uavs, cfg.geometry.dims
+    esa = cfg.aut.kind in ("ula", "ura")
+    pos = slice(0, n * d)
+    pw = slice(n * d, n * d + n)
+    ev = slice(n * d + n, n * d + n + d) if esa else None
+    width = n * d + n + (d if esa else 0)
+    return ObsLayout(n, d, pos, pw, ev, width, cfg.episode.history)
+
+
+def pair_collisions(positions_deg: np.ndarray, distance_deg: float) -> np.ndarray:
+    """Number of UAV pairs closer than ``distance_deg`` (Euclidean, all axes); positions (E, N, d)."""
+    diff = positions_deg[:, :, None, :] - positions_deg[:, None, :, :]
+    dist = np.sqrt(np.einsum("eijd,eijd->eij", diff, diff))
+    n = positions_deg.shape[1]
+    iu = np.triu_indices(n, 1)
+    return (dist[:, iu[0], iu[1]] < distance_deg).sum(axis=1)
+
+
+class BatchedDepointEnv:
+    """E de-pointing environments as arrays; see the module docstring for the dynamics."""
+
+    def __init__(self, cfg: ScenarioConfig | dict | str, num_envs: int = 1, seed: int | None = None):
+        self.cfg = cfg if isinstance(cfg, ScenarioConfig) else load_scenario(cfg)
+        self.scenario: Scenario = build_scenario(self.cfg)
+        self.num_envs = int(num_envs)
+        self.layout = obs_layout(self.cfg)
+        self.n_uavs, self.dims = self.layout.n_uavs, self.layout.dims
+        self.obs_shape = (self.layout.history, self.layout.width)
+        self.episode_length = self.cfg.episode.length
+        self._rng = np.random.default_rng(seed)
+        self._t = 0
+        self._needs_reset = True
+
+    # ------------------------------------------------------------------ API
+    def reset(self, seed: int | None = None, positions_deg: np.ndarray | None = None) -> np.ndarray:
+        """Start new episodes; returns observation blocks (E, H, F) float32.
+
+        ``positions_deg`` (N, d) or (E, N, d) places the UAVs (e.g. a static formation); by default they
+        start uniformly at random in the test area, as in the paper.
+        """
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        e, n, d = self.num_envs, self.n_uavs, self.dims
+        area = self.cfg.geometry.area_halfwidth_deg
+        if positions_deg is None:
+            self.positions = self._rng.uniform(-area, area, size=(e, n, d))
+        else:
+            self.positions = np.clip(np.broadcast_to(np.asarray(positions_deg, float), (e, n, d)), -area, area).copy()
+        self.motion_state = self.scenario.motion.initial_state(e, self._rng)
+        self._t = 0
+        self._needs_reset = False
+        powers = self._measure()
+        # the matcher's first prior is the formation centre: nothing better is known yet
+        self.estimate = self.scenario.matcher.estimate(self.positions, powers, self.positions.mean(axis=1))
+        row = self._row(powers)
+        self._history = np.repeat(row[:, None, :], self.layout.history, axis=1)
+        self.last_info = self._info(powers, np.zeros(e), np.zeros(e, dtype=np.int64))
+        return self._history.copy()
+
+    def step(self, actions: np.ndarray):
+        """Advance one step; actions (E, N, d) in [-1, 1].  Returns obs, reward, truncated, info."""
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step() (and after an episode is truncated)")
+        g = self.cfg.geometry
+        a = np.clip(np.asarray(actions, float).reshape(self.num_envs, self.n_uavs, self.dims), -1.0, 1.0)
+        self.positions = np.clip(self.positions + a * g.max_step_deg, -g.area_halfwidth_deg, g.area_halfwidth_deg)
+        self.motion_state = self.scenario.motion.step(self.motion_state, self._rng)
+        powers = self._measure()
+        prior = self.estimate if self.cfg.estimator.prior == "previous" else self.positions.mean(axis=1)
+        self.estimate = self.scenario.matcher.estimate(self.positions, powers, prior)
+        error = self.error_deg
+        collisions = pair_collisions(self.positions, g.collision_distance_deg)
+        r = self.cfg.reward
+        active = self._t >= r.start_step
+        reward = np.where(active, -error - r.collision_penalty * collisions, 0.0)
+        self._history = np.concatenate([self._history[:, 1:], self._row(powers)[:, None, :]], axis=1)
+        info = self._info(powers, error, collisions)
+        self._t += 1
+        truncated = np.full(self.num_envs, self._t >= self.episode_length)
+        if truncated[0]:
+            self._needs_reset = True
+        self.last_info = info
+        return self._history.copy(), reward, truncated, info
+
+    # ------------------------------------------------------------ internals
+    @property
+    def depointing_deg(self) -> np.ndarray:
+        return self.motion_state[..., 0]
+
+    @property
+    def error_deg(self) -> np.ndarray:
+        diff = self.estimate - self.depointing_deg
+        return np.sqrt(np.einsum("ed,ed->e", diff, diff))
+
+    @property
+    def step_index(self) -> int:
+        """Index of the next step within the episode (0 right after reset)."""
+        return self._t
+
+    def _measure(self) -> np.ndarray:
+        sc = self.scenario
+        sigma = self.cfg.noise.position_error_deg
+        where = self.positions
+        if sigma > 0:  # the probe is not exactly where the UAV believes it is
+            where = where + self._rng.normal(0.0, sigma, size=where.shape)
+        gain = sc.pattern.gain_db(where, self.depointing_deg[:, None, :])
+        return sc.noise.measure_db(gain, self._rng)
+
+    def _row(self, powers: np.ndarray) -> np.ndarray:
+        parts = [self.positions.reshape(self.num_envs, -1), powers]
+        if self.layout.eval_angle is not None:
+            parts.append(np.broadcast_to(self.scenario.evaluation_angle_deg, (self.num_envs, self.dims)))
+        return np.concatenate(parts, axis=1).astype(np.float32)
+
+    def _info(self, powers, error, collisions) -> dict[str, np.ndarray]:
+        return {
+            "depointing_deg": self.depointing_deg.copy(),
+            "estimate_deg": self.estimate.copy(),
+            "error_deg": np.asarray(error, float),
+            "collisions": np.asarray(collisions, np.int64),
+            "step": np.full(self.num_envs, self._t, dtype=np.int64),
+            "positions_deg": self.positions.copy(),
+            "powers_db": powers.copy(),
+        }

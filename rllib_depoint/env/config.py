@@ -1,0 +1,161 @@
+"""Typed scenario configuration: the schema of the YAML files in ``env/``.
+
+A scenario names the AUT (its pattern), the test geometry, the probe noise, the de-pointing motion, the
+estimator, the reward and the episode.  ``load_scenario`` reads a YAML path or a dict, applies overrides
+(e.g. ``n_uavs``), validates, and raises ``ConfigError`` naming any bad field and its allowed values.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+from pydantic import Field, model_validator
+
+from ..config_utils import StrictModel, deep_update, read_yaml, validate
+from ..errors import ConfigError
+
+
+class ParabolicAUT(StrictModel):
+    """Parabolic dish, (1 - r^2)^p aperture illumination."""
+
+    kind: Literal["parabolic"] = "parabolic"
+    diameter_m: float = Field(0.6, gt=0)
+    frequency_hz: float = Field(14.25e9, gt=0)
+    taper_p: int = Field(1, ge=0, le=4)
+
+
+class ULAAUT(StrictModel):
+    """Uniform linear array steered to ``evaluation_angle_deg`` + de-pointing (1D only)."""
+
+    kind: Literal["ula"] = "ula"
+    n_elements: int = Field(16, ge=2, le=512)
+    spacing_wl: float = Field(0.5, gt=0, le=4)
+    taper: Literal["uniform", "taylor"] = "uniform"
+    taylor_sidelobe_db: float = Field(-30.0, lt=0)
+    element_exponent_q: float = Field(1.0, ge=0)
+    evaluation_angle_deg: float = Field(5.0, ge=-60, le=60)
+
+
+class URAAUT(StrictModel):
+    """Rectangular planar array (2D electronically steered)."""
+
+    kind: Literal["ura"] = "ura"
+    n_x: int = Field(12, ge=2, le=128)
+    n_y: int = Field(12, ge=2, le=128)
+    spacing_wl: float = Field(0.5, gt=0, le=4)
+    taper: Literal["uniform", "taylor"] = "uniform"
+    taylor_sidelobe_db: float = Field(-30.0, lt=0)
+    element_exponent_q: float = Field(1.0, ge=0)
+    evaluation_angle_deg: tuple[float, float] = (0.0, 5.0)
+
+
+class MeasuredAUT(StrictModel):
+    """A measured pattern file (CSV or NPZ, see ``rllib_depoint.physics.pattern_file``)."""
+
+    kind: Literal["measured"] = "measured"
+    path: str
+    candidate_step_deg: float = Field(0.05, gt=0)
+
+
+AUTConfig = Annotated[Union[ParabolicAUT, ULAAUT, URAAUT, MeasuredAUT], Field(discriminator="kind")]
+
+
+class GeometryConfig(StrictModel):
+    dims: Literal[1, 2] = 1
+    n_uavs: int = Field(2, ge=2, le=8)
+    #: UAVs stay inside [-area, area] degrees per axis around the nominal (evaluation) direction
+    area_halfwidth_deg: float = Field(5.0, gt=0)
+    #: the largest displacement a UAV makes in one step, degrees per axis
+    max_step_deg: float = Field(0.1, gt=0)
+    #: UAVs closer than this count as a collision pair (paper: 0.1 deg)
+    collision_distance_deg: float = Field(0.1, ge=0)
+
+
+class NoiseConfig(StrictModel):
+    peak_snr_db: float = Field(30.0, ge=-20, le=100)
+    n_samples: int = Field(1, ge=1)
+    extra_sigma_db: float = Field(0.0, ge=0)
+    #: UAV position error (e.g. RTK), degrees RMS per axis: the probe measures at a slightly wrong place
+    position_error_deg: float = Field(0.0, ge=0)
+
+
+class MotionConfig(StrictModel):
+    step_s: float = Field(0.1, gt=0)
+    natural_freq_hz: float = Field(0.05, gt=0)
+    damping: float = Field(0.5, gt=0)
+    rms_deg: float = Field(0.6, ge=0)
+
+
+class EstimatorConfig(StrictModel):
+    #: candidate window half-width around the prior, degrees per axis
+    search_halfwidth_deg: float = Field(1.5, gt=0)
+    #: centre of the search window: the UAV formation's centre, or the previous estimate (tracks further
+    #: but, once a sidelobe match pulls it off the main lobe, it may never come back)
+    prior: Literal["centre", "previous"] = "centre"
+    refine: bool = False
+
+
+class RewardConfig(StrictModel):
+    start_step: int = Field(50, ge=0)
+    collision_penalty: float = Field(0.1, ge=0)
+
+
+class EpisodeConfig(StrictModel):
+    length: int = Field(1000, ge=2)
+    history: int = Field(5, ge=1)
+
+
+class ScenarioConfig(StrictModel):
+    name: str = "scenario"
+    aut: AUTConfig = Field(default_factory=ParabolicAUT)
+    geometry: GeometryConfig = Field(default_factory=GeometryConfig)
+    noise: NoiseConfig = Field(default_factory=NoiseConfig)
+    motion: MotionConfig = Field(default_factory=MotionConfig)
+    estimator: EstimatorConfig = Field(default_factory=EstimatorConfig)
+    reward: RewardConfig = Field(default_factory=RewardConfig)
+    episode: EpisodeConfig = Field(default_factory=EpisodeConfig)
+
+    @model_validator(mode="after")
+    def _dims_match_aut(self) -> ScenarioConfig:
+        if self.aut.kind == "ula" and self.geometry.dims != 1:
+            raise ValueError("aut.kind 'ula' is a 1D array: geometry.dims must be 1 (use 'ura' for 2D)")
+        if self.aut.kind == "ura" and self.geometry.dims != 2:
+            raise ValueError("aut.kind 'ura' is a 2D array: geometry.dims must be 2 (use 'ula' for 1D)")
+        if self.reward.start_step >= self.episode.length:
+            raise ValueError("reward.start_step must be smaller than episode.length")
+        return self
+
+
+def load_scenario(source: str | Path | dict[str, Any] | ScenarioConfig, **overrides: Any) -> ScenarioConfig:
+    """Scenario from a YAML path, a dict or a config; ``n_uavs=`` and ``dims=`` override the geometry,
+    other keyword arguments are dotted paths or top-level sections (``{"noise": {"peak_snr_db": 20}}``).
+    """
+    if isinstance(source, ScenarioConfig):
+        data, where = source.model_dump(), "config object"
+    elif isinstance(source, dict):
+        data, where = dict(source), "config dict"
+    else:
+        data, where = read_yaml(source), str(source)
+    for key in ("n_uavs", "dims"):
+        if key in overrides and overrides[key] is not None:
+            data = deep_update(data, {"geometry": {key: overrides.pop(key)}})
+        else:
+            overrides.pop(key, None)
+    for key, value in overrides.items():
+        section = {}
+        cursor = section
+        parts = key.split(".")
+        for p in parts[:-1]:
+            cursor = cursor.setdefault(p, {})
+        cursor[parts[-1]] = value
+        data = deep_update(data, section)
+    cfg = validate(ScenarioConfig, data, where)
+    if cfg.aut.kind == "measured":
+        path = Path(cfg.aut.path)
+        if not path.is_absolute() and not isinstance(source, (dict, ScenarioConfig)):
+            path = (Path(source).parent / path).resolve()
+        if not path.is_file():
+            raise ConfigError(f"invalid configuration in {where}:\n  aut.path: pattern file {str(path)!r} does not exist")
+        cfg.aut.path = str(path)
+    return cfg

@@ -1,0 +1,84 @@
+"""Build the physics objects of a scenario from its typed config."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from ..physics.estimator import PatternMatcher
+from ..physics.measurement import ProbeNoise
+from ..physics.motion import DepointingMotion
+from ..physics.pattern_file import load_pattern_file
+from ..physics.patterns import ParabolicDish, Pattern, PlanarArray, UniformLinearArray
+from .config import ScenarioConfig
+
+
+def build_pattern(cfg: ScenarioConfig) -> Pattern:
+    aut, dims = cfg.aut, cfg.geometry.dims
+    # the reference tables must cover every probe position for any de-pointing in the search range
+    extent = 2.0 * cfg.geometry.area_halfwidth_deg + 1.0
+    if aut.kind == "parabolic":
+        return ParabolicDish(dims=dims, diameter_m=aut.diameter_m, frequency_hz=aut.frequency_hz,
+                             taper_p=aut.taper_p, reference_extent_deg=max(30.0, extent))
+    if aut.kind == "ula":
+        return UniformLinearArray(n_elements=aut.n_elements, spacing_wl=aut.spacing_wl, taper=aut.taper,
+                                  taylor_sidelobe_db=aut.taylor_sidelobe_db,
+                                  element_exponent_q=aut.element_exponent_q,
+                                  evaluation_angle_deg=aut.evaluation_angle_deg,
+                                  library_halfwidth_deg=cfg.geometry.area_halfwidth_deg + 0.5)
+    if aut.kind == "ura":
+        return PlanarArray(n_x=aut.n_x, n_y=aut.n_y, spacing_wl=aut.spacing_wl, taper=aut.taper,
+                           taylor_sidelobe_db=aut.taylor_sidelobe_db, element_exponent_q=aut.element_exponent_q,
+                           evaluation_angle_deg=tuple(aut.evaluation_angle_deg))
+    pattern = load_pattern_file(aut.path, candidate_step_deg=aut.candidate_step_deg)
+    if pattern.dims != dims:
+        from ..errors import ConfigError
+
+        raise ConfigError(f"aut.path: pattern file is {pattern.dims}D but geometry.dims is {dims}")
+    return pattern
+
+
+@dataclass
+class Scenario:
+    """The physics of one scenario: pattern, probe noise, motion and estimator."""
+
+    cfg: ScenarioConfig
+    pattern: Pattern
+    noise: ProbeNoise
+    motion: DepointingMotion
+    matcher: PatternMatcher
+
+    @property
+    def dims(self) -> int:
+        return self.cfg.geometry.dims
+
+    @property
+    def n_uavs(self) -> int:
+        return self.cfg.geometry.n_uavs
+
+    @property
+    def evaluation_angle_deg(self) -> np.ndarray | None:
+        if self.cfg.aut.kind in ("ula", "ura"):
+            return np.atleast_1d(np.asarray(self.cfg.aut.evaluation_angle_deg, dtype=float))
+        return None
+
+
+def build_scenario(cfg: ScenarioConfig) -> Scenario:
+    return _build_cached(cfg.model_dump_json())
+
+
+@lru_cache(maxsize=16)
+def _build_cached(cfg_json: str) -> Scenario:
+    # Pattern libraries take ~0.1-1 s to tabulate; envs of the same scenario share them.
+    cfg = ScenarioConfig.model_validate_json(cfg_json)
+    pattern = build_pattern(cfg)
+    noise = ProbeNoise(peak_snr_db=cfg.noise.peak_snr_db, n_samples=cfg.noise.n_samples,
+                       extra_sigma_db=cfg.noise.extra_sigma_db)
+    motion = DepointingMotion(dims=cfg.geometry.dims, step_s=cfg.motion.step_s,
+                              natural_freq_hz=cfg.motion.natural_freq_hz, damping=cfg.motion.damping,
+                              rms_deg=cfg.motion.rms_deg)
+    matcher = PatternMatcher(pattern, search_halfwidth_deg=cfg.estimator.search_halfwidth_deg,
+                             search_range_deg=cfg.geometry.area_halfwidth_deg, refine=cfg.estimator.refine)
+    return Scenario(cfg, pattern, noise, motion, matcher)

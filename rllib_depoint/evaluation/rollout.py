@@ -1,0 +1,95 @@
+"""Batched evaluation episodes and the Table I statistics (RMSE per episode over steps >= start_step)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from ..env.batched import BatchedDepointEnv
+from ..physics.crb import crb_rmse_deg
+
+#: test episodes use seeds from here on, disjoint from any training seed (< 10^6)
+TEST_SEED_BASE = 10_000_000
+
+
+@dataclass
+class EpisodeStats:
+    """Per-episode figures (arrays of length n_episodes), angles in degrees."""
+
+    rmse_deg: np.ndarray
+    crb_rmse_deg: np.ndarray
+    collisions: np.ndarray
+    mean_reward: np.ndarray
+
+    def row(self) -> dict[str, float]:
+        """Table I columns: average, min and max of the per-episode RMSE, plus the CRB on the same episodes."""
+        return {
+            "episodes": int(self.rmse_deg.size),
+            "mean_rmse_deg": float(self.rmse_deg.mean()),
+            "min_rmse_deg": float(self.rmse_deg.min()),
+            "max_rmse_deg": float(self.rmse_deg.max()),
+            "crb_rmse_deg": float(self.crb_rmse_deg.mean()),
+            "collisions_per_episode": float(self.collisions.mean()),
+        }
+
+    def as_dict(self) -> dict[str, list]:
+        return {k: np.asarray(v).tolist() for k, v in asdict(self).items()}
+
+
+def episode_rmse(errors_deg: np.ndarray, steps: np.ndarray, start_step: int) -> np.ndarray:
+    """RMSE of each episode over steps >= start_step; errors (T, E), steps (T,)."""
+    mask = np.asarray(steps) >= start_step
+    return np.sqrt(np.mean(np.asarray(errors_deg)[mask] ** 2, axis=0))
+
+
+def run_episodes(env: BatchedDepointEnv, controller, n_episodes: int, seed: int = TEST_SEED_BASE,
+                 with_crb: bool = True, record: bool = False):
+    """Run ``n_episodes`` in batches of ``env.num_envs``; returns EpisodeStats (and traces if ``record``).
+
+    Traces (for plots and the measurement report) hold, per episode, the true and measured de-pointing
+    and the UAV positions over time.
+    """
+    sc = env.scenario
+    start = env.cfg.reward.start_step
+    rmse, crb, coll, rew, traces = [], [], [], [], []
+    n_batches = -(-n_episodes // env.num_envs)
+    for b in range(n_batches):
+        obs = env.reset(seed=seed + b, positions_deg=controller.initial_positions_deg(env))
+        controller.reset(env)
+        errs, crbs, steps, cols, rews = [], [], [], [], []
+        true_t, est_t, pos_t = [], [], []
+        for _ in range(env.episode_length):
+            obs, reward, truncated, info = env.step(controller.act(obs, env))
+            errs.append(info["error_deg"])
+            steps.append(info["step"][0])
+            cols.append(info["collisions"])
+            rews.append(reward)
+            if with_crb:
+                crbs.append(crb_rmse_deg(sc.pattern, sc.noise, info["positions_deg"], info["depointing_deg"]))
+            if record:
+                true_t.append(info["depointing_deg"])
+                est_t.append(info["estimate_deg"])
+                pos_t.append(info["positions_deg"])
+            if truncated[0]:
+                break
+        steps = np.asarray(steps)
+        rmse.append(episode_rmse(np.asarray(errs), steps, start))
+        if with_crb:
+            c = np.minimum(np.asarray(crbs), 1e3)
+            crb.append(np.sqrt(np.mean(c[steps >= start] ** 2, axis=0)))
+        else:
+            crb.append(np.full(env.num_envs, np.nan))
+        coll.append(np.asarray(cols)[steps >= start].sum(axis=0))
+        rew.append(np.asarray(rews).mean(axis=0))
+        if record:
+            traces.append({"steps": steps, "true_deg": np.stack(true_t, 1), "estimate_deg": np.stack(est_t, 1),
+                           "positions_deg": np.stack(pos_t, 1)})
+    cut = slice(0, n_episodes)
+    stats = EpisodeStats(np.concatenate(rmse)[cut], np.concatenate(crb)[cut], np.concatenate(coll)[cut],
+                         np.concatenate(rew)[cut])
+    if record:
+        merged = {k: np.concatenate([t[k] for t in traces])[cut] if k != "steps" else traces[0][k]
+                  for k in traces[0]}
+        return stats, merged
+    return stats

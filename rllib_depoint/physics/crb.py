@@ -1,0 +1,91 @@
+"""Cramer-Rao bound on the de-pointing and the CRB-optimal static formation.
+
+Model (dB domain, Gaussian to first order): m_n = G(x_n; delta) + c + e_n, e_n ~ N(0, sigma_n^2), with
+sigma_n from the probe's SNR at its gain (``ProbeNoise.sigma_db``) and c an unknown gain offset (a
+nuisance parameter, as in the estimator).  The Fisher information for theta = (delta, c) is
+
+    J = sum_n g_n g_n^T / sigma_n^2,   g_n = (dG/d delta_1, ..., dG/d delta_d, 1)
+
+and the bound on the de-pointing error is the (d x d) block of J^-1; we report its trace's square root,
+the bound on the RMS error in degrees.  Derivatives are central differences of the true pattern.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import minimize
+
+from .measurement import ProbeNoise
+from .patterns import Pattern
+
+_FD_STEP_DEG = 1e-3
+
+
+def fisher_information(pattern: Pattern, noise: ProbeNoise, positions_deg, depointing_deg) -> np.ndarray:
+    """Fisher information (..., d+1, d+1) for positions (..., N, d) and de-pointing (..., d)."""
+    positions_deg = np.asarray(positions_deg, float)
+    beam = np.asarray(depointing_deg, float)[..., None, :]
+    d = pattern.dims
+    grads = []
+    for axis in range(d):  # d <= 2
+        h = np.zeros(d)
+        h[axis] = _FD_STEP_DEG
+        grads.append((pattern.gain_db(positions_deg, beam + h) - pattern.gain_db(positions_deg, beam - h))
+                     / (2 * _FD_STEP_DEG))
+    g = np.stack(grads + [np.ones_like(grads[0])], axis=-1)  # (..., N, d+1)
+    sigma = noise.sigma_db(pattern.gain_db(positions_deg, beam))
+    return np.einsum("...ni,...nj->...ij", g / sigma[..., None] ** 2, g)
+
+
+def crb_rmse_deg(pattern: Pattern, noise: ProbeNoise, positions_deg, depointing_deg) -> np.ndarray:
+    """Cramer-Rao bound on the RMS de-pointing error (degrees), shape (...).
+
+    Singular geometries (e.g. fewer sensors than unknowns) give ``inf``.
+    """
+    j = fisher_information(pattern, noise, positions_deg, depointing_deg)
+    d = pattern.dims
+    # a tiny ridge keeps singular J invertible; its effect on a well-posed bound is negligible
+    ridge = 1e-12 * np.eye(d + 1)
+    cov = np.linalg.inv(j + ridge)
+    var = np.trace(cov[..., :d, :d], axis1=-2, axis2=-1)
+    return np.where(var > 1e8, np.inf, np.sqrt(np.maximum(var, 0.0)))
+
+
+def optimal_static_formation(pattern: Pattern, noise: ProbeNoise, n_sensors: int, prior_rms_deg: float = 0.0,
+                             n_prior_samples: int = 64, seed: int = 0, area_halfwidth_deg: float = 5.0,
+                             min_separation_deg: float = 0.1) -> np.ndarray:
+    """Static sensor positions (N, d) in degrees minimising the mean squared CRB.
+
+    The CRB is averaged over de-pointings drawn from N(0, prior_rms_deg^2) per axis (0: nominal only), so
+    the formation stays good while the beam moves.  Starts from regular polygons (or symmetric pairs in
+    1D) at several radii and keeps the best local optimum; sensors closer than ``min_separation_deg``
+    are penalised like the collisions they are.
+    """
+    rng = np.random.default_rng(seed)
+    d = pattern.dims
+    deltas = rng.normal(0.0, prior_rms_deg, size=(n_prior_samples, d)) if prior_rms_deg > 0 else np.zeros((1, d))
+    hpbw = pattern.hpbw_deg()
+
+    def objective(flat: np.ndarray) -> float:
+        pos = np.clip(flat.reshape(n_sensors, d), -area_halfwidth_deg, area_halfwidth_deg)
+        bound = crb_rmse_deg(pattern, noise, np.broadcast_to(pos, (deltas.shape[0],) + pos.shape), deltas)
+        diff = pos[:, None, :] - pos[None, :, :]
+        dist = np.sqrt((diff**2).sum(-1))[np.triu_indices(n_sensors, 1)]
+        penalty = np.sum(np.maximum(min_separation_deg - dist, 0.0)) * 10.0
+        return float(np.mean(np.minimum(bound, 1e3) ** 2)) + penalty
+
+    best, best_val = None, np.inf
+    for radius in hpbw * np.array([0.25, 0.4, 0.55, 0.7, 0.9]):
+        start = _regular_formation(n_sensors, d, radius)
+        res = minimize(objective, start.ravel(), method="Nelder-Mead",
+                       options={"xatol": 1e-4, "fatol": 1e-12, "maxiter": 4000 * n_sensors * d})
+        if res.fun < best_val:
+            best_val, best = res.fun, res.x
+    return np.clip(best.reshape(n_sensors, d), -area_halfwidth_deg, area_halfwidth_deg)
+
+
+def _regular_formation(n: int, d: int, radius: float) -> np.ndarray:
+    if d == 1:
+        return np.linspace(-radius, radius, n)[:, None]
+    angles = 2 * np.pi * np.arange(n) / n + np.pi / 2
+    return radius * np.stack([np.cos(angles), np.sin(angles)], axis=-1)

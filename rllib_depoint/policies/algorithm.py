@@ -1,0 +1,404 @@
+"""``TD3Config`` / ``TD3``: GRU-TD3 as a native RLlib algorithm on the new API stack.
+
+One ``training_step`` collects ``env_steps_per_iteration`` env steps from the EnvRunners in fragments of
+``rollout_fragment_length`` steps per env.  After each fragment it
+
+1. converts the fragment's episode chunks to flat rows once and appends them to the algorithm's own
+   ``FlatReplayBuffer`` (CTDE: joint team rows, see episodes.py);
+2. trains the GRU estimator once per episode of collected data (paper III-C), or per update;
+3. runs ``updates_per_env_step`` TD3 gradient steps per sampled env step, ``minibatches_per_update`` of
+   them per ``learner_group.update(batch=...)`` call;
+4. syncs the actor modules (with their GRU copies) to the EnvRunners, naming the module IDs.
+
+The first ``num_steps_sampled_before_learning_starts`` env steps use uniformly random actions
+(EnvRunner ``random_actions=True``); at their end the input normalizer is fitted on that data and the
+GRU is pre-trained on it, so the policy never acts on an untrained estimate.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any, Dict, List
+
+import gymnasium as gym
+import numpy as np
+import torch
+from ray.rllib.algorithms.algorithm import Algorithm
+from ray.rllib.algorithms.algorithm_config import AlgorithmConfig, NotProvided
+from ray.rllib.core import DEFAULT_MODULE_ID
+from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+from ray.rllib.execution.rollout_ops import synchronous_parallel_sample
+from ray.rllib.policy.sample_batch import MultiAgentBatch, SampleBatch
+from ray.rllib.utils.annotations import override
+from ray.rllib.utils.metrics import (
+    ENV_RUNNER_RESULTS, ENV_RUNNER_SAMPLING_TIMER, LEARNER_RESULTS, LEARNER_UPDATE_TIMER,
+    NUM_ENV_STEPS_SAMPLED_LIFETIME, SYNCH_WORKER_WEIGHTS_TIMER, TIMERS,
+)
+
+from .buffer import FlatReplayBuffer
+from .callbacks import DepointMetricsCallback
+from .env_runners import TD3MultiAgentEnvRunner, TD3SingleAgentEnvRunner
+from .episodes import episodes_to_rows
+from .learner import TEAM_CRITIC_ID, TD3TorchLearner
+from .nets import ObsLayout, StateFeaturizer
+from .rl_modules import (
+    ACTIONS, DEP, DEP_NEXT, NEXT_OBS, OBS, REWARDS, TERMINATEDS,
+    TD3ActorRLModule, TD3TorchRLModule, TeamCriticRLModule,
+)
+
+_OBS_LIMIT = 1e4
+TD3_STATE = "td3"
+
+DEFAULT_ESTIMATOR = {"kind": "gru", "hidden": 64, "num_layers": 1, "lr": 1e-3, "use_rate": True,
+                     "train_every": "episode", "epochs": 2, "batch_size": 256}
+
+
+def uav_module_id(i: int) -> str:
+    return f"uav_{i}"
+
+
+def _map_agent_to_module(agent_id, *args, **kwargs) -> str:
+    # Env agent "uav_i" is driven by actor module "uav_i" (a module-level function: it must pickle).
+    return str(agent_id)
+
+
+class TD3Config(AlgorithmConfig):
+    """TD3 (Fujimoto et al. 2018 defaults) with a GRU de-pointing estimator; see ``training()``."""
+
+    def __init__(self, algo_class=None):
+        super().__init__(algo_class=algo_class or TD3)
+        # --- TD3 (Fujimoto 2018) ---
+        self.gamma = 0.99
+        self.tau = 0.005
+        self.actor_lr = 3e-4
+        self.critic_lr = 3e-4
+        self.train_batch_size_per_learner = 256  # the TD3 minibatch
+        self.hidden = [256, 256]
+        self.policy_delay = 2
+        self.target_noise = 0.2
+        self.target_noise_clip = 0.5
+        self.exploration_noise = 0.1
+        self.num_steps_sampled_before_learning_starts = 5000
+        self.updates_per_env_step = 1.0
+        self.replay_buffer_capacity = 1_000_000
+        # --- speed ---
+        self.minibatches_per_update = 50  # TD3 steps per learner_group.update() call
+        self.torch_num_threads = 1
+        # --- structure / estimator / task ---
+        self.structure = "centralized"
+        self.estimator_config = dict(DEFAULT_ESTIMATOR)
+        self.env_steps_per_iteration = 1000
+        self.metrics_start_step = 50  # de-pointing RMSE counts steps >= this (the reward's start)
+        # --- RLlib settings that suit TD3 on this env ---
+        self.rollout_fragment_length = 50
+        self.num_env_runners = 0
+        self.callbacks_class = DepointMetricsCallback
+        self.normalize_actions = False  # the env's action space already is [-1, 1]
+        self.clip_actions = True
+        self.min_sample_timesteps_per_iteration = 0
+        self.min_time_s_per_iteration = 0
+
+    @override(AlgorithmConfig)
+    def training(
+        self, *, tau=NotProvided, actor_lr=NotProvided, critic_lr=NotProvided, hidden=NotProvided,
+        policy_delay=NotProvided, target_noise=NotProvided, target_noise_clip=NotProvided,
+        exploration_noise=NotProvided, num_steps_sampled_before_learning_starts=NotProvided,
+        updates_per_env_step=NotProvided, replay_buffer_capacity=NotProvided,
+        minibatches_per_update=NotProvided, torch_num_threads=NotProvided, structure=NotProvided,
+        estimator_config=NotProvided, env_steps_per_iteration=NotProvided, metrics_start_step=NotProvided,
+        **kwargs,
+    ) -> TD3Config:
+        super().training(**kwargs)
+        for name, value in dict(
+            tau=tau, actor_lr=actor_lr, critic_lr=critic_lr, hidden=hidden, policy_delay=policy_delay,
+            target_noise=target_noise, target_noise_clip=target_noise_clip, exploration_noise=exploration_noise,
+            num_steps_sampled_before_learning_starts=num_steps_sampled_before_learning_starts,
+            updates_per_env_step=updates_per_env_step, replay_buffer_capacity=replay_buffer_capacity,
+            minibatches_per_update=minibatches_per_update, torch_num_threads=torch_num_threads,
+            structure=structure, env_steps_per_iteration=env_steps_per_iteration,
+            metrics_start_step=metrics_start_step,
+        ).items():
+            if value is not NotProvided:
+                setattr(self, name, value)
+        if estimator_config is not NotProvided:
+            self.estimator_config = {**DEFAULT_ESTIMATOR, **self.estimator_config, **estimator_config}
+        return self
+
+    # ------------------------------------------------------------------------------ derived settings
+    def scenario_config(self):
+        from ..env import load_scenario
+
+        ec = dict(self.env_config or {})
+        if "scenario" not in ec:
+            raise ValueError("TD3Config needs env_config['scenario'] (a scenario YAML path or dict)")
+        return load_scenario(ec["scenario"], n_uavs=ec.get("n_uavs"))
+
+    def obs_layout(self) -> ObsLayout:
+        from ..env import obs_layout
+
+        lay = obs_layout(self.scenario_config())
+        return ObsLayout(lay.n_uavs, lay.dims, lay.width, lay.history)
+
+    @property
+    def is_team_structure(self) -> bool:
+        return self.structure != "centralized"
+
+    def actor_module_ids(self) -> List[str]:
+        if not self.is_team_structure:
+            return [DEFAULT_MODULE_ID]
+        return [uav_module_id(i) for i in range(self.obs_layout().n_uavs)]
+
+    def critic_module_id(self) -> str:
+        return TEAM_CRITIC_ID if self.is_team_structure else DEFAULT_MODULE_ID
+
+    def _td3_module_config(self, action_dim: int, input_index=None) -> Dict[str, Any]:
+        lay = self.obs_layout()
+        return {
+            "layout": {"n_uavs": lay.n_uavs, "dims": lay.dims, "n_features": lay.n_features,
+                       "horizon": lay.horizon},
+            "hidden": list(self.hidden), "estimator": dict(self.estimator_config), "action_dim": action_dim,
+            "input_index": input_index, "exploration_noise": self.exploration_noise,
+        }
+
+    def _spaces(self):
+        lay = self.obs_layout()
+        obs = gym.spaces.Box(-_OBS_LIMIT, _OBS_LIMIT, shape=(lay.horizon, lay.n_features), dtype=np.float32)
+        return lay, obs
+
+    @override(AlgorithmConfig)
+    def get_default_rl_module_spec(self) -> RLModuleSpec:
+        lay, _ = self._spaces()
+        if not self.is_team_structure:
+            return RLModuleSpec(module_class=TD3TorchRLModule, model_config=self._td3_module_config(lay.n_pos))
+        return RLModuleSpec(module_class=TD3ActorRLModule, model_config=self._td3_module_config(lay.dims))
+
+    def team_multi_rl_module_spec(self, inference_only: bool = False) -> MultiRLModuleSpec:
+        """CTDE: one actor module per UAV (+ GRU copy) and the one shared critic (learner_only)."""
+        lay, obs_space = self._spaces()
+        feat = StateFeaturizer(lay, use_gru=self.estimator_config["kind"] == "gru",
+                               use_rate=self.estimator_config["use_rate"])
+        local = self.structure == "ctde_local"
+        act_space = gym.spaces.Box(-1.0, 1.0, shape=(lay.dims,), dtype=np.float32)
+        specs = {}
+        for i, index in enumerate(feat.per_uav_slices()):
+            specs[uav_module_id(i)] = RLModuleSpec(
+                module_class=TD3ActorRLModule, observation_space=obs_space, action_space=act_space,
+                inference_only=inference_only,
+                model_config=self._td3_module_config(lay.dims, input_index=index if local else None),
+            )
+        if not inference_only:
+            joint = gym.spaces.Box(-1.0, 1.0, shape=(lay.n_pos,), dtype=np.float32)
+            specs[TEAM_CRITIC_ID] = RLModuleSpec(
+                module_class=TeamCriticRLModule, observation_space=obs_space, action_space=joint,
+                learner_only=True, model_config=self._td3_module_config(lay.n_pos),
+            )
+        return MultiRLModuleSpec(rl_module_specs=specs)
+
+    @override(AlgorithmConfig)
+    def get_multi_rl_module_spec(self, *, env=None, spaces=None, inference_only=False, policy_dict=None,
+                                 single_agent_rl_module_spec=None) -> MultiRLModuleSpec:
+        if self.is_team_structure and self._rl_module_spec is None:
+            return self.team_multi_rl_module_spec(inference_only=inference_only)
+        return super().get_multi_rl_module_spec(env=env, spaces=spaces, inference_only=inference_only,
+                                                policy_dict=policy_dict,
+                                                single_agent_rl_module_spec=single_agent_rl_module_spec)
+
+    @override(AlgorithmConfig)
+    def get_default_learner_class(self):
+        return TD3TorchLearner
+
+    def _finalize_structure(self) -> None:
+        """Pick the EnvRunner class and the agent -> module mapping the structure needs.
+
+        The team structures run the multi-agent env (agent uav_i -> module uav_i); the centralized one
+        the team gymnasium env with a single module.  Our EnvRunner subclasses add the exact-resume
+        env snapshot; a user-supplied EnvRunner class is kept.
+        """
+        if self._is_frozen:
+            return
+        if self.env_runner_cls in (None, TD3SingleAgentEnvRunner, TD3MultiAgentEnvRunner):
+            self.env_runner_cls = TD3MultiAgentEnvRunner if self.is_team_structure else TD3SingleAgentEnvRunner
+        if self.is_team_structure and self.env_config and "scenario" in self.env_config:
+            ids = self.actor_module_ids()
+            if set(self.policies or ()) != set(ids):
+                self.multi_agent(policies=set(ids), policy_mapping_fn=_map_agent_to_module)
+
+    @override(AlgorithmConfig)
+    def validate(self) -> None:
+        self._finalize_structure()
+        super().validate()
+        if self.structure not in ("centralized", "ctde_joint", "ctde_local"):
+            self._value_error(f"structure must be centralized, ctde_joint or ctde_local, got {self.structure!r}")
+        if self.framework_str != "torch":
+            self._value_error("TD3 is implemented for framework='torch' only")
+        if self.torch_compile_learner:
+            self._value_error("TD3's learner runs its own multi-minibatch loop; torch_compile_learner is unsupported")
+        if self.num_learners > 1:
+            # The TD3 loop in TD3TorchLearner._update steps optimizers directly (no DDP all-reduce).
+            self._value_error("TD3 supports num_learners <= 1")
+        if self.minibatches_per_update < 1:
+            self._value_error("minibatches_per_update must be >= 1")
+
+
+class TD3(Algorithm):
+    """GRU-TD3 (see module docstring)."""
+
+    @classmethod
+    @override(Algorithm)
+    def get_default_config(cls) -> TD3Config:
+        return TD3Config()
+
+    @override(Algorithm)
+    def setup(self, config: TD3Config) -> None:
+        if config.torch_num_threads:
+            torch.set_num_threads(int(config.torch_num_threads))
+        super().setup(config)
+        lay = config.obs_layout()
+        self._layout = lay
+        self._actor_ids = config.actor_module_ids()
+        self._critic_id = config.critic_module_id()
+        self._buffer = FlatReplayBuffer(
+            config.replay_buffer_capacity,
+            {OBS: (lay.horizon, lay.n_features), NEXT_OBS: (lay.horizon, lay.n_features), ACTIONS: (lay.n_pos,),
+             REWARDS: (), TERMINATEDS: (), DEP: (lay.dims,), DEP_NEXT: (lay.dims,)},
+            seed=config.seed,
+        )
+        scen = config.scenario_config()
+        self._episode_rows = scen.episode.length * max(1, config.num_envs_per_env_runner) * max(
+            1, config.num_env_runners)
+        self._td3 = {"env_steps": 0, "since_gru": 0, "update_credit": 0.0, "fitted": False, "gru_trainings": 0}
+
+    # ---------------------------------------------------------------------------------- training step
+    @override(Algorithm)
+    def training_step(self) -> None:
+        cfg, st = self.config, self._td3
+        warmup = max(int(cfg.num_steps_sampled_before_learning_starts), 1)
+        sampled = 0
+        while sampled < cfg.env_steps_per_iteration:
+            if st["env_steps"] >= warmup and not st["fitted"]:
+                self._fit_normalizer_and_pretrain()
+            random_actions = st["env_steps"] < warmup
+            with self.metrics.log_time((TIMERS, ENV_RUNNER_SAMPLING_TIMER)):
+                episodes, runner_metrics = synchronous_parallel_sample(
+                    worker_set=self.env_runner_group, concat=True, sample_timeout_s=cfg.sample_timeout_s,
+                    random_actions=random_actions, _uses_new_env_runners=True, _return_metrics=True,
+                )
+            self.metrics.aggregate(runner_metrics, key=ENV_RUNNER_RESULTS)
+            rows = episodes_to_rows(episodes, self._layout.dims)
+            if rows is None:
+                continue
+            n = len(rows[REWARDS])
+            self._buffer.add(rows)
+            st["env_steps"] += n
+            st["since_gru"] += n
+            sampled += n
+            if random_actions:
+                continue
+            synced_needed = False
+            if cfg.estimator_config["kind"] == "gru" and cfg.estimator_config["train_every"] == "episode" \
+                    and st["since_gru"] >= self._episode_rows:
+                self._train_estimator(self._episode_rows)
+                synced_needed = True
+            st["update_credit"] += n * float(cfg.updates_per_env_step)
+            n_updates = int(st["update_credit"])
+            st["update_credit"] -= n_updates
+            if n_updates:
+                self._run_updates(n_updates)
+                synced_needed = True
+            if synced_needed:
+                self._sync_actors()
+        self.metrics.log_value("td3/replay_buffer_size", len(self._buffer), window=1)
+        self.metrics.log_value("td3/env_steps_lifetime", st["env_steps"], window=1)
+
+    def _run_updates(self, n_updates: int) -> None:
+        bs = int(self.config.train_batch_size_per_learner)
+        while n_updates > 0:
+            k = min(n_updates, int(self.config.minibatches_per_update))
+            rows = self._buffer.sample(k * bs)
+            batch = MultiAgentBatch({self._critic_id: SampleBatch(rows)}, env_steps=k * bs)
+            with self.metrics.log_time((TIMERS, LEARNER_UPDATE_TIMER)):
+                results = self.learner_group.update(
+                    batch=batch,
+                    timesteps={NUM_ENV_STEPS_SAMPLED_LIFETIME: self._td3["env_steps"]},
+                )
+            self.metrics.aggregate(results, key=LEARNER_RESULTS)
+            n_updates -= k
+
+    def _sync_actors(self) -> None:
+        # Name the actor modules explicitly: without `policies=` RLlib syncs what the learner results
+        # name, which here is only the critic's module -- EnvRunners would keep stale actors.
+        with self.metrics.log_time((TIMERS, SYNCH_WORKER_WEIGHTS_TIMER)):
+            self.env_runner_group.sync_weights(
+                from_worker_or_learner_group=self.learner_group, policies=self._actor_ids, inference_only=True,
+            )
+
+    def _fit_normalizer_and_pretrain(self) -> None:
+        lay = self._layout
+        obs = self._buffer.column_view(OBS)[:, -1, :]  # the newest row of each block
+        dep = self._buffer.column_view(DEP)
+        pos = obs[:, : lay.n_pos]
+        stats = {
+            "obs_mean": obs.mean(0), "obs_std": obs.std(0) + 1e-3,
+            "dep_scale": float(np.sqrt(np.mean(dep**2)) + 1e-3),
+            # one scale for all position columns keeps relative geometry (UAV spacing) undistorted
+            "pos_scale": float(pos.std() + 1e-3),
+        }
+        self.learner_group.foreach_learner(lambda learner: learner.fit_normalizer(stats))
+        self._td3["fitted"] = True
+        if self.config.estimator_config["kind"] == "gru":
+            # Pre-train on all warm-up data so the first policy actions use a working estimate.
+            self._train_estimator(len(self._buffer))
+        self._sync_actors()
+
+    def _train_estimator(self, n_rows: int) -> None:
+        ec = self.config.estimator_config
+        rows = self._buffer.latest(n_rows)
+        rows = {k: rows[k] for k in (NEXT_OBS, DEP, DEP_NEXT)}
+        seed = (self.config.seed or 0) * 100_003 + self._td3["gru_trainings"]
+        out = self.learner_group.foreach_learner(
+            lambda learner: learner.train_estimator(rows, ec["epochs"], ec["batch_size"], seed)
+        )
+        rmse = _first_result(out)
+        self._td3["since_gru"] = 0
+        self._td3["gru_trainings"] += 1
+        if rmse is not None and np.isfinite(rmse):
+            # RMSE on the new episode before fitting it: an honest (held-out) estimate quality.
+            self.metrics.log_value("td3/gru_heldout_rmse_deg", rmse, window=1)
+
+    # --------------------------------------------------------------------------------- checkpointing
+    @override(Algorithm)
+    def get_state(self, components=None, *, not_components=None, **kwargs):
+        state = super().get_state(components, not_components=not_components, **kwargs)
+        if self._check_component(TD3_STATE, components, not_components):
+            state[TD3_STATE] = {
+                "counters": copy.deepcopy(self._td3),
+                "buffer": self._buffer.get_state(),
+                # Local learner and local EnvRunner share the process' torch RNG (exploration and
+                # target-smoothing noise); restoring it makes the next iteration bit-identical.
+                "torch_rng": torch.get_rng_state(),
+                "numpy_rng": np.random.get_state(),
+            }
+        return state
+
+    @override(Algorithm)
+    def set_state(self, state) -> None:
+        super().set_state(state)
+        if TD3_STATE in state:
+            s = state[TD3_STATE]
+            self._td3 = copy.deepcopy(s["counters"])
+            self._buffer.set_state(s["buffer"])
+            torch.set_rng_state(s["torch_rng"])
+            np.random.set_state(s["numpy_rng"])
+
+
+def _first_result(out):
+    """The value of the first Learner's reply to ``foreach_learner`` (local or remote)."""
+    if isinstance(out, list):
+        return out[0] if out else None
+    try:
+        for r in out:
+            return r.get() if hasattr(r, "get") else r
+    except TypeError:
+        return out
+    return None

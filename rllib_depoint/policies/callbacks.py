@@ -1,0 +1,70 @@
+"""EnvRunner-side metrics of the de-pointing task, reported in ``Algorithm.train()`` results under
+``env_runners/``: per-episode de-pointing RMSE over the rewarded steps (``step >= start_step``), the
+GRU estimate's RMSE against the true de-pointing, and the collision count.
+
+Running sums live in ``episode.custom_data``, which RLlib carries across episode chunks (episodes are
+cut at every ``sample()`` call, so the full info history is never in one chunk).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from ray.rllib.callbacks.callbacks import RLlibCallback
+
+from .rl_modules import GRU_ESTIMATE
+
+METRIC_WINDOW = 20
+
+
+def _last_info(episode) -> dict:
+    if hasattr(episode, "agent_episodes"):  # MultiAgentEpisode: every UAV gets the same team info
+        infos = episode.get_infos(-1)
+        return next(iter(infos.values())) if infos else {}
+    return episode.get_infos(-1)
+
+
+def _last_estimate(episode):
+    try:
+        if hasattr(episode, "agent_episodes"):
+            agents = sorted(episode.agent_episodes)
+            return episode.agent_episodes[agents[0]].get_extra_model_outputs(GRU_ESTIMATE, -1)
+        return episode.get_extra_model_outputs(GRU_ESTIMATE, -1)
+    except (KeyError, IndexError):  # random warm-up actions carry no model outputs
+        return None
+
+
+class DepointMetricsCallback(RLlibCallback):
+    def on_episode_start(self, *, episode, env_runner=None, **kwargs) -> None:
+        cd = episode.custom_data
+        cd.update(se=0.0, n=0, gse=0.0, gn=0, collisions=0)
+        info = _last_info(episode)
+        cd["last_dep"] = None if not info else np.asarray(info["depointing_deg"], float)
+
+    def on_episode_step(self, *, episode, env_runner=None, **kwargs) -> None:
+        cd = episode.custom_data
+        info = _last_info(episode)
+        if not info:
+            return
+        start = getattr(getattr(env_runner, "config", None), "metrics_start_step", 50)
+        if int(info["step"]) >= start:
+            cd["se"] += float(info["error_deg"]) ** 2
+            cd["n"] += 1
+        cd["collisions"] += int(info["collisions"])
+        # The action of this step was computed from the previous observation block, so the GRU
+        # estimate it carries belongs to the previous step's true de-pointing.
+        est = _last_estimate(episode)
+        if est is not None and cd.get("last_dep") is not None:
+            cd["gse"] += float(np.sum((np.asarray(est, float) - cd["last_dep"]) ** 2))
+            cd["gn"] += 1
+        cd["last_dep"] = np.asarray(info["depointing_deg"], float)
+
+    def on_episode_end(self, *, episode, metrics_logger=None, **kwargs) -> None:
+        cd = episode.custom_data
+        if metrics_logger is None or "n" not in cd:
+            return
+        if cd["n"]:
+            metrics_logger.log_value("depointing_rmse_deg", float(np.sqrt(cd["se"] / cd["n"])),
+                                     window=METRIC_WINDOW)
+        if cd["gn"]:
+            metrics_logger.log_value("gru_rmse_deg", float(np.sqrt(cd["gse"] / cd["gn"])), window=METRIC_WINDOW)
+        metrics_logger.log_value("collisions", float(cd["collisions"]), window=METRIC_WINDOW)

@@ -1,0 +1,43 @@
+"""EnvRunners whose checkpoint state includes the running env and the ongoing episode chunks.
+
+RLlib's EnvRunner state holds the module and connector states only; a restored algorithm therefore
+starts from freshly reset envs, and the first iteration after a restore differs from the one the
+original run would have made.  To resume *exactly* (issue: same seed, no remote EnvRunners ->
+identical next results) the local EnvRunner also snapshots its vector env (including the env RNGs)
+and the episodes in flight.  Remote EnvRunners are not snapshotted: their sampling order is not
+deterministic anyway, and their envs would be a large, slow state to ship with every checkpoint.
+"""
+
+from __future__ import annotations
+
+import cloudpickle
+from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
+from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
+
+ENV_SNAPSHOT = "td3_env_snapshot"
+_ATTRS = ("env", "_ongoing_episodes", "_cached_to_module", "_needs_initial_reset", "_shared_data",
+          "_episode", "_ongoing_episodes_for_metrics", "_done_episodes_for_metrics")
+
+
+class _EnvSnapshotMixin:
+    def get_state(self, components=None, *, not_components=None, **kwargs):
+        state = super().get_state(components, not_components=not_components, **kwargs)
+        local = getattr(self, "worker_index", 0) == 0 and self.config.num_env_runners == 0
+        if local and self._check_component(ENV_SNAPSHOT, components, not_components):
+            snap = {a: getattr(self, a) for a in _ATTRS if hasattr(self, a)}
+            state[ENV_SNAPSHOT] = cloudpickle.dumps(snap)
+        return state
+
+    def set_state(self, state):
+        super().set_state(state)
+        if ENV_SNAPSHOT in state:
+            for name, value in cloudpickle.loads(state[ENV_SNAPSHOT]).items():
+                setattr(self, name, value)
+
+
+class TD3SingleAgentEnvRunner(_EnvSnapshotMixin, SingleAgentEnvRunner):
+    """SingleAgentEnvRunner (centralized structure) with an exact-resume env snapshot."""
+
+
+class TD3MultiAgentEnvRunner(_EnvSnapshotMixin, MultiAgentEnvRunner):
+    """MultiAgentEnvRunner (CTDE structures) with an exact-resume env snapshot."""

@@ -1,0 +1,80 @@
+"""Deterministic decisions from a trained algorithm or checkpoint, without RLlib's sampling stack.
+
+``policy = load_inference_policy(checkpoint_dir)``; ``actions = policy.act(obs_blocks)`` maps
+observation blocks (E, H, F) to displacements (E, N, d) in [-1, 1] (times ``max_step_deg`` in the env).
+The policy is stateless: the rate input (the estimate's change) is computed from the block itself
+(GRU outputs at rows H-1 and H-2), so ``reset(E)`` only exists for API symmetry with stateful policies.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .rl_modules import TD3ActorRLModule, TD3TorchRLModule
+
+
+class InferencePolicy:
+    def __init__(self, acting_modules: list, n_uavs: int, dims: int, num_threads: int | None = 1):
+        self.modules = acting_modules  # UAV order; one module (centralized) or one per UAV
+        self.n_uavs, self.dims = n_uavs, dims
+        for m in self.modules:
+            m.eval()
+        if num_threads:
+            torch.set_num_threads(num_threads)
+
+    def reset(self, num_envs: int = 1) -> None:
+        """No memory to clear (see module docstring)."""
+
+    @torch.no_grad()
+    def act(self, obs_blocks: np.ndarray) -> np.ndarray:
+        obs = torch.as_tensor(np.asarray(obs_blocks, np.float32))
+        if obs.ndim == 2:
+            obs = obs[None]
+        outs = []
+        for m in self.modules:
+            state, _ = m.featurize(obs)
+            outs.append(m.actor(state))
+        a = torch.cat(outs, dim=-1) if len(outs) > 1 else outs[0]
+        return a.numpy().reshape(obs.shape[0], self.n_uavs, self.dims)
+
+    @torch.no_grad()
+    def estimate_deg(self, obs_blocks: np.ndarray) -> np.ndarray | None:
+        """The GRU's current de-pointing estimate (E, d) in degrees (None for the no-GRU ablation)."""
+        m = self.modules[0]
+        if m.estimator is None:
+            return None
+        obs = torch.as_tensor(np.asarray(obs_blocks, np.float32))
+        return m.estimator(obs if obs.ndim == 3 else obs[None])[:, -1].numpy()
+
+
+def _acting(modules: dict) -> list:
+    central = [m for m in modules.values() if isinstance(m, TD3TorchRLModule)]
+    if central:
+        return central[:1]
+    ids = sorted((k for k, m in modules.items() if isinstance(m, TD3ActorRLModule)), key=lambda s: int(s.rsplit("_", 1)[-1]))
+    return [modules[k] for k in ids]
+
+
+def load_inference_policy(source, num_threads: int | None = 1) -> InferencePolicy:
+    """From a ``TD3`` algorithm object or a checkpoint directory written by ``algo.save_to_path``."""
+    if hasattr(source, "learner_group"):  # a live algorithm: use the learner's (full) modules
+        mrm = source.learner_group._learner.module if source.learner_group.is_local else None
+        if mrm is None:
+            raise ValueError("load_inference_policy(algo) needs a local learner; pass a checkpoint path")
+        modules = {k: mrm[k] for k in mrm.keys()}
+    else:
+        from ray.rllib.core.rl_module.multi_rl_module import MultiRLModule
+
+        path = Path(source) / "learner_group" / "learner" / "rl_module"
+        if not path.is_dir():
+            from ..errors import UserInputError
+
+            raise UserInputError(f"{source!s} is not a TD3 checkpoint (no {path})")
+        mrm = MultiRLModule.from_checkpoint(path)
+        modules = {k: mrm[k] for k in mrm.keys()}
+    acting = _acting(modules)
+    lay = acting[0].layout
+    return InferencePolicy(acting, lay.n_uavs, lay.dims, num_threads=num_threads)

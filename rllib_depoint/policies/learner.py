@@ -1,0 +1,279 @@
+"""TD3 TorchLearner: clipped double-Q, target policy smoothing, delayed actor + polyak target updates.
+
+One ``LearnerGroup.update(batch=...)`` call carries K minibatches back to back (K * batch_size rows
+sampled by the algorithm from its flat buffer) and this Learner runs K TD3 steps inside one ``_update``:
+RLlib's per-call overhead (batch conversion, iterator, metrics reduce) is paid once per K steps instead
+of once per step, and the polyak target update happens per minibatch inside the loop -- RLlib's own
+``after_gradient_based_update`` hook only runs once per ``update()`` call, which would make tau
+effectively K times smaller.
+
+The same Learner drives both structures through a "team view": the joint actor (one centralized actor,
+or the concatenation of the per-UAV actors in UAV order), the one twin critic and the one GRU.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any, Dict
+
+import numpy as np
+import torch
+from ray.rllib.core.learner.torch.torch_learner import TorchLearner
+from ray.rllib.core.rl_module.apis import TargetNetworkAPI
+from ray.rllib.utils.annotations import override
+from ray.rllib.utils.metrics import ALL_MODULES
+
+from . import td3_math
+from .rl_modules import (
+    ACTIONS, DEP, DEP_NEXT, NEXT_OBS, OBS, REWARDS, TERMINATEDS,
+    TD3ActorRLModule, TD3TorchRLModule, TeamCriticRLModule,
+)
+
+logger = logging.getLogger(__name__)
+
+TEAM_CRITIC_ID = "shared_critic"
+
+
+class _TeamView:
+    """The team's nets regardless of structure (centralized module, or per-UAV actors + shared critic)."""
+
+    def __init__(self, module):
+        mods = {mid: module[mid].unwrapped() if hasattr(module[mid], "unwrapped") else module[mid] for mid in module.keys()}
+        central = [m for m in mods.values() if isinstance(m, TD3TorchRLModule)]
+        if central:
+            self.critic_id = next(mid for mid, m in mods.items() if m is central[0])
+            self.critic_module = central[0]
+            self.actor_ids = [self.critic_id]
+        else:
+            self.critic_id = TEAM_CRITIC_ID
+            self.critic_module = mods[TEAM_CRITIC_ID]
+            # UAV order uav_0, uav_1, ... : the joint action is concatenated in this order.
+            self.actor_ids = sorted((mid for mid, m in mods.items() if isinstance(m, TD3ActorRLModule)),
+                                    key=lambda s: int(str(s).rsplit("_", 1)[-1]))
+        self.actor_modules = [mods[mid] for mid in self.actor_ids]
+        self.actors = [m.actor for m in self.actor_modules]
+        self.target_actors = [m._target_actor for m in self.actor_modules]
+        self.critic = self.critic_module.critic
+        self.target_critic = self.critic_module._target_critic
+        self.estimator = self.critic_module.estimator  # master copy (None: no-GRU ablation)
+        self.featurizer = self.critic_module.featurizer
+        self.actor_params = [p for a in self.actors for p in a.parameters()]
+        self.target_actor_params = [p for a in self.target_actors for p in a.parameters()]
+        self.critic_params = list(self.critic.parameters())
+        self.target_critic_params = list(self.target_critic.parameters())
+
+    def joint_action(self, state: torch.Tensor) -> torch.Tensor:
+        outs = [a(state) for a in self.actors]
+        return outs[0] if len(outs) == 1 else torch.cat(outs, dim=-1)
+
+    def joint_target_action(self, state: torch.Tensor) -> torch.Tensor:
+        outs = [a(state) for a in self.target_actors]
+        return outs[0] if len(outs) == 1 else torch.cat(outs, dim=-1)
+
+    def broadcast_estimator(self) -> None:
+        """Copy the master GRU (and the normalizer) into every actor module (CTDE: each UAV runs a copy)."""
+        src_est = self.estimator.state_dict() if self.estimator is not None else None
+        src_feat = self.featurizer.state_dict()
+        for m in self.actor_modules:
+            if m is self.critic_module:
+                continue
+            if src_est is not None:
+                m.estimator.load_state_dict(src_est)
+            m.featurizer.load_state_dict(src_feat)
+
+
+class TD3TorchLearner(TorchLearner):
+    """Learner for ``TD3`` (see module docstring)."""
+
+    @override(TorchLearner)
+    def build(self) -> None:
+        # One intra-op thread by default: on a loaded 2-core machine two threads made one 256-256 update
+        # ~25x slower (threads fight the EnvRunner and each other); see docs/algorithm.md.
+        if getattr(self.config, "torch_num_threads", None):
+            torch.set_num_threads(int(self.config.torch_num_threads))
+        super().build()
+        self.module.foreach_module(
+            lambda mid, m: m.make_target_networks() if isinstance(m, TargetNetworkAPI) else None
+        )
+        self._team = _TeamView(self.module)
+        self._num_critic_updates = 0
+        self._num_actor_updates = 0
+        self._num_estimator_updates = 0
+        self._num_skipped_nonfinite = 0
+
+    @override(TorchLearner)
+    def configure_optimizers_for_module(self, module_id, config=None) -> None:
+        cfg = config or self.config
+        m = self._module[module_id]
+        m = m.unwrapped() if hasattr(m, "unwrapped") else m
+        if isinstance(m, (TD3TorchRLModule, TD3ActorRLModule)):
+            p = list(m.actor.parameters())
+            self.register_optimizer(module_id=module_id, optimizer_name="actor",
+                                    optimizer=torch.optim.Adam(p), params=p, lr_or_lr_schedule=cfg.actor_lr)
+        if isinstance(m, (TD3TorchRLModule, TeamCriticRLModule)):
+            p = list(m.critic.parameters())
+            self.register_optimizer(module_id=module_id, optimizer_name="critic",
+                                    optimizer=torch.optim.Adam(p), params=p, lr_or_lr_schedule=cfg.critic_lr)
+            if m.estimator is not None:
+                p = list(m.estimator.parameters())
+                self.register_optimizer(module_id=module_id, optimizer_name="estimator",
+                                        optimizer=torch.optim.Adam(p), params=p,
+                                        lr_or_lr_schedule=cfg.estimator_config["lr"])
+
+    @override(TorchLearner)
+    def compute_loss_for_module(self, *, module_id, config, batch, fwd_out):
+        # TD3's critic and actor steps are sequential (the actor ascends the *updated* critic), which the
+        # generic "sum of losses, one backward" path cannot express; _update runs them instead.
+        raise NotImplementedError("TD3TorchLearner computes its losses inside _update()")
+
+    # ------------------------------------------------------------------------------------ TD3 update
+    @override(TorchLearner)
+    def _update(self, batch: Dict[str, Any], **kwargs):
+        team = self._team
+        data = batch[team.critic_id]
+        cfg = self.config
+        bs = int(cfg.train_batch_size_per_learner)
+        n_rows = int(data[REWARDS].shape[0])
+        k = max(1, n_rows // bs)
+        critic_opt = self.get_optimizer(team.critic_id, "critic")
+        actor_opts = [self.get_optimizer(mid, "actor") for mid in team.actor_ids]
+        est_opt = self.get_optimizer(team.critic_id, "estimator") if team.estimator is not None else None
+        per_update_gru = est_opt is not None and cfg.estimator_config["train_every"] == "update"
+        use_rate = bool(cfg.estimator_config["use_rate"])
+
+        critic_losses, actor_losses, q_means, gru_losses = [], [], [], []
+        for i in range(k):
+            sl = slice(i * bs, (i + 1) * bs)
+            obs, next_obs = data[OBS][sl], data[NEXT_OBS][sl]
+            act, rew, term = data[ACTIONS][sl], data[REWARDS][sl], data[TERMINATEDS][sl]
+            # S-hat with the *current* GRU (no gradient: the GRU learns only from its supervised loss).
+            with torch.no_grad():
+                both = torch.cat([obs, next_obs], 0)
+                est = team.estimator(both) if team.estimator is not None else None
+                states = team.featurizer(both, est)
+                s, s2 = states[:bs], states[bs:]
+                a2 = td3_math.smoothed_target_action(team.joint_target_action(s2), cfg.target_noise,
+                                                     cfg.target_noise_clip)
+                tq1, tq2 = team.target_critic(s2, a2)
+                y = td3_math.clipped_double_q_target(rew, tq1, tq2, cfg.gamma, term)
+            q1, q2 = team.critic(s, act)
+            lc = td3_math.critic_loss(q1, q2, y)
+            critic_opt.zero_grad(set_to_none=True)
+            lc.backward()
+            if self._finite(lc):
+                critic_opt.step()
+            self._num_critic_updates += 1
+            critic_losses.append(lc.detach())
+            q_means.append(q1.detach().mean())
+
+            if td3_math.is_policy_update_step(self._num_critic_updates, cfg.policy_delay):
+                la = -team.critic.q1_only(s, team.joint_action(s)).mean()
+                for o in actor_opts:
+                    o.zero_grad(set_to_none=True)
+                la.backward()
+                if self._finite(la):
+                    for o in actor_opts:
+                        o.step()
+                self._num_actor_updates += 1
+                actor_losses.append(la.detach())
+                # Polyak per minibatch, on the delayed steps (Fujimoto's Alg. 1).
+                td3_math.polyak_update(team.actor_params, team.target_actor_params, cfg.tau)
+                td3_math.polyak_update(team.critic_params, team.target_critic_params, cfg.tau)
+
+            if per_update_gru:
+                gl = self._estimator_step(est_opt, next_obs, data[DEP_NEXT][sl], data[DEP][sl], use_rate)
+                gru_losses.append(gl)
+
+        if per_update_gru:
+            team.broadcast_estimator()
+        self._log_td3_metrics(critic_losses, actor_losses, q_means, gru_losses, k)
+        loss = torch.stack(critic_losses).mean()
+        return {}, {team.critic_id: loss}, {}
+
+    def _finite(self, loss: torch.Tensor) -> bool:
+        # RLlib's torch_skip_nan_gradients=True *applies* NaN gradients; skip such a step here instead.
+        if torch.isfinite(loss):
+            return True
+        self._num_skipped_nonfinite += 1
+        return False
+
+    def _estimator_step(self, opt, obs_block, dep_last, dep_prev, use_rate: bool) -> torch.Tensor:
+        """One supervised GRU step: last output -> true de-pointing now; output H-2 -> the step before
+        (what the rate input differences), so the estimate's change is trained as well."""
+        est = self._team.estimator(obs_block)
+        scale = self._team.estimator.dep_scale
+        loss = torch.nn.functional.mse_loss(est[:, -1] / scale, dep_last / scale)
+        if use_rate and est.shape[1] >= 2:
+            loss = loss + torch.nn.functional.mse_loss(est[:, -2] / scale, dep_prev / scale)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        if self._finite(loss):
+            opt.step()
+        self._num_estimator_updates += 1
+        return (est[:, -1].detach() - dep_last).pow(2).mean()  # deg^2, for the RMSE metric
+
+    def _log_td3_metrics(self, critic_losses, actor_losses, q_means, gru_losses, k) -> None:
+        mid = self._team.critic_id
+        self.metrics.log_value((mid, "critic_loss"), torch.stack(critic_losses).mean().item(), window=1)
+        self.metrics.log_value((mid, "q_mean"), torch.stack(q_means).mean().item(), window=1)
+        if actor_losses:
+            self.metrics.log_value((mid, "actor_loss"), torch.stack(actor_losses).mean().item(), window=1)
+        if gru_losses:
+            self.metrics.log_value((mid, "gru_rmse_deg"), float(torch.stack(gru_losses).mean().sqrt()), window=1)
+        self.metrics.log_value((ALL_MODULES, "num_td3_updates"), k, reduce="sum")
+        self.metrics.log_value((ALL_MODULES, "num_critic_updates_lifetime"), self._num_critic_updates, window=1)
+        self.metrics.log_value((ALL_MODULES, "num_actor_updates_lifetime"), self._num_actor_updates, window=1)
+        self.metrics.log_value((ALL_MODULES, "num_skipped_nonfinite_lifetime"), self._num_skipped_nonfinite,
+                               window=1)
+
+    # ------------------------------------------------------------- non-gradient-loop helpers (foreach)
+    def fit_normalizer(self, stats: Dict[str, np.ndarray]) -> None:
+        """Freeze input/target scales fitted on warm-up data into the estimator and featurizer buffers."""
+        team = self._team
+        if team.estimator is not None:
+            team.estimator.set_normalizer(stats["obs_mean"], stats["obs_std"], stats["dep_scale"])
+        team.featurizer.set_normalizer(stats["obs_mean"], stats["obs_std"], stats["pos_scale"])
+        team.broadcast_estimator()
+
+    def train_estimator(self, rows: Dict[str, np.ndarray], epochs: int, batch_size: int, seed: int) -> float:
+        """Per-episode GRU training (paper III-C): ``epochs`` passes over the last episode's rows.
+
+        Returns the GRU's RMSE (deg) on those rows before training, i.e. on data it had not fitted yet.
+        """
+        team = self._team
+        if team.estimator is None:
+            return float("nan")
+        opt = self.get_optimizer(team.critic_id, "estimator")
+        obs = torch.as_tensor(rows[NEXT_OBS])
+        dep_last = torch.as_tensor(rows[DEP_NEXT])
+        dep_prev = torch.as_tensor(rows[DEP])
+        with torch.no_grad():
+            rmse_before = float((team.estimator(obs)[:, -1] - dep_last).pow(2).mean().sqrt())
+        gen = torch.Generator().manual_seed(int(seed))
+        use_rate = bool(self.config.estimator_config["use_rate"])
+        n = obs.shape[0]
+        for _ in range(int(epochs)):
+            perm = torch.randperm(n, generator=gen)
+            for j in range(0, n, batch_size):
+                ix = perm[j : j + batch_size]
+                self._estimator_step(opt, obs[ix], dep_last[ix], dep_prev[ix], use_rate)
+        team.broadcast_estimator()
+        return rmse_before
+
+    # --------------------------------------------------------------------------------- checkpointing
+    @override(TorchLearner)
+    def get_state(self, components=None, *, not_components=None, **kwargs):
+        state = super().get_state(components, not_components=not_components, **kwargs)
+        state["td3_counters"] = {
+            "critic": self._num_critic_updates, "actor": self._num_actor_updates,
+            "estimator": self._num_estimator_updates, "skipped": self._num_skipped_nonfinite,
+        }
+        return state
+
+    @override(TorchLearner)
+    def set_state(self, state) -> None:
+        super().set_state(state)
+        c = state.get("td3_counters")
+        if c:
+            self._num_critic_updates, self._num_actor_updates = int(c["critic"]), int(c["actor"])
+            self._num_estimator_updates, self._num_skipped_nonfinite = int(c["estimator"]), int(c["skipped"])

@@ -1,0 +1,170 @@
+"""Plain torch building blocks of GRU-TD3: MLPs, the twin critic, the GRU de-pointing estimator and the
+state featurizer that turns an observation block into the estimated state S-hat (paper III-C).
+
+Everything here is framework-free torch so that the RLlib modules, the raw-PyTorch benchmark and the
+unit tests share one implementation of the maths.  Angles are degrees throughout.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import torch
+from torch import nn
+
+
+def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, out_act: nn.Module | None = None) -> nn.Sequential:
+    """ReLU MLP (Fujimoto's 256-256 by default); ``out_act`` e.g. Tanh for the deterministic actor."""
+    layers: list[nn.Module] = []
+    last = in_dim
+    for h in hidden:
+        layers += [nn.Linear(last, h), nn.ReLU()]
+        last = h
+    layers.append(nn.Linear(last, out_dim))
+    if out_act is not None:
+        layers.append(out_act)
+    return nn.Sequential(*layers)
+
+
+class TwinQ(nn.Module):
+    """Two independent Q(s, a) heads (clipped double-Q needs both)."""
+
+    def __init__(self, state_dim: int, action_dim: int, hidden: Sequence[int]):
+        super().__init__()
+        self.q1 = mlp(state_dim + action_dim, hidden, 1)
+        self.q2 = mlp(state_dim + action_dim, hidden, 1)
+
+    def forward(self, state: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        sa = torch.cat([state, action], dim=-1)
+        return self.q1(sa).squeeze(-1), self.q2(sa).squeeze(-1)
+
+    def q1_only(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        # The actor loss uses Q1 only (Fujimoto 2018, Alg. 1): half the critic cost per actor step.
+        return self.q1(torch.cat([state, action], dim=-1)).squeeze(-1)
+
+
+@dataclass(frozen=True)
+class ObsLayout:
+    """Column layout of one observation row (mirrors ``rllib_depoint.env.obs_layout``)."""
+
+    n_uavs: int
+    dims: int
+    n_features: int
+    horizon: int
+
+    @property
+    def n_pos(self) -> int:
+        return self.n_uavs * self.dims
+
+
+class GRUEstimator(nn.Module):
+    """GRU over the H-step observation block -> de-pointing estimate (degrees) for every row.
+
+    Inputs are standardised with statistics fitted once from warm-up data (``set_normalizer``); the
+    statistics live in buffers so they travel with the weights to EnvRunners and into checkpoints.
+    The output for row k estimates the de-pointing at that row's time step; the last row is the current
+    estimate and row H-2 the previous one, which gives the estimate's rate from a single block
+    (no recurrent state has to be carried between env steps).
+    """
+
+    def __init__(self, layout: ObsLayout, hidden: int = 64, num_layers: int = 1):
+        super().__init__()
+        self.layout = layout
+        self.gru = nn.GRU(layout.n_features, hidden, num_layers=num_layers, batch_first=True)
+        self.head = nn.Linear(hidden, layout.dims)
+        self.register_buffer("obs_mean", torch.zeros(layout.n_features))
+        self.register_buffer("obs_std", torch.ones(layout.n_features))
+        # Scale of the de-pointing targets (deg): the net predicts dep / dep_scale.
+        self.register_buffer("dep_scale", torch.ones(1))
+
+    def set_normalizer(self, obs_mean, obs_std, dep_scale) -> None:
+        with torch.no_grad():
+            self.obs_mean.copy_(torch.as_tensor(obs_mean, dtype=torch.float32))
+            self.obs_std.copy_(torch.as_tensor(obs_std, dtype=torch.float32).clamp_min(1e-6))
+            self.dep_scale.copy_(torch.as_tensor(dep_scale, dtype=torch.float32).reshape(1).clamp_min(1e-6))
+
+    def forward(self, obs_block: torch.Tensor) -> torch.Tensor:
+        """obs_block (B, H, F) -> estimates (B, H, d) in degrees."""
+        x = (obs_block - self.obs_mean) / self.obs_std
+        out, _ = self.gru(x)
+        return self.head(out) * self.dep_scale
+
+
+class StateFeaturizer(nn.Module):
+    """Observation block -> estimated state S-hat (paper III-C, Table I).
+
+    With the GRU: S-hat = UAV positions relative to the estimated beam direction (N*d values, UAV-major)
+    plus, if ``use_rate``, the estimate's change since the previous step (d values).  Positions are
+    divided by the position spread of the warm-up data so the actor/critic see O(1) inputs.
+    Without a GRU ("no-GRU" ablation of Fig. 4) S-hat is the whole standardised block, flattened.
+    """
+
+    def __init__(self, layout: ObsLayout, use_gru: bool, use_rate: bool):
+        super().__init__()
+        self.layout = layout
+        self.use_gru = use_gru
+        self.use_rate = use_rate and use_gru
+        self.register_buffer("pos_scale", torch.ones(1))
+        self.register_buffer("obs_mean", torch.zeros(layout.n_features))
+        self.register_buffer("obs_std", torch.ones(layout.n_features))
+
+    @property
+    def state_dim(self) -> int:
+        lay = self.layout
+        if not self.use_gru:
+            return lay.horizon * lay.n_features
+        return lay.n_pos + (lay.dims if self.use_rate else 0)
+
+    def per_uav_slices(self) -> list[list[int]]:
+        """Column indices of S-hat that belong to each UAV (for ctde_local actors)."""
+        lay = self.layout
+        if not self.use_gru:
+            # A block-only state has no per-UAV split: every actor sees everything.
+            return [list(range(self.state_dim))] * lay.n_uavs
+        shared = list(range(lay.n_pos, self.state_dim))  # the rate is common knowledge
+        return [list(range(i * lay.dims, (i + 1) * lay.dims)) + shared for i in range(lay.n_uavs)]
+
+    def set_normalizer(self, obs_mean, obs_std, pos_scale) -> None:
+        with torch.no_grad():
+            self.obs_mean.copy_(torch.as_tensor(obs_mean, dtype=torch.float32))
+            self.obs_std.copy_(torch.as_tensor(obs_std, dtype=torch.float32).clamp_min(1e-6))
+            self.pos_scale.copy_(torch.as_tensor(pos_scale, dtype=torch.float32).reshape(1).clamp_min(1e-6))
+
+    def forward(self, obs_block: torch.Tensor, estimates: torch.Tensor | None) -> torch.Tensor:
+        """obs_block (B, H, F), estimates (B, H, d) from the GRU (or None) -> S-hat (B, state_dim)."""
+        lay = self.layout
+        if not self.use_gru:
+            x = (obs_block - self.obs_mean) / self.obs_std
+            return x.reshape(x.shape[0], -1)
+        pos = obs_block[:, -1, : lay.n_pos].reshape(-1, lay.n_uavs, lay.dims)
+        est = estimates[:, -1, :]
+        rel = (pos - est[:, None, :]).reshape(-1, lay.n_pos) / self.pos_scale
+        if not self.use_rate:
+            return rel
+        rate = (estimates[:, -1, :] - estimates[:, -2, :]) / self.pos_scale
+        return torch.cat([rel, rate], dim=-1)
+
+
+class Actors(nn.Module):
+    """The team's deterministic tanh actors: one joint actor (centralized) or one per UAV (ctde).
+
+    ``input_index[i]`` lists the S-hat columns actor i sees; actor i emits ``out_dims[i]`` actions and
+    the joint action is their concatenation in UAV order (what the env and the shared critic expect).
+    """
+
+    def __init__(self, state_dim: int, input_index: list[list[int]], out_dims: list[int], hidden):
+        super().__init__()
+        self.nets = nn.ModuleList(mlp(len(ix), hidden, od, nn.Tanh()) for ix, od in zip(input_index, out_dims))
+        full = list(range(state_dim))
+        self._select = [None if ix == full else ix for ix in input_index]
+        for k, ix in enumerate(self._select):
+            if ix is not None:
+                self.register_buffer(f"_ix{k}", torch.as_tensor(ix, dtype=torch.long), persistent=False)
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        outs = []
+        for k, net in enumerate(self.nets):
+            x = state if self._select[k] is None else state.index_select(-1, getattr(self, f"_ix{k}"))
+            outs.append(net(x))
+        return outs[0] if len(outs) == 1 else torch.cat(outs, dim=-1)
