@@ -76,7 +76,9 @@ def run_episodes(env: BatchedDepointEnv, controller, n_episodes: int, seed: int 
         steps = np.asarray(steps)
         rmse.append(episode_rmse(np.asarray(errs), steps, start))
         if with_crb:
-            c = np.minimum(np.asarray(crbs), 1e3)
+            # Where the geometry is (nearly) singular the bound is huge; no windowed matcher errs by more
+            # than its search window, so the per-step bound is capped there to keep averages meaningful.
+            c = np.minimum(np.asarray(crbs), env.cfg.estimator.search_halfwidth_deg)
             crb.append(np.sqrt(np.mean(c[steps >= start] ** 2, axis=0)))
         else:
             crb.append(np.full(env.num_envs, np.nan))

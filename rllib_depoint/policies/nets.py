@@ -61,11 +61,17 @@ class ObsLayout:
 class GRUEstimator(nn.Module):
     """GRU over the H-step observation block -> de-pointing estimate (degrees) for every row.
 
-    Inputs are standardised with statistics fitted once from warm-up data (``set_normalizer``); the
-    statistics live in buffers so they travel with the weights to EnvRunners and into checkpoints.
-    The output for row k estimates the de-pointing at that row's time step; the last row is the current
-    estimate and row H-2 the previous one, which gives the estimate's rate from a single block
-    (no recurrent state has to be carried between env steps).
+    Translation-equivariant parameterisation (our choice; the paper feeds raw rows): positions enter
+    relative to the formation centre of the newest row, powers relative to their mean over the UAVs
+    (the AUT's absolute EIRP is unknown, only power differences carry the pointing), and the net
+    predicts the de-pointing's offset from that centre.  The map to learn is then the same everywhere
+    in the test area, which is what makes the estimator usable after a few thousand samples.
+
+    Input features are standardised with statistics fitted once from warm-up data (``fit_normalizer``),
+    kept in buffers so they travel with the weights to EnvRunners and into checkpoints.  The output for
+    row k estimates the de-pointing at that row's time step: the last row is the current estimate, row
+    H-2 the previous one, which gives the estimate's rate from one block (no recurrent state between
+    env steps).
     """
 
     def __init__(self, layout: ObsLayout, hidden: int = 64, num_layers: int = 1):
@@ -73,22 +79,39 @@ class GRUEstimator(nn.Module):
         self.layout = layout
         self.gru = nn.GRU(layout.n_features, hidden, num_layers=num_layers, batch_first=True)
         self.head = nn.Linear(hidden, layout.dims)
-        self.register_buffer("obs_mean", torch.zeros(layout.n_features))
-        self.register_buffer("obs_std", torch.ones(layout.n_features))
-        # Scale of the de-pointing targets (deg): the net predicts dep / dep_scale.
+        self.register_buffer("feat_mean", torch.zeros(layout.n_features))
+        self.register_buffer("feat_std", torch.ones(layout.n_features))
+        # Scale of the target offsets (deg): the net predicts (dep - centre) / dep_scale.
         self.register_buffer("dep_scale", torch.ones(1))
 
-    def set_normalizer(self, obs_mean, obs_std, dep_scale) -> None:
-        with torch.no_grad():
-            self.obs_mean.copy_(torch.as_tensor(obs_mean, dtype=torch.float32))
-            self.obs_std.copy_(torch.as_tensor(obs_std, dtype=torch.float32).clamp_min(1e-6))
-            self.dep_scale.copy_(torch.as_tensor(dep_scale, dtype=torch.float32).reshape(1).clamp_min(1e-6))
+    def centre(self, obs_block: torch.Tensor) -> torch.Tensor:
+        lay = self.layout
+        return obs_block[:, -1, : lay.n_pos].reshape(-1, lay.n_uavs, lay.dims).mean(1)  # (B, d)
+
+    def features(self, obs_block: torch.Tensor) -> torch.Tensor:
+        lay = self.layout
+        b, h, _ = obs_block.shape
+        c = self.centre(obs_block)
+        pos = obs_block[..., : lay.n_pos].reshape(b, h, lay.n_uavs, lay.dims) - c[:, None, None, :]
+        pw = obs_block[..., lay.n_pos : lay.n_pos + lay.n_uavs]
+        pw = pw - pw.mean(-1, keepdim=True)
+        rest = obs_block[..., lay.n_pos + lay.n_uavs :]
+        return torch.cat([pos.reshape(b, h, lay.n_pos), pw, rest], dim=-1)
+
+    @torch.no_grad()
+    def fit_normalizer(self, obs_block: torch.Tensor, dep: torch.Tensor) -> None:
+        """Standardisation from a sample of blocks (B, H, F) and their current de-pointing (B, d)."""
+        f = self.features(obs_block).reshape(-1, self.layout.n_features)
+        self.feat_mean.copy_(f.mean(0))
+        self.feat_std.copy_(f.std(0).clamp_min(1e-3))
+        off = dep - self.centre(obs_block)
+        self.dep_scale.copy_(off.pow(2).mean().sqrt().clamp_min(1e-3).reshape(1))
 
     def forward(self, obs_block: torch.Tensor) -> torch.Tensor:
         """obs_block (B, H, F) -> estimates (B, H, d) in degrees."""
-        x = (obs_block - self.obs_mean) / self.obs_std
+        x = (self.features(obs_block) - self.feat_mean) / self.feat_std
         out, _ = self.gru(x)
-        return self.head(out) * self.dep_scale
+        return self.head(out) * self.dep_scale + self.centre(obs_block)[:, None, :]
 
 
 class StateFeaturizer(nn.Module):

@@ -1,0 +1,117 @@
+"""``depoint``: the command-line entry point.
+
+Bad input (a config field, a YAML or pattern file, a checkpoint, a flag) ends with a message naming what
+is wrong and exit code 2, and leaves no half-written output folder behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+from .errors import UserInputError
+
+EXIT_BAD_INPUT = 2
+
+
+@contextlib.contextmanager
+def output_dir(path: str | Path):
+    """Write into a temporary sibling folder and move it into place only on success."""
+    final = Path(path)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if final.exists():
+        shutil.rmtree(final)
+    tmp.rename(final)
+
+
+def _scenario(args):
+    from .env import load_scenario
+
+    return load_scenario(args.env, n_uavs=getattr(args, "n_uavs", None))
+
+
+def cmd_baseline(args) -> int:
+    from .experiments.baseline import evaluate_controllers
+
+    cfg = _scenario(args)
+    if args.out:
+        with output_dir(args.out) as tmp:
+            evaluate_controllers(cfg, args.controller, args.episodes, tmp)
+        print(f"wrote {args.out}/")
+    else:
+        evaluate_controllers(cfg, args.controller, args.episodes, None)
+    return 0
+
+
+def cmd_demo(args) -> int:
+    """The main job on embedded defaults: static-sensor evaluation of the default scenario."""
+    from .env import load_scenario
+    from .experiments.baseline import evaluate_controllers
+
+    cfg = load_scenario(args.env)
+    print(f"scenario {cfg.name}: static CRB-optimal sensors vs random motion, {args.episodes} test episodes")
+    with output_dir(args.out) as tmp:
+        evaluate_controllers(cfg, ["static", "random"], args.episodes, tmp)
+    print(f"wrote {args.out}/ (baseline.csv, baseline.md, trace_static.png, error_cdf.png)")
+    return 0
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _existing_file(text: str) -> str:
+    if not Path(text).is_file():
+        raise argparse.ArgumentTypeError(f"file {text!r} does not exist")
+    return text
+
+
+def build_parser() -> argparse.ArgumentParser:
+    default_env = str(Path(__file__).resolve().parent.parent / "env" / "parabolic_1d.yaml")
+    p = argparse.ArgumentParser(prog="depoint", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    b = sub.add_parser("baseline", help="evaluate classical controllers (static, random) on a scenario")
+    b.add_argument("--env", type=_existing_file, required=True, help="scenario YAML (env/*.yaml)")
+    b.add_argument("--controller", nargs="+", choices=["static", "random"], default=["static"])
+    b.add_argument("--episodes", type=_positive_int, default=500, help="test episodes (default 500)")
+    b.add_argument("--n-uavs", type=_positive_int, default=None, help="override geometry.n_uavs")
+    b.add_argument("--out", default=None, help="folder for CSV, markdown and plots")
+    b.set_defaults(func=cmd_baseline)
+
+    d = sub.add_parser("demo", help="the main job on embedded defaults")
+    d.add_argument("--env", type=_existing_file, default=default_env)
+    d.add_argument("--episodes", type=_positive_int, default=500)
+    d.add_argument("--out", default="demo_out")
+    d.set_defaults(func=cmd_demo)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except UserInputError as exc:
+        print(f"depoint: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())
