@@ -22,6 +22,7 @@ estimator:      # GRU de-pointing estimator (paper III-C, Fig. 3)
   num_layers: 1
   lr: 1.0e-3
   use_rate: true
-  train_every: episode
-  epochs: 2
+  train_every: episode    # or: update (one GRU step per TD3 minibatch)
+  data: buffer            # or: episode (only the episode just collected, the paper's wording)
+  epochs: 4
   batch_size: 256

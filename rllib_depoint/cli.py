@@ -87,9 +87,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="depoint", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    b = sub.add_parser("baseline", help="evaluate classical controllers (static, random) on a scenario")
+    b = sub.add_parser("baseline", help="evaluate classical controllers (static, follow, random) on a scenario")
     b.add_argument("--env", type=_existing_file, required=True, help="scenario YAML (env/*.yaml)")
-    b.add_argument("--controller", nargs="+", choices=["static", "random"], default=["static"])
+    b.add_argument("--controller", nargs="+", choices=["static", "follow", "random"], default=["static"])
     b.add_argument("--episodes", type=_positive_int, default=500, help="test episodes (default 500)")
     b.add_argument("--n-uavs", type=_positive_int, default=None, help="override geometry.n_uavs")
     b.add_argument("--out", default=None, help="folder for CSV, markdown and plots")

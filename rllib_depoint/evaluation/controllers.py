@@ -15,20 +15,22 @@ from ..physics.crb import optimal_static_formation
 
 
 @lru_cache(maxsize=32)
-def _formation_cached(cfg_json: str) -> np.ndarray:
+def _formation_cached(cfg_json: str, prior_rms_deg: float | None = None) -> np.ndarray:
     from ..env.config import ScenarioConfig
     from ..env.scenario import build_scenario
 
     cfg = ScenarioConfig.model_validate_json(cfg_json)
     sc = build_scenario(cfg)
-    return optimal_static_formation(sc.pattern, sc.noise, cfg.geometry.n_uavs, prior_rms_deg=cfg.motion.rms_deg,
+    prior = cfg.motion.rms_deg if prior_rms_deg is None else prior_rms_deg
+    return optimal_static_formation(sc.pattern, sc.noise, cfg.geometry.n_uavs, prior_rms_deg=prior,
                                     area_halfwidth_deg=cfg.geometry.area_halfwidth_deg,
                                     min_separation_deg=cfg.geometry.collision_distance_deg)
 
 
-def crb_optimal_formation(env: BatchedDepointEnv) -> np.ndarray:
-    """CRB-optimal static formation (N, d), degrees, averaged over the scenario's de-pointing motion."""
-    return _formation_cached(env.cfg.model_dump_json()).copy()
+def crb_optimal_formation(env: BatchedDepointEnv, prior_rms_deg: float | None = None) -> np.ndarray:
+    """CRB-optimal formation (N, d), degrees, with the CRB averaged over de-pointings of RMS
+    ``prior_rms_deg`` (default: the scenario's motion RMS; 0: the beam exactly at the formation centre)."""
+    return _formation_cached(env.cfg.model_dump_json(), prior_rms_deg).copy()
 
 
 class StaticController:
@@ -65,3 +67,38 @@ class RandomController:
 
     def act(self, obs, env):
         return self._rng.uniform(-1.0, 1.0, size=(env.num_envs, env.n_uavs, env.dims))
+
+
+class FollowController:
+    """Keep the CRB-optimal formation centred on the latest de-pointing estimate.
+
+    The pattern-match estimate is smoothed by an alpha-beta filter (the steady-state Kalman filter of a
+    constant-velocity model, which is what the random-acceleration motion looks like over a few steps);
+    the UAVs head for ``filtered estimate + offsets`` no faster than their step limit.  This is what a test
+    engineer would try before RL.
+    """
+
+    name = "follow"
+
+    def __init__(self, env: BatchedDepointEnv, alpha: float = 0.3, beta: float = 0.02):
+        # centred formation: the beam is kept at the formation centre, so no motion prior
+        self.offsets = crb_optimal_formation(env, prior_rms_deg=0.0)
+        self.offsets -= self.offsets.mean(axis=0)
+        self.alpha, self.beta = alpha, beta
+
+    def initial_positions_deg(self, env):
+        return self.offsets
+
+    def reset(self, env):
+        self.angle = env.last_info["estimate_deg"].copy()
+        self.rate = np.zeros_like(self.angle)  # degrees per step
+
+    def act(self, obs, env):
+        z = env.last_info["estimate_deg"]
+        pred = self.angle + self.rate
+        resid = z - pred
+        self.angle = pred + self.alpha * resid
+        self.rate = self.rate + self.beta * resid
+        # aim where the beam will be after this step
+        target = (self.angle + self.rate)[:, None, :] + self.offsets[None]
+        return np.clip((target - env.positions) / env.cfg.geometry.max_step_deg, -1.0, 1.0)

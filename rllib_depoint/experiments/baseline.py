@@ -6,12 +6,12 @@ import json
 from pathlib import Path
 
 from ..env import BatchedDepointEnv, ScenarioConfig
-from ..evaluation.controllers import RandomController, StaticController
+from ..evaluation.controllers import FollowController, RandomController, StaticController
 from ..evaluation.rollout import TEST_SEED_BASE, run_episodes
 from .plots import plot_error_cdf, plot_trace
 from .tables import format_rows, markdown_table, write_csv
 
-CONTROLLERS = {"static": StaticController, "random": RandomController}
+CONTROLLERS = {"static": StaticController, "follow": FollowController, "random": RandomController}
 
 
 def evaluate_controllers(cfg: ScenarioConfig, controllers: list[str], episodes: int, out: Path | None,

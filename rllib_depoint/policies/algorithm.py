@@ -51,7 +51,7 @@ _OBS_LIMIT = 1e4
 TD3_STATE = "td3"
 
 DEFAULT_ESTIMATOR = {"kind": "gru", "hidden": 64, "num_layers": 1, "lr": 1e-3, "use_rate": True,
-                     "train_every": "episode", "epochs": 2, "batch_size": 256}
+                     "train_every": "episode", "data": "buffer", "epochs": 4, "batch_size": 256}
 
 
 def uav_module_id(i: int) -> str:
@@ -334,17 +334,10 @@ class TD3(Algorithm):
             )
 
     def _fit_normalizer_and_pretrain(self) -> None:
-        lay = self._layout
-        obs = self._buffer.column_view(OBS)[:, -1, :]  # the newest row of each block
-        dep = self._buffer.column_view(DEP)
-        pos = obs[:, : lay.n_pos]
-        stats = {
-            "obs_mean": obs.mean(0), "obs_std": obs.std(0) + 1e-3,
-            "dep_scale": float(np.sqrt(np.mean(dep**2)) + 1e-3),
-            # one scale for all position columns keeps relative geometry (UAV spacing) undistorted
-            "pos_scale": float(pos.std() + 1e-3),
-        }
-        self.learner_group.foreach_learner(lambda learner: learner.fit_normalizer(stats))
+        n = min(len(self._buffer), 20_000)
+        rows = self._buffer.latest(n)
+        obs, dep, dep_next = rows[OBS], rows[DEP], rows[DEP_NEXT]
+        self.learner_group.foreach_learner(lambda learner: learner.fit_normalizer(obs, dep, dep_next))
         self._td3["fitted"] = True
         if self.config.estimator_config["kind"] == "gru":
             # Pre-train on all warm-up data so the first policy actions use a working estimate.
@@ -352,12 +345,20 @@ class TD3(Algorithm):
         self._sync_actors()
 
     def _train_estimator(self, n_rows: int) -> None:
+        """One GRU training round: ``epochs`` passes over ``n_rows`` rows -- the latest rows (paper:
+        the episode just collected) or, with ``data: buffer``, as many rows drawn from the whole
+        replay buffer (more independent de-pointing trajectories: far less overfitting)."""
         ec = self.config.estimator_config
-        rows = self._buffer.latest(n_rows)
+        if ec.get("data", "buffer") == "episode":
+            rows = self._buffer.latest(n_rows)
+            epochs = ec["epochs"]
+        else:
+            rows = self._buffer.sample(min(n_rows, len(self._buffer)) * int(ec["epochs"]))
+            epochs = 1
         rows = {k: rows[k] for k in (NEXT_OBS, DEP, DEP_NEXT)}
         seed = (self.config.seed or 0) * 100_003 + self._td3["gru_trainings"]
         out = self.learner_group.foreach_learner(
-            lambda learner: learner.train_estimator(rows, ec["epochs"], ec["batch_size"], seed)
+            lambda learner: learner.train_estimator(rows, epochs, ec["batch_size"], seed)
         )
         rmse = _first_result(out)
         self._td3["since_gru"] = 0

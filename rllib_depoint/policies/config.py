@@ -46,8 +46,12 @@ class EstimatorSettings(StrictModel):
     #: "episode": train once per episode of collected data on that episode (paper III-C);
     #: "update": one supervised step per TD3 minibatch
     train_every: Literal["episode", "update"] = "episode"
-    #: passes over the last episode's rows per per-episode training
-    epochs: int = Field(2, ge=1)
+    #: per-episode training data: "buffer" = rows drawn from the whole replay buffer (default: many
+    #: independent de-pointing trajectories, less overfitting), "episode" = the episode just collected
+    #: (the paper's wording)
+    data: Literal["buffer", "episode"] = "buffer"
+    #: per-episode training = epochs x one episode's worth of rows (batch_size rows per step)
+    epochs: int = Field(4, ge=1)
     batch_size: int = Field(256, ge=1)
 
 

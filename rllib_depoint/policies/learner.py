@@ -24,6 +24,7 @@ from ray.rllib.utils.annotations import override
 from ray.rllib.utils.metrics import ALL_MODULES
 
 from . import td3_math
+from .nets import make_adam
 from .rl_modules import (
     ACTIONS, DEP, DEP_NEXT, NEXT_OBS, OBS, REWARDS, TERMINATEDS,
     TD3ActorRLModule, TD3TorchRLModule, TeamCriticRLModule,
@@ -109,15 +110,15 @@ class TD3TorchLearner(TorchLearner):
         if isinstance(m, (TD3TorchRLModule, TD3ActorRLModule)):
             p = list(m.actor.parameters())
             self.register_optimizer(module_id=module_id, optimizer_name="actor",
-                                    optimizer=torch.optim.Adam(p), params=p, lr_or_lr_schedule=cfg.actor_lr)
+                                    optimizer=make_adam(p, cfg.actor_lr), params=p, lr_or_lr_schedule=cfg.actor_lr)
         if isinstance(m, (TD3TorchRLModule, TeamCriticRLModule)):
             p = list(m.critic.parameters())
             self.register_optimizer(module_id=module_id, optimizer_name="critic",
-                                    optimizer=torch.optim.Adam(p), params=p, lr_or_lr_schedule=cfg.critic_lr)
+                                    optimizer=make_adam(p, cfg.critic_lr), params=p, lr_or_lr_schedule=cfg.critic_lr)
             if m.estimator is not None:
                 p = list(m.estimator.parameters())
                 self.register_optimizer(module_id=module_id, optimizer_name="estimator",
-                                        optimizer=torch.optim.Adam(p), params=p,
+                                        optimizer=make_adam(p, cfg.estimator_config["lr"]), params=p,
                                         lr_or_lr_schedule=cfg.estimator_config["lr"])
 
     @override(TorchLearner)
@@ -227,12 +228,13 @@ class TD3TorchLearner(TorchLearner):
                                window=1)
 
     # ------------------------------------------------------------- non-gradient-loop helpers (foreach)
-    def fit_normalizer(self, stats: Dict[str, np.ndarray]) -> None:
+    def fit_normalizer(self, obs_block: np.ndarray, dep: np.ndarray, dep_next: np.ndarray) -> None:
         """Freeze input/target scales fitted on warm-up data into the estimator and featurizer buffers."""
         team = self._team
+        obs, dep = torch.as_tensor(obs_block), torch.as_tensor(dep)
         if team.estimator is not None:
-            team.estimator.set_normalizer(stats["obs_mean"], stats["obs_std"], stats["dep_scale"])
-        team.featurizer.set_normalizer(stats["obs_mean"], stats["obs_std"], stats["pos_scale"])
+            team.estimator.fit_normalizer(obs, dep)
+        team.featurizer.fit_normalizer(obs, torch.as_tensor(dep_next) - dep)
         team.broadcast_estimator()
 
     def train_estimator(self, rows: Dict[str, np.ndarray], epochs: int, batch_size: int, seed: int) -> float:

@@ -14,6 +14,15 @@ import torch
 from torch import nn
 
 
+def make_adam(params, lr: float) -> torch.optim.Optimizer:
+    """Adam with the fused CPU/GPU kernel where this torch build has it (~1 ms of an 8 ms TD3 step)."""
+    params = list(params)
+    try:
+        return torch.optim.Adam(params, lr=lr, fused=True)
+    except (RuntimeError, TypeError, ValueError):
+        return torch.optim.Adam(params, lr=lr, foreach=True)
+
+
 def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, out_act: nn.Module | None = None) -> nn.Sequential:
     """ReLU MLP (Fujimoto's 256-256 by default); ``out_act`` e.g. Tanh for the deterministic actor."""
     layers: list[nn.Module] = []
@@ -61,17 +70,15 @@ class ObsLayout:
 class GRUEstimator(nn.Module):
     """GRU over the H-step observation block -> de-pointing estimate (degrees) for every row.
 
-    Translation-equivariant parameterisation (our choice; the paper feeds raw rows): positions enter
-    relative to the formation centre of the newest row, powers relative to their mean over the UAVs
-    (the AUT's absolute EIRP is unknown, only power differences carry the pointing), and the net
-    predicts the de-pointing's offset from that centre.  The map to learn is then the same everywhere
-    in the test area, which is what makes the estimator usable after a few thousand samples.
+    Inputs are the raw rows (positions, powers, evaluation angle), standardised with statistics fitted
+    once from warm-up data (``fit_normalizer``) and kept in buffers, so they travel with the weights to
+    EnvRunners and into checkpoints.  (A translation-equivariant variant -- positions relative to the
+    formation centre, powers relative to their mean -- generalised worse on random-walk data, where
+    the UAVs are often off the main lobe and only the prior |dep| ~ rms is informative.)
 
-    Input features are standardised with statistics fitted once from warm-up data (``fit_normalizer``),
-    kept in buffers so they travel with the weights to EnvRunners and into checkpoints.  The output for
-    row k estimates the de-pointing at that row's time step: the last row is the current estimate, row
-    H-2 the previous one, which gives the estimate's rate from one block (no recurrent state between
-    env steps).
+    The output for row k estimates the de-pointing at that row's time step: the last row is the
+    current estimate, row H-2 the previous one, which gives the estimate's rate from one block (no
+    recurrent state has to be carried between env steps).
     """
 
     def __init__(self, layout: ObsLayout, hidden: int = 64, num_layers: int = 1):
@@ -81,37 +88,21 @@ class GRUEstimator(nn.Module):
         self.head = nn.Linear(hidden, layout.dims)
         self.register_buffer("feat_mean", torch.zeros(layout.n_features))
         self.register_buffer("feat_std", torch.ones(layout.n_features))
-        # Scale of the target offsets (deg): the net predicts (dep - centre) / dep_scale.
+        # Scale of the targets (deg): the net predicts dep / dep_scale.
         self.register_buffer("dep_scale", torch.ones(1))
-
-    def centre(self, obs_block: torch.Tensor) -> torch.Tensor:
-        lay = self.layout
-        return obs_block[:, -1, : lay.n_pos].reshape(-1, lay.n_uavs, lay.dims).mean(1)  # (B, d)
-
-    def features(self, obs_block: torch.Tensor) -> torch.Tensor:
-        lay = self.layout
-        b, h, _ = obs_block.shape
-        c = self.centre(obs_block)
-        pos = obs_block[..., : lay.n_pos].reshape(b, h, lay.n_uavs, lay.dims) - c[:, None, None, :]
-        pw = obs_block[..., lay.n_pos : lay.n_pos + lay.n_uavs]
-        pw = pw - pw.mean(-1, keepdim=True)
-        rest = obs_block[..., lay.n_pos + lay.n_uavs :]
-        return torch.cat([pos.reshape(b, h, lay.n_pos), pw, rest], dim=-1)
 
     @torch.no_grad()
     def fit_normalizer(self, obs_block: torch.Tensor, dep: torch.Tensor) -> None:
         """Standardisation from a sample of blocks (B, H, F) and their current de-pointing (B, d)."""
-        f = self.features(obs_block).reshape(-1, self.layout.n_features)
+        f = obs_block[:, -1, :]
         self.feat_mean.copy_(f.mean(0))
         self.feat_std.copy_(f.std(0).clamp_min(1e-3))
-        off = dep - self.centre(obs_block)
-        self.dep_scale.copy_(off.pow(2).mean().sqrt().clamp_min(1e-3).reshape(1))
+        self.dep_scale.copy_(dep.pow(2).mean().sqrt().clamp_min(1e-3).reshape(1))
 
     def forward(self, obs_block: torch.Tensor) -> torch.Tensor:
         """obs_block (B, H, F) -> estimates (B, H, d) in degrees."""
-        x = (self.features(obs_block) - self.feat_mean) / self.feat_std
-        out, _ = self.gru(x)
-        return self.head(out) * self.dep_scale + self.centre(obs_block)[:, None, :]
+        out, _ = self.gru((obs_block - self.feat_mean) / self.feat_std)
+        return self.head(out) * self.dep_scale
 
 
 class StateFeaturizer(nn.Module):
@@ -129,6 +120,7 @@ class StateFeaturizer(nn.Module):
         self.use_gru = use_gru
         self.use_rate = use_rate and use_gru
         self.register_buffer("pos_scale", torch.ones(1))
+        self.register_buffer("rate_scale", torch.ones(1))
         self.register_buffer("obs_mean", torch.zeros(layout.n_features))
         self.register_buffer("obs_std", torch.ones(layout.n_features))
 
@@ -148,11 +140,16 @@ class StateFeaturizer(nn.Module):
         shared = list(range(lay.n_pos, self.state_dim))  # the rate is common knowledge
         return [list(range(i * lay.dims, (i + 1) * lay.dims)) + shared for i in range(lay.n_uavs)]
 
-    def set_normalizer(self, obs_mean, obs_std, pos_scale) -> None:
-        with torch.no_grad():
-            self.obs_mean.copy_(torch.as_tensor(obs_mean, dtype=torch.float32))
-            self.obs_std.copy_(torch.as_tensor(obs_std, dtype=torch.float32).clamp_min(1e-6))
-            self.pos_scale.copy_(torch.as_tensor(pos_scale, dtype=torch.float32).reshape(1).clamp_min(1e-6))
+    @torch.no_grad()
+    def fit_normalizer(self, obs_block: torch.Tensor, dep_change: torch.Tensor) -> None:
+        """Scales from warm-up blocks (B, H, F) and the true de-pointing's one-step change (B, d)."""
+        f = obs_block[:, -1, :]
+        self.obs_mean.copy_(f.mean(0))
+        self.obs_std.copy_(f.std(0).clamp_min(1e-3))
+        # one scale for all position columns keeps the formation's geometry (UAV spacing) undistorted
+        self.pos_scale.copy_(f[:, : self.layout.n_pos].std().clamp_min(1e-3).reshape(1))
+        # the rate is ~100x smaller than positions: give it its own O(1) scale
+        self.rate_scale.copy_(dep_change.pow(2).mean().sqrt().clamp_min(1e-6).reshape(1))
 
     def forward(self, obs_block: torch.Tensor, estimates: torch.Tensor | None) -> torch.Tensor:
         """obs_block (B, H, F), estimates (B, H, d) from the GRU (or None) -> S-hat (B, state_dim)."""
@@ -165,7 +162,7 @@ class StateFeaturizer(nn.Module):
         rel = (pos - est[:, None, :]).reshape(-1, lay.n_pos) / self.pos_scale
         if not self.use_rate:
             return rel
-        rate = (estimates[:, -1, :] - estimates[:, -2, :]) / self.pos_scale
+        rate = (estimates[:, -1, :] - estimates[:, -2, :]) / self.rate_scale
         return torch.cat([rel, rate], dim=-1)
 
 

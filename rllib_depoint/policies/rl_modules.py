@@ -82,6 +82,14 @@ class _ActingMixin(_EstimatingMixin):
     def _forward_exploration(self, batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:
         return self._act(batch, explore=True)
 
+    # TorchRLModule's public forward_inference/exploration toggle eval()/train() on the whole module
+    # tree at every env step; these nets have no dropout or batch-norm, so skip that per-step walk.
+    def forward_inference(self, batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:
+        return self._act(batch, explore=False)
+
+    def forward_exploration(self, batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:
+        return self._act(batch, explore=True)
+
 
 class TD3TorchRLModule(_ActingMixin, TorchRLModule, TargetNetworkAPI, InferenceOnlyAPI):
     """Fully centralized GRU-TD3: estimator + joint actor + twin critic (+ targets on the Learner)."""
