@@ -9,6 +9,7 @@ from ..env import BatchedDepointEnv, ScenarioConfig
 from ..evaluation.controllers import FollowController, RandomController, StaticController
 from ..evaluation.rollout import TEST_SEED_BASE, run_episodes
 from .plots import plot_error_cdf, plot_trace
+from .report import write_report
 from .tables import format_rows, markdown_table, write_csv
 
 CONTROLLERS = {"static": StaticController, "follow": FollowController, "random": RandomController}
@@ -27,6 +28,8 @@ def evaluate_controllers(cfg: ScenarioConfig, controllers: list[str], episodes: 
         errors[name] = trace["estimate_deg"] - trace["true_deg"]
         if out is not None:
             plot_trace(trace, out / f"trace_{name}.png", title=f"{cfg.name}: {name}, test episode 0")
+            (out / name).mkdir()
+            write_report(trace, cfg.reward.start_step, out / name, f"{cfg.name} {name}")
     print(format_rows(rows))
     if out is not None:
         write_csv(rows, out / "baseline.csv")
