@@ -66,6 +66,54 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def _ray_session(num_cpus: int = 2):
+    """Local Ray on embedded defaults (no dashboard needed for training on this machine)."""
+    import os
+
+    import ray
+
+    os.environ.setdefault("RAY_DEDUP_LOGS", "0")
+    if not ray.is_initialized():
+        ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False,
+                 logging_level="ERROR", configure_logging=True)
+    return ray
+
+
+def cmd_train(args) -> int:
+    from .experiments.train import train_run
+
+    # validate every input before Ray starts or any folder is created
+    if not args.resume:
+        from .env import load_scenario
+        from .policies import load_policy_config
+
+        if args.env is None or args.policy is None:
+            raise UserInputError("train needs --env and --policy (or --resume --out <run>)")
+        load_scenario(args.env, n_uavs=args.n_uavs)
+        load_policy_config(args.policy)
+    out = Path(args.out or f"runs/{Path(args.env or 'run').stem}_{Path(args.policy or 'policy').stem}_s{args.seed}")
+    ray = _ray_session()
+    try:
+        ckpt = train_run(args.env, args.policy, out, args.steps, args.seed, n_uavs=args.n_uavs,
+                         resume=args.resume, checkpoint_every_s=args.checkpoint_every_s,
+                         progress=not args.no_progress)
+    finally:
+        ray.shutdown()
+    print(f"run folder {out}/ (checkpoint {ckpt})")
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    from .experiments.evaluate import evaluate_policy, resolve_run
+
+    _, run = resolve_run(args.source)
+    out = Path(args.out) if args.out else run / "eval"
+    with output_dir(out) as tmp:
+        evaluate_policy(args.source, episodes=args.episodes, out=tmp)
+    print(f"wrote {out}/")
+    return 0
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -94,6 +142,24 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--n-uavs", type=_positive_int, default=None, help="override geometry.n_uavs")
     b.add_argument("--out", default=None, help="folder for CSV, markdown and plots")
     b.set_defaults(func=cmd_baseline)
+
+    t = sub.add_parser("train", help="train GRU-TD3 with RLlib on the local Ray")
+    t.add_argument("--env", type=_existing_file, help="scenario YAML (env/*.yaml)")
+    t.add_argument("--policy", type=_existing_file, help="policy-structure YAML (policies/*.yaml)")
+    t.add_argument("--steps", type=_positive_int, default=200_000, help="env steps to train (default 200000)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--n-uavs", type=_positive_int, default=None, help="override geometry.n_uavs")
+    t.add_argument("--out", default=None, help="run folder (default runs/<env>_<policy>_s<seed>)")
+    t.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    t.add_argument("--checkpoint-every-s", type=float, default=60.0, help="seconds between checkpoints")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar (logs, CI)")
+    t.set_defaults(func=cmd_train)
+
+    e = sub.add_parser("evaluate", help="evaluate a trained run or checkpoint on test episodes (Table I format)")
+    e.add_argument("source", help="run folder (runs/<name>) or a checkpoint inside one")
+    e.add_argument("--episodes", type=_positive_int, default=500, help="test episodes (default 500)")
+    e.add_argument("--out", default=None, help="output folder (default <run>/eval)")
+    e.set_defaults(func=cmd_evaluate)
 
     d = sub.add_parser("demo", help="the main job on embedded defaults")
     d.add_argument("--env", type=_existing_file, default=default_env)

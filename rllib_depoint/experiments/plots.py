@@ -56,3 +56,67 @@ def plot_error_cdf(errors_by_label: dict[str, np.ndarray], path: str | Path, tit
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_learning_curves(curves: dict, path: str | Path, title: str = "") -> Path:
+    """Reward and de-pointing RMSE against episodes (paper Fig. 4 / Fig. 6 style).
+
+    ``curves`` maps a label to one run's metric rows or to a list of runs (seeds): each seed is drawn
+    thin, their mean thick.
+    """
+    path = Path(path)
+    fig, (ax_r, ax_e) = plt.subplots(1, 2, figsize=(11, 4))
+    for i, (label, runs) in enumerate(curves.items()):
+        if runs and isinstance(runs[0], dict):
+            runs = [runs]
+        color = f"C{i}"
+        for runs_rows in runs:
+            ep = [r["episodes"] for r in runs_rows]
+            ax_r.plot(ep, [r["episode_return_mean"] for r in runs_rows], color=color, lw=0.7, alpha=0.4)
+            ax_e.plot(ep, [r["depointing_rmse_deg"] for r in runs_rows], color=color, lw=0.7, alpha=0.4)
+        n = min(len(r) for r in runs) if runs else 0
+        if n:
+            ep = np.mean([[r["episodes"] for r in rr[:n]] for rr in runs], axis=0)
+            ax_r.plot(ep, np.nanmean([[r["episode_return_mean"] for r in rr[:n]] for rr in runs], axis=0),
+                      color=color, lw=2, label=f"{label} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
+            ax_e.plot(ep, np.nanmean([[r["depointing_rmse_deg"] for r in rr[:n]] for rr in runs], axis=0),
+                      color=color, lw=2, label=label)
+    ax_r.set_xlabel("episodes")
+    ax_r.set_ylabel("episode return")
+    ax_e.set_xlabel("episodes")
+    ax_e.set_ylabel("de-pointing RMSE [deg]")
+    ax_e.set_yscale("log")
+    for ax in (ax_r, ax_e):
+        ax.grid(alpha=0.3, which="both")
+    ax_r.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_formation(trace: dict, path: str | Path, episode: int = 0, every: int = 50, title: str = "") -> Path:
+    """UAV positions around the true beam over an episode, in the beam's frame (paper Fig. 5 style, 2D)."""
+    path = Path(path)
+    true = trace["true_deg"][episode]
+    pos = trace["positions_deg"][episode]
+    rel = pos - true[:, None, :]
+    fig, ax = plt.subplots(figsize=(5, 5))
+    for n in range(rel.shape[1]):
+        y = rel[:, n, 1] if rel.shape[-1] > 1 else np.zeros(rel.shape[0])
+        ax.plot(rel[:, n, 0], y, lw=0.6, alpha=0.5, color=f"C{n}")
+        ax.scatter(rel[::every, n, 0], y[::every], s=8, color=f"C{n}", label=f"UAV {n}")
+    ax.scatter([0], [0], marker="+", s=120, color="k", label="beam axis")
+    ax.set_xlabel("az offset from beam [deg]")
+    ax.set_ylabel("el offset from beam [deg]")
+    ax.set_aspect("equal")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

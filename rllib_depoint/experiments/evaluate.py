@@ -1,0 +1,97 @@
+"""``depoint evaluate``: a trained policy on test episodes beside the classical baselines and the CRB.
+
+Test episodes use seeds from ``TEST_SEED_BASE`` on, disjoint from training seeds; the policy acts without
+exploration noise.  Every controller sees the same episodes (same seeds, same de-pointing motion).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..env import BatchedDepointEnv, load_scenario
+from ..errors import UserInputError
+from ..evaluation.controllers import FollowController, StaticController
+from ..evaluation.rollout import TEST_SEED_BASE, run_episodes
+from .plots import plot_formation, plot_trace
+from .report import write_report
+from .tables import format_rows, markdown_table, write_csv
+
+
+class PolicyController:
+    """Adapter: a trained ``InferencePolicy`` as an evaluation controller (UAVs start at random)."""
+
+    name = "policy"
+
+    def __init__(self, policy):
+        self.policy = policy
+
+    def initial_positions_deg(self, env):
+        return None
+
+    def reset(self, env):
+        self.policy.reset(env.num_envs)
+
+    def act(self, obs, env):
+        return self.policy.act(obs)
+
+
+def resolve_run(source: str | Path) -> tuple[Path, Path]:
+    """(checkpoint folder, run folder) from a run folder or a checkpoint inside one."""
+    source = Path(source)
+    if not source.exists():
+        raise UserInputError(f"{str(source)!r} does not exist: pass a run folder (runs/<name>) or a checkpoint")
+    if (source / "checkpoints" / "latest").is_dir():
+        return source / "checkpoints" / "latest", source
+    for parent in [source, *source.parents]:
+        if (parent / "config.json").is_file():
+            return source, parent
+    raise UserInputError(f"{str(source)!r} is neither a run folder (with checkpoints/latest) nor a checkpoint "
+                         f"inside one (no config.json above it)")
+
+
+def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = None, num_envs: int = 100,
+                    seed: int = TEST_SEED_BASE, baselines=("static", "follow")) -> list[dict]:
+    from ..policies import load_inference_policy
+
+    ckpt, run = resolve_run(source)
+    saved = json.loads((run / "config.json").read_text())
+    cfg = load_scenario(saved["scenario"])
+    policy = load_inference_policy(ckpt)
+    env = BatchedDepointEnv(cfg, num_envs=min(num_envs, episodes), seed=seed)
+    label = f"{cfg.name} {saved['policy'].get('name', 'policy')} ({cfg.geometry.n_uavs} UAVs)"
+    controllers = [("policy", PolicyController(policy), label)]
+    makers = {"static": StaticController, "follow": FollowController}
+    for b in baselines:
+        controllers.append((b, makers[b](env), f"{cfg.name} {b} ({cfg.geometry.n_uavs} sensors)"))
+    rows, per_episode, traces = [], {}, {}
+    for key, ctl, cond in controllers:
+        stats, trace = run_episodes(env, ctl, episodes, seed=seed, record=True)
+        rows.append({"condition": cond, "controller": key, **stats.row()})
+        per_episode[key] = stats.rmse_deg
+        traces[key] = trace
+    print(format_rows(rows))
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        write_csv(rows, out / "summary.csv")
+        (out / "summary.md").write_text(markdown_table(rows) + "\n")
+        with (out / "rmse_per_episode.csv").open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["episode", "seed_batch", *per_episode])
+            for i in range(episodes):
+                w.writerow([i, i // env.num_envs, *(f"{per_episode[k][i]:.6f}" for k in per_episode)])
+        write_report(traces["policy"], cfg.reward.start_step, out, label)
+        plot_trace(traces["policy"], out / "trace_policy.png", title=label)
+        if cfg.geometry.dims == 2:
+            plot_formation(traces["policy"], out / "formation.png", title=label)
+        (out / "summary.json").write_text(json.dumps(rows, indent=2, default=float))
+    return rows
+
+
+def summary_statistics(rmse_per_episode: np.ndarray) -> dict[str, float]:
+    """Table I columns from per-episode RMSEs: average, min, max."""
+    r = np.asarray(rmse_per_episode, float)
+    return {"mean_rmse_deg": float(r.mean()), "min_rmse_deg": float(r.min()), "max_rmse_deg": float(r.max())}
