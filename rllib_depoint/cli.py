@@ -90,13 +90,13 @@ def cmd_train(args) -> int:
         if args.env is None or args.policy is None:
             raise UserInputError("train needs --env and --policy (or --resume --out <run>)")
         load_scenario(args.env, n_uavs=args.n_uavs)
-        load_policy_config(args.policy)
+        load_policy_config(args.policy, **dict(args.set))
     out = Path(args.out or f"runs/{Path(args.env or 'run').stem}_{Path(args.policy or 'policy').stem}_s{args.seed}")
     ray = _ray_session()
     try:
         ckpt = train_run(args.env, args.policy, out, args.steps, args.seed, n_uavs=args.n_uavs,
                          resume=args.resume, checkpoint_every_s=args.checkpoint_every_s,
-                         progress=not args.no_progress)
+                         progress=not args.no_progress, policy_overrides=dict(args.set))
     finally:
         ray.shutdown()
     print(f"run folder {out}/ (checkpoint {ckpt})")
@@ -112,6 +112,26 @@ def cmd_evaluate(args) -> int:
         evaluate_policy(args.source, episodes=args.episodes, out=tmp)
     print(f"wrote {out}/")
     return 0
+
+
+def cmd_reproduce(args) -> int:
+    from .experiments.reproduce import reproduce
+
+    reproduce(args.rows, args.seeds, args.quick, Path(args.runs), Path(args.results), args.parallel,
+              args.episodes or (50 if args.quick else 500), args.resume)
+    return 0
+
+
+def _override(text: str) -> tuple[str, object]:
+    import json
+
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (e.g. td3.warmup_steps=500), got {text!r}")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
 
 
 def _positive_int(text: str) -> int:
@@ -153,6 +173,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     t.add_argument("--checkpoint-every-s", type=float, default=60.0, help="seconds between checkpoints")
     t.add_argument("--no-progress", action="store_true", help="no progress bar (logs, CI)")
+    t.add_argument("--set", type=_override, action="append", default=[], metavar="KEY=VALUE",
+                   help="override a policy YAML field, dotted (e.g. --set td3.warmup_steps=500)")
     t.set_defaults(func=cmd_train)
 
     e = sub.add_parser("evaluate", help="evaluate a trained run or checkpoint on test episodes (Table I format)")
@@ -160,6 +182,17 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--episodes", type=_positive_int, default=500, help="test episodes (default 500)")
     e.add_argument("--out", default=None, help="output folder (default <run>/eval)")
     e.set_defaults(func=cmd_evaluate)
+
+    r = sub.add_parser("reproduce", help="train and evaluate every Table I row; write docs/results/table1.*")
+    r.add_argument("--rows", nargs="+", default=None, help="row keys (default: all; see docs/results)")
+    r.add_argument("--seeds", type=_positive_int, default=3)
+    r.add_argument("--quick", action="store_true", help="reduced budget (about 10 minutes on 2 cores)")
+    r.add_argument("--parallel", type=_positive_int, default=2, help="trainings at a time (default 2)")
+    r.add_argument("--episodes", type=_positive_int, default=None, help="test episodes (default 500, quick 50)")
+    r.add_argument("--runs", default="runs/table1", help="folder for the training runs")
+    r.add_argument("--results", default="docs/results", help="folder for table1.md/.csv")
+    r.add_argument("--resume", action="store_true", help="continue a partial reproduction")
+    r.set_defaults(func=cmd_reproduce)
 
     d = sub.add_parser("demo", help="the main job on embedded defaults")
     d.add_argument("--env", type=_existing_file, default=default_env)

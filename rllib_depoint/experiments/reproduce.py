@@ -1,0 +1,174 @@
+"""``depoint reproduce``: train and evaluate every Table I row, write docs/results/table1.{md,csv}.
+
+Each trained row runs ``depoint train`` once per seed (as subprocesses, ``--parallel`` at a time, one
+torch thread each) and ``depoint evaluate`` on the same test episodes; static rows run the static
+baseline.  Finished pieces are kept: ``--resume`` skips evaluated seeds and resumes interrupted trainings.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import UserInputError
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@dataclass(frozen=True)
+class Row:
+    key: str
+    condition: str
+    env: str
+    policy: str | None  # None: static sensors
+    n_uavs: int
+    paper_mean: float
+    paper_min: float
+    paper_max: float
+    steps: int = 200_000  # full budget per seed
+    quick_steps: int = 6_000
+    overrides: dict = field(default_factory=dict)
+
+
+TABLE1 = [
+    Row("1d_uav_parabolic", "1D UAVs, Parabolic", "parabolic_1d", "centralized", 2, 0.039, 0.036, 0.124, 100_000),
+    Row("1d_static_parabolic", "1D Static Parabolic", "parabolic_1d", None, 2, 0.054, 0.0459, 0.059),
+    Row("1d_uav_ula", "1D UAVs ULA", "ula_1d", "centralized", 2, 0.060, 0.029, 0.164, 100_000),
+    Row("1d_static_ula", "1D Static ULA", "ula_1d", None, 2, 0.108, 0.048, 0.426),
+    Row("2d_2uav_rate", "2D 2UAVs (Δθ)", "parabolic_2d", "centralized", 2, 0.373, 0.204, 0.684),
+    Row("2d_3uav_rate", "2D 3UAVs (Δθ)", "parabolic_2d", "centralized", 3, 0.057, 0.047, 0.377),
+    Row("2d_3uav_norate", "2D 3UAVs (no Δθ)", "parabolic_2d", "centralized", 3, 0.069, 0.049, 0.176,
+        overrides={"estimator.use_rate": False}),
+    Row("2d_4uav_rate", "2D 4UAVs (Δθ)", "parabolic_2d", "centralized", 4, 0.588, 0.468, 0.737),
+    Row("2d_3uav_dec", "2D 3UAVs Dec* (Δθ)", "parabolic_2d", "ctde_joint", 3, 0.105, 0.092, 0.213),
+    Row("2d_4uav_dec", "2D 4UAVs Dec* (Δθ)", "parabolic_2d", "ctde_joint", 4, 0.071, 0.065, 0.149),
+    Row("2d_4uav_dec_local", "2D 4UAVs Dec* (Δθ, ŝi)", "parabolic_2d", "ctde_local", 4, 0.060, 0.049, 0.115),
+]
+ROWS = {r.key: r for r in TABLE1}
+
+
+def _train_cmd(row: Row, seed: int, run: Path, steps: int, resume: bool) -> list[str]:
+    cmd = [sys.executable, "-m", "rllib_depoint.cli", "train", "--no-progress", "--seed", str(seed),
+           "--steps", str(steps), "--out", str(run)]
+    if resume:
+        return cmd + ["--resume"]
+    cmd += ["--env", str(ROOT / "env" / f"{row.env}.yaml"), "--policy", str(ROOT / "policies" / f"{row.policy}.yaml"),
+            "--n-uavs", str(row.n_uavs)]
+    for k, v in row.overrides.items():
+        cmd += ["--set", f"{k}={json.dumps(v)}"]
+    return cmd
+
+
+def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, results: Path, parallel: int,
+              episodes: int, resume: bool) -> list[dict]:
+    selected = [ROWS[k] for k in rows] if rows else TABLE1
+    unknown = [k for k in (rows or []) if k not in ROWS]
+    if unknown:
+        raise UserInputError(f"--rows: unknown row(s) {unknown}; allowed: {', '.join(ROWS)}")
+    out_runs.mkdir(parents=True, exist_ok=True)
+    jobs = []
+    for row in selected:
+        if row.policy is None:
+            continue
+        steps = row.quick_steps if quick else row.steps
+        for s in range(seeds):
+            run = out_runs / f"{row.key}_s{s}"
+            if (run / "eval" / "summary.json").is_file():
+                continue
+            done = (run / "checkpoints" / "latest.json").is_file()
+            jobs.append((row, s, run, steps, done and resume))
+    est = sum(j[3] for j in jobs) / 250.0 / max(1, parallel)  # ~250 env steps/s per training process
+    print(f"{len(jobs)} trainings to run, {parallel} at a time; expected about {est / 60:.0f} min")
+    _run_parallel(jobs, parallel, episodes)
+    table = []
+    for row in selected:
+        table.append(_row_result(row, seeds, out_runs, episodes))
+    _write_results(table, results, quick)
+    return table
+
+
+def _run_parallel(jobs, parallel: int, episodes: int) -> None:
+    running: list[tuple[subprocess.Popen, tuple]] = []
+    pending = list(jobs)
+    while pending or running:
+        while pending and len(running) < parallel:
+            row, s, run, steps, resume = pending.pop(0)
+            run.mkdir(parents=True, exist_ok=True)
+            log = (run.parent / f"{run.name}.log").open("a")
+            cmd = _train_cmd(row, s, run, steps, resume)
+            cmd_eval = [sys.executable, "-m", "rllib_depoint.cli", "evaluate", str(run), "--episodes", str(episodes)]
+            shell = " ".join(map(_quote, cmd)) + " && " + " ".join(map(_quote, cmd_eval))
+            print(f"start {run.name}")
+            running.append((subprocess.Popen(shell, shell=True, stdout=log, stderr=subprocess.STDOUT), (row, s, run)))
+        time.sleep(2)
+        for proc, meta in list(running):
+            if proc.poll() is not None:
+                running.remove((proc, meta))
+                print(f"done  {meta[2].name} (exit {proc.returncode})")
+
+
+def _quote(x: str) -> str:
+    import shlex
+
+    return shlex.quote(x)
+
+
+def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
+    res = {"row": row.key, "condition": row.condition, "paper_mean": row.paper_mean,
+           "paper_min_max": f"{row.paper_min} / {row.paper_max}"}
+    if row.policy is None:
+        from ..env import BatchedDepointEnv, load_scenario
+        from ..evaluation.controllers import StaticController
+        from ..evaluation.rollout import run_episodes
+
+        cfg = load_scenario(ROOT / "env" / f"{row.env}.yaml", n_uavs=row.n_uavs)
+        env = BatchedDepointEnv(cfg, num_envs=min(100, episodes))
+        st = run_episodes(env, StaticController(env), episodes).row()
+        res.update(ours_mean=st["mean_rmse_deg"], ours_std=0.0, ours_min=st["min_rmse_deg"],
+                   ours_max=st["max_rmse_deg"], static=st["mean_rmse_deg"], follow=float("nan"),
+                   crb=st["crb_rmse_deg"], seeds=0)
+        return res
+    per_seed = []
+    for s in range(seeds):
+        f = out_runs / f"{row.key}_s{s}" / "eval" / "summary.json"
+        if f.is_file():
+            per_seed.append({r["controller"]: r for r in json.loads(f.read_text())})
+    if not per_seed:
+        res.update(ours_mean=float("nan"), ours_std=float("nan"), ours_min=float("nan"), ours_max=float("nan"),
+                   static=float("nan"), follow=float("nan"), crb=float("nan"), seeds=0)
+        return res
+    means = np.array([p["policy"]["mean_rmse_deg"] for p in per_seed])
+    res.update(ours_mean=float(means.mean()), ours_std=float(means.std()),
+               ours_min=float(min(p["policy"]["min_rmse_deg"] for p in per_seed)),
+               ours_max=float(max(p["policy"]["max_rmse_deg"] for p in per_seed)),
+               static=float(np.mean([p["static"]["mean_rmse_deg"] for p in per_seed])),
+               follow=float(np.mean([p["follow"]["mean_rmse_deg"] for p in per_seed])),
+               crb=float(np.mean([p["policy"]["crb_rmse_deg"] for p in per_seed])), seeds=len(per_seed))
+    return res
+
+
+def _write_results(table: list[dict], results: Path, quick: bool) -> None:
+    import csv
+
+    results.mkdir(parents=True, exist_ok=True)
+    cols = ["row", "condition", "paper_mean", "paper_min_max", "ours_mean", "ours_std", "ours_min", "ours_max",
+            "static", "follow", "crb", "seeds"]
+    with (results / "table1.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=cols)
+        w.writeheader()
+        w.writerows(table)
+    lines = [f"# Table I reproduction{' (quick budget)' if quick else ''}", "",
+             "| condition | paper avg | paper min / max | ours avg ± seed std | ours min / max | static | follow | CRB | seeds |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in table:
+        lines.append(f"| {r['condition']} | {r['paper_mean']:.3f} | {r['paper_min_max']} | "
+                     f"{r['ours_mean']:.4f} ± {r['ours_std']:.4f} | {r['ours_min']:.4f} / {r['ours_max']:.4f} | "
+                     f"{r['static']:.4f} | {r['follow']:.4f} | {r['crb']:.4f} | {r['seeds']} |")
+    (results / "table1.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
