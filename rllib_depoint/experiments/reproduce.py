@@ -67,10 +67,10 @@ def _train_cmd(row: Row, seed: int, run: Path, steps: int, resume: bool) -> list
 
 def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, results: Path, parallel: int,
               episodes: int, resume: bool) -> list[dict]:
-    selected = [ROWS[k] for k in rows] if rows else TABLE1
     unknown = [k for k in (rows or []) if k not in ROWS]
     if unknown:
         raise UserInputError(f"--rows: unknown row(s) {unknown}; allowed: {', '.join(ROWS)}")
+    selected = [ROWS[k] for k in rows] if rows else TABLE1
     out_runs.mkdir(parents=True, exist_ok=True)
     jobs = []
     for row in selected:
