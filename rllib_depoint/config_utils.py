@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, TypeVar, get_args
 
 import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError
@@ -20,13 +20,47 @@ class StrictModel(BaseModel):
 
 
 def format_validation_error(exc: ValidationError, source: str) -> str:
+    return _format_errors(exc, source, None)
+
+
+def _format_errors(exc: ValidationError, source: str, model: type[BaseModel] | None) -> str:
     lines = [f"invalid configuration in {source}:"]
     for err in exc.errors():
         where = ".".join(str(p) for p in err["loc"]) or "(top level)"
         got = err.get("input")
         got_txt = "" if isinstance(got, dict) else f" (got {got!r})"
-        lines.append(f"  {where}: {err['msg']}{got_txt}")
+        hint = ""
+        if err["type"] == "extra_forbidden" and model is not None:
+            allowed = _fields_at(model, err["loc"][:-1])
+            if allowed:  # an unknown key: say which keys that section does accept
+                hint = f"; allowed fields: {', '.join(allowed)}"
+        lines.append(f"  {where}: {err['msg']}{got_txt}{hint}")
     return "\n".join(lines)
+
+
+def _models_in(tp: Any) -> list[type[BaseModel]]:
+    """The pydantic models an annotation can hold (through Optional/Union/Annotated/list/tuple/dict)."""
+    if isinstance(tp, type) and issubclass(tp, BaseModel):
+        return [tp]
+    return [m for arg in get_args(tp) for m in _models_in(arg)]
+
+
+def _fields_at(model: type[BaseModel], loc: tuple) -> list[str] | None:
+    """Field names of the (sub)model at an error location; None where it cannot be resolved."""
+    current = [model]
+    for part in loc:
+        if isinstance(part, int):  # list or tuple index: same model(s)
+            continue
+        nxt = []
+        for m in current:
+            if part in m.model_fields:
+                nxt.extend(_models_in(m.model_fields[part].annotation))
+        if not nxt:  # a tagged-union step: the member whose discriminator default is the tag
+            nxt = [m for m in current if any(f.default == part for f in m.model_fields.values())]
+        if not nxt:
+            return None
+        current = nxt
+    return sorted(current[0].model_fields) if len(current) == 1 else None
 
 
 def read_yaml(path: str | Path) -> dict[str, Any]:
@@ -56,4 +90,4 @@ def validate(model: type[M], data: dict[str, Any], source: str) -> M:
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(format_validation_error(exc, source)) from None
+        raise ConfigError(_format_errors(exc, source, model)) from None

@@ -128,9 +128,10 @@ def test_ula_grating_lobes(spacing_wl, steer_deg):
     for lobe in lobes:
         rel = lobe - steer_deg
         assert ula.gain_db(np.array([[rel]]), zero)[0] == pytest.approx(0.0, abs=1e-9)
-        # and it is a local maximum
-        near = ula.gain_db(np.array([[rel - 0.2], [rel + 0.2]]), zero)
-        assert np.all(near < -0.05)
+        # and it is the peak of its lobe
+        theta = rel + np.arange(-3.0, 3.0, 0.001)
+        g = ula.gain_db(theta[:, None], zero)
+        assert theta[np.argmax(g)] == pytest.approx(rel, abs=1.5e-3)
     # elsewhere (away from main beam and grating lobes) the gain is well below the peak
     theta = np.arange(-80.0, 80.0, 0.01)
     away = np.all(np.abs(theta[:, None] - np.array([steer_deg] + lobes)[None]) > 8.0, axis=1)
@@ -167,7 +168,8 @@ def test_ula_peak_drops_with_scan_by_the_element_pattern():
             theta = np.arange(-3.0, 3.0, 0.001)[:, None]
             peak = ula.gain_db(theta, np.zeros(1)).max()
             expected = 10 * q * np.log10(np.cos(np.radians(steer)) ** 2)
-            assert peak == pytest.approx(expected, abs=0.02)
+            assert peak == pytest.approx(expected, abs=0.05)
+            assert peak >= expected - 1e-9  # the peak moves towards broadside, where the element gain is higher
 
 
 # ---------------------------------------------------------------------------------------------- URA

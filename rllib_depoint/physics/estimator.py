@@ -59,10 +59,11 @@ class PatternMatcher:
 
     def costs(self, positions_deg, measured_db, candidates_deg) -> np.ndarray:
         """Least-squares cost (E, G) of each candidate; positions (E, N, d), measured (E, N)."""
-        ref = self.pattern.reference_db(positions_deg[:, None, :, :], candidates_deg[:, :, None, :])
-        resid = measured_db[:, None, :] - ref
-        resid -= resid.mean(axis=-1, keepdims=True)
-        return np.einsum("egn,egn->eg", resid, resid)
+        # (E, N, G) layout: the reductions over the few sensors run vectorised along the many candidates
+        ref = self.pattern.reference_db(positions_deg[:, :, None, :], candidates_deg[:, None, :, :])
+        resid = measured_db[:, :, None] - ref
+        resid -= resid.mean(axis=1, keepdims=True)
+        return np.einsum("eng,eng->eg", resid, resid)
 
     def estimate(self, positions_deg, measured_db, prior_deg) -> np.ndarray:
         """Best-matching de-pointing (E, d) in degrees."""

@@ -83,15 +83,24 @@ def _read_csv(path: Path):
         raise PatternFileError(
             f"pattern file {str(path)!r}: header must be {','.join(_CSV_1D)} (1D) or {','.join(_CSV_2D)} (2D), "
             f"got {','.join(header)}")
+    if not rows:
+        raise PatternFileError(f"pattern file {str(path)!r} has a header but no data rows")
+    for i, r in enumerate(rows, start=1):  # checked before conversion: a ragged row is not "non-numeric"
+        if len(r) != len(header):
+            raise PatternFileError(
+                f"pattern file {str(path)!r}: every row needs {len(header)} columns ({','.join(header)}); "
+                f"data row {i} has {len(r)}")
     try:
         table = np.array([[float(c) for c in r] for r in rows], dtype=float)
     except ValueError as exc:
         raise PatternFileError(f"pattern file {str(path)!r}: non-numeric value ({exc})") from None
-    if table.ndim != 2 or table.shape[1] != len(header):
-        raise PatternFileError(f"pattern file {str(path)!r}: every row needs {len(header)} columns")
     if header == _CSV_1D:
         return [table[:, 0]], table[:, 1]
     az, el = np.unique(table[:, 0]), np.unique(table[:, 1])
+    n_points = np.unique(table[:, :2], axis=0).shape[0]
+    if n_points != table.shape[0]:
+        raise PatternFileError(
+            f"pattern file {str(path)!r}: {table.shape[0] - n_points} duplicate (az_deg, el_deg) point(s)")
     if az.size * el.size != table.shape[0]:
         raise PatternFileError(
             f"pattern file {str(path)!r}: rows do not form a full az x el grid "

@@ -160,7 +160,8 @@ def _array_weights(n_elements: int, taper: str, sidelobe_db: float) -> np.ndarra
     if taper == "uniform":
         return np.ones(n_elements)
     if taper == "taylor":
-        return taylor(n_elements, nbar=4, sll=sidelobe_db, norm=True)
+        # scipy wants the suppression as a positive number of dB; the config gives the level (negative)
+        return taylor(n_elements, nbar=4, sll=abs(sidelobe_db), norm=True)
     raise ValueError(f"taper must be 'uniform' or 'taylor', got {taper!r}")
 
 
@@ -230,8 +231,9 @@ class UniformLinearArray(Pattern):
         x = np.clip((theta - self._angle_grid[0]) / self.reference_step_deg, 0.0, self._angle_grid.size - 1)
         i = np.minimum(x.astype(np.int64), self._angle_grid.size - 2)
         frac = x - i
-        s = s.astype(np.int64)
-        return self._library[s, i] * (1.0 - frac) + self._library[s, i + 1] * frac
+        flat = s.astype(np.int64) * self._angle_grid.size + i  # one flat gather is cheaper than 2D indexing
+        lib = self._library.ravel()
+        return np.take(lib, flat) * (1.0 - frac) + np.take(lib, flat + 1) * frac
 
     def hpbw_deg(self) -> float:
         return half_power_beamwidth_deg(lambda t: self._cut_db(t, np.zeros_like(t)))

@@ -1,0 +1,248 @@
+"""Throughput of the batched simulation core against a straightforward per-env reference (issue 2).
+
+For each scenario (1D parabolic with 2 UAVs, 2D parabolic with 3 UAVs, 1D ULA with 2 UAVs):
+
+* env steps/s of ``BatchedDepointEnv(num_envs=E)`` against a Python loop over single-env
+  ``BatchedDepointEnv(num_envs=1)`` instances;
+* estimator calls/s (one call = one env's de-pointing estimate) of the batched ``PatternMatcher.estimate``
+  against ``exhaustive_match`` (one env, one candidate at a time).
+
+Both are computed in the same run on the same inputs, and the results are asserted identical: the
+per-env reference replays, env by env, exactly the random numbers the batched env drew (each replayed call
+also checks that its arguments, e.g. the non-centrality from the true gains, equal the batched call's
+slice for that env), takes the same actions, and every observation, reward and info array must be equal
+bit for bit; the estimator outputs must be equal on identical inputs.  The reference's speed is also
+measured with ordinary per-env generators (no replay), and the ratio uses the faster of the two.
+
+Run: ``.venv/bin/python benchmarks/bench_env.py`` (``--quick`` for a short smoke run).  Single-threaded
+BLAS (set below) so that figures do not depend on how many cores happen to be free.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from rllib_depoint.env import BatchedDepointEnv, load_scenario  # noqa: E402
+from rllib_depoint.physics.estimator import exhaustive_match  # noqa: E402
+
+SCENARIOS = [
+    # label, yaml, n_uavs, batched num_envs
+    ("1D parabolic, 2 UAVs", "parabolic_1d", 2, 1000),
+    ("2D parabolic, 3 UAVs", "parabolic_2d", 3, 250),
+    ("1D ULA, 2 UAVs", "ula_1d", 2, 1000),
+]
+
+
+# ------------------------------------------------------------------------------- random-number replay
+class RecordingRNG:
+    """Wraps a numpy Generator and records every call (method, arguments, output)."""
+
+    def __init__(self, rng: np.random.Generator):
+        self._rng = rng
+        self.calls: list[tuple[str, tuple, dict, np.ndarray]] = []
+
+    def __getattr__(self, name):
+        fn = getattr(self._rng, name)
+
+        def recorded(*args, **kwargs):
+            out = fn(*args, **kwargs)
+            self.calls.append((name, args, kwargs, np.asarray(out)))
+            return out
+
+        return recorded
+
+
+class ReplayRNG:
+    """Serves env ``index``'s slice of a batched env's recorded draws, checking that each call is the same
+    method with the same arguments (array arguments: the env's slice; sizes: batch dimension 1)."""
+
+    def __init__(self, calls, index: int, num_envs: int):
+        self._calls, self._i, self._e, self._k = calls, index, num_envs, 0
+
+    def _check(self, got, want, name):
+        if isinstance(want, np.ndarray) and want.ndim and want.shape[0] == self._e:
+            if not np.array_equal(np.asarray(got), want[self._i:self._i + 1]):
+                raise AssertionError(f"replayed {name}: argument differs from the batched env's")
+        elif isinstance(want, tuple) and want and want[0] == self._e:  # a size
+            if tuple(got) != (1,) + tuple(want[1:]):
+                raise AssertionError(f"replayed {name}: size {got} for batched size {want}")
+        elif not (np.all(np.asarray(got) == np.asarray(want))):
+            raise AssertionError(f"replayed {name}: argument {got!r} differs from {want!r}")
+
+    def __getattr__(self, name):
+        def replay(*args, **kwargs):
+            rec_name, rec_args, rec_kwargs, out = self._calls[self._k]
+            self._k += 1
+            if rec_name != name or len(args) != len(rec_args) or set(kwargs) != set(rec_kwargs):
+                raise AssertionError(f"replay out of step: {name} called where {rec_name} was recorded")
+            for a, b in zip(args, rec_args):
+                self._check(a, b, name)
+            for key in kwargs:
+                self._check(kwargs[key], rec_kwargs[key], name)
+            return out[self._i:self._i + 1].copy()
+
+        return replay
+
+
+# ----------------------------------------------------------------------------------------- env bench
+def bench_env(yaml_name: str, n_uavs: int, num_envs: int, n_steps: int, ref_envs: int, seed: int = 0):
+    cfg = load_scenario(REPO / "env" / f"{yaml_name}.yaml", n_uavs=n_uavs)
+    d = cfg.geometry.dims
+    actions = np.random.default_rng(seed + 1).uniform(-1.0, 1.0, (n_steps, num_envs, n_uavs, d))
+
+    # batched, recording its random numbers
+    env = BatchedDepointEnv(cfg, num_envs=num_envs)
+    rec = RecordingRNG(np.random.default_rng(seed))
+    env._rng = rec
+    env.reset()
+    batched_steps = []
+    t0 = time.perf_counter()
+    for t in range(n_steps):
+        batched_steps.append(env.step(actions[t]))
+    t_batched = time.perf_counter() - t0
+    calls = rec.calls
+    # copy the last batch's estimator inputs for the estimator bench
+    last = batched_steps[-1][3]
+    est_inputs = (last["positions_deg"], last["powers_db"], last["positions_deg"].mean(axis=1))
+
+    # per-env reference replaying the same draws: timed, and every result compared
+    refs = []
+    for i in range(ref_envs):
+        r = BatchedDepointEnv(cfg, num_envs=1)
+        r._rng = ReplayRNG(calls, i, num_envs)
+        r.reset()
+        refs.append(r)
+    ref_out = [[None] * n_steps for _ in range(ref_envs)]
+    t0 = time.perf_counter()
+    for i, r in enumerate(refs):
+        for t in range(n_steps):
+            ref_out[i][t] = r.step(actions[t, i:i + 1])
+    t_ref_replay = time.perf_counter() - t0
+    for i in range(ref_envs):
+        for t in range(n_steps):
+            obs_b, rew_b, tr_b, info_b = batched_steps[t]
+            obs_r, rew_r, tr_r, info_r = ref_out[i][t]
+            assert np.array_equal(obs_b[i:i + 1], obs_r), (yaml_name, i, t, "obs")
+            assert np.array_equal(rew_b[i:i + 1], rew_r), (yaml_name, i, t, "reward")
+            assert np.array_equal(tr_b[i:i + 1], tr_r), (yaml_name, i, t, "truncated")
+            for key in info_b:
+                assert np.array_equal(info_b[key][i:i + 1], info_r[key]), (yaml_name, i, t, key)
+
+    # the same reference with ordinary generators (no replay overhead)
+    plain = []
+    for i in range(ref_envs):
+        r = BatchedDepointEnv(cfg, num_envs=1, seed=seed + 100 + i)
+        r.reset()
+        plain.append(r)
+    t0 = time.perf_counter()
+    for i, r in enumerate(plain):
+        for t in range(n_steps):
+            r.step(actions[t, i:i + 1])
+    t_ref_plain = time.perf_counter() - t0
+
+    # where a batched step's time goes: the estimator on the same inputs, alone
+    matcher = env.scenario.matcher
+    t0 = time.perf_counter()
+    reps = max(1, n_steps // 4)
+    for _ in range(reps):
+        matcher.estimate(*est_inputs)
+    t_est_share = (time.perf_counter() - t0) / reps / (t_batched / n_steps)
+
+    batched_rate = num_envs * n_steps / t_batched
+    ref_rate = ref_envs * n_steps / min(t_ref_replay, t_ref_plain)
+    return {
+        "num_envs": num_envs, "steps": n_steps, "ref_envs": ref_envs,
+        "batched_env_steps_s": batched_rate,
+        "ref_env_steps_s": ref_rate,
+        "ref_replay_env_steps_s": ref_envs * n_steps / t_ref_replay,
+        "ref_plain_env_steps_s": ref_envs * n_steps / t_ref_plain,
+        "ratio": batched_rate / ref_rate,
+        "estimator_share_of_batched_step": t_est_share,
+        "n_candidates": matcher.n_candidates,
+        "checked_env_steps": ref_envs * n_steps,
+    }, env, est_inputs
+
+
+# ----------------------------------------------------------------------------------- estimator bench
+def bench_estimator(env: BatchedDepointEnv, inputs, ref_envs: int, min_time_s: float = 1.0):
+    matcher = env.scenario.matcher
+    pos, pw, prior = inputs
+    e = pos.shape[0]
+    est = matcher.estimate(pos, pw, prior)
+    reps, t0 = 0, time.perf_counter()
+    while True:
+        matcher.estimate(pos, pw, prior)
+        reps += 1
+        if time.perf_counter() - t0 > min_time_s:
+            break
+    batched_rate = e * reps / (time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    ref = np.stack([exhaustive_match(matcher, pos[i], pw[i], prior[i]) for i in range(ref_envs)])
+    ref_rate = ref_envs / (time.perf_counter() - t0)
+    assert np.array_equal(est[:ref_envs], ref), "batched estimate differs from the exhaustive search"
+    # a single-env call of the batched matcher, for scale
+    t0 = time.perf_counter()
+    for i in range(ref_envs):
+        matcher.estimate(pos[i:i + 1], pw[i:i + 1], prior[i:i + 1])
+    single_rate = ref_envs / (time.perf_counter() - t0)
+    return {"batched_calls_s": batched_rate, "exhaustive_calls_s": ref_rate, "ratio": batched_rate / ref_rate,
+            "single_env_batched_calls_s": single_rate, "checked_calls": ref_envs}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--steps", type=int, default=100, help="env steps per batch (default 100)")
+    ap.add_argument("--ref-envs", type=int, default=20, help="envs run by the per-env reference (default 20)")
+    ap.add_argument("--quick", action="store_true", help="a short smoke run (20 steps, 100 envs, 5 ref envs)")
+    args = ap.parse_args(argv)
+    steps, ref_envs = (20, 5) if args.quick else (args.steps, args.ref_envs)
+
+    print(f"rllib-depoint simulation-core benchmark  (python {platform.python_version()}, numpy {np.__version__}, "
+          f"{platform.machine()}, {os.cpu_count()} CPUs visible, BLAS threads {os.environ['OMP_NUM_THREADS']})")
+    print(f"env: {steps} steps per run; per-env reference over {ref_envs} envs, same draws and actions, "
+          "results asserted identical\n")
+    header = (f"{'scenario':<22} {'E':>5} {'cand':>5} {'batched env-steps/s':>20} {'per-env ref':>12} "
+              f"{'ratio':>7} {'est share':>9}")
+    print(header)
+    print("-" * len(header))
+    rows = []
+    for label, yaml_name, n, e in SCENARIOS:
+        e = min(e, 100) if args.quick else e
+        res, env, inputs = bench_env(yaml_name, n, e, steps, ref_envs)
+        est = bench_estimator(env, inputs, ref_envs, min_time_s=0.3 if args.quick else 1.0)
+        rows.append((label, res, est))
+        print(f"{label:<22} {e:>5} {res['n_candidates']:>5} {res['batched_env_steps_s']:>20,.0f} "
+              f"{res['ref_env_steps_s']:>12,.0f} {res['ratio']:>6.1f}x {res['estimator_share_of_batched_step']:>8.0%}")
+    print()
+    header = f"{'estimator':<22} {'batched calls/s':>16} {'exhaustive calls/s':>19} {'ratio':>8} {'1-env call/s':>13}"
+    print(header)
+    print("-" * len(header))
+    for label, _, est in rows:
+        print(f"{label:<22} {est['batched_calls_s']:>16,.0f} {est['exhaustive_calls_s']:>19,.1f} "
+              f"{est['ratio']:>7.0f}x {est['single_env_batched_calls_s']:>13,.0f}")
+    print()
+    for label, res, est in rows:
+        print(f"{label}: reference with replayed draws {res['ref_replay_env_steps_s']:,.0f} env-steps/s, with its own "
+              f"generators {res['ref_plain_env_steps_s']:,.0f}; {res['checked_env_steps']} env-steps and "
+              f"{est['checked_calls']} estimates checked identical")
+    missed = [label for label, res, _ in rows if res["ratio"] < 20.0]
+    print("\ngoal >= 20x per-env reference (env steps):", "met" if not missed else f"MISSED for {', '.join(missed)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
