@@ -109,7 +109,7 @@ def cmd_evaluate(args) -> int:
     _, run = resolve_run(args.source)
     out = Path(args.out) if args.out else run / "eval"
     with output_dir(out) as tmp:
-        evaluate_policy(args.source, episodes=args.episodes, out=tmp)
+        evaluate_policy(args.source, episodes=args.episodes, out=tmp, baselines=tuple(args.baselines))
     print(f"wrote {out}/")
     return 0
 
@@ -181,6 +181,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("source", help="run folder (runs/<name>) or a checkpoint inside one")
     e.add_argument("--episodes", type=_positive_int, default=500, help="test episodes (default 500)")
     e.add_argument("--out", default=None, help="output folder (default <run>/eval)")
+    e.add_argument("--baselines", nargs="*", choices=["static", "follow"], default=["static", "follow"],
+                   help="classical baselines evaluated on the same episodes (default: static follow)")
     e.set_defaults(func=cmd_evaluate)
 
     r = sub.add_parser("reproduce", help="train and evaluate every Table I row; write docs/results/table1.*")

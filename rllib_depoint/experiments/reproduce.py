@@ -103,6 +103,8 @@ def _run_parallel(jobs, parallel: int, episodes: int) -> None:
             log = (run.parent / f"{run.name}.log").open("a")
             cmd = _train_cmd(row, s, run, steps, resume)
             cmd_eval = [sys.executable, "-m", "rllib_depoint.cli", "evaluate", str(run), "--episodes", str(episodes)]
+            if s > 0:  # baselines do not depend on the training seed: evaluate them once per row
+                cmd_eval += ["--baselines"]
             shell = " ".join(map(_quote, cmd)) + " && " + " ".join(map(_quote, cmd_eval))
             print(f"start {run.name}")
             running.append((subprocess.Popen(shell, shell=True, stdout=log, stderr=subprocess.STDOUT), (row, s, run)))
@@ -147,10 +149,14 @@ def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
     res.update(ours_mean=float(means.mean()), ours_std=float(means.std()),
                ours_min=float(min(p["policy"]["min_rmse_deg"] for p in per_seed)),
                ours_max=float(max(p["policy"]["max_rmse_deg"] for p in per_seed)),
-               static=float(np.mean([p["static"]["mean_rmse_deg"] for p in per_seed])),
-               follow=float(np.mean([p["follow"]["mean_rmse_deg"] for p in per_seed])),
+               static=_baseline(per_seed, "static"), follow=_baseline(per_seed, "follow"),
                crb=float(np.mean([p["policy"]["crb_rmse_deg"] for p in per_seed])), seeds=len(per_seed))
     return res
+
+
+def _baseline(per_seed: list[dict], name: str) -> float:
+    vals = [p[name]["mean_rmse_deg"] for p in per_seed if name in p]
+    return float(np.mean(vals)) if vals else float("nan")
 
 
 def _write_results(table: list[dict], results: Path, quick: bool) -> None:
