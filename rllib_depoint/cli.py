@@ -66,17 +66,20 @@ def cmd_demo(args) -> int:
     return 0
 
 
-def _ray_session(num_cpus: int = 2):
-    """Local Ray on embedded defaults (no dashboard needed for training on this machine)."""
-    import os
-
+@contextlib.contextmanager
+def ray_session(num_cpus: int = 2):
+    """Local Ray on embedded defaults; an instance that is already running (a test session, a cluster
+    job) is used as it is and left running."""
     import ray
 
-    os.environ.setdefault("RAY_DEDUP_LOGS", "0")
-    if not ray.is_initialized():
-        ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False,
-                 logging_level="ERROR", configure_logging=True)
-    return ray
+    started = not ray.is_initialized()
+    if started:
+        ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    try:
+        yield ray
+    finally:
+        if started:
+            ray.shutdown()
 
 
 def cmd_train(args) -> int:
@@ -92,13 +95,10 @@ def cmd_train(args) -> int:
         load_scenario(args.env, n_uavs=args.n_uavs)
         load_policy_config(args.policy, **dict(args.set))
     out = Path(args.out or f"runs/{Path(args.env or 'run').stem}_{Path(args.policy or 'policy').stem}_s{args.seed}")
-    ray = _ray_session()
-    try:
+    with ray_session():
         ckpt = train_run(args.env, args.policy, out, args.steps, args.seed, n_uavs=args.n_uavs,
                          resume=args.resume, checkpoint_every_s=args.checkpoint_every_s,
                          progress=not args.no_progress, policy_overrides=dict(args.set))
-    finally:
-        ray.shutdown()
     print(f"run folder {out}/ (checkpoint {ckpt})")
     return 0
 
@@ -166,7 +166,8 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("train", help="train GRU-TD3 with RLlib on the local Ray")
     t.add_argument("--env", type=_existing_file, help="scenario YAML (env/*.yaml)")
     t.add_argument("--policy", type=_existing_file, help="policy-structure YAML (policies/*.yaml)")
-    t.add_argument("--steps", type=_positive_int, default=200_000, help="env steps to train (default 200000)")
+    t.add_argument("--steps", type=_positive_int, default=None,
+                   help="env steps to train (default 200000; with --resume: the run's own target)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--n-uavs", type=_positive_int, default=None, help="override geometry.n_uavs")
     t.add_argument("--out", default=None, help="run folder (default runs/<env>_<policy>_s<seed>)")

@@ -22,6 +22,9 @@ METRIC_COLUMNS = ("iteration", "env_steps", "episodes", "wall_s", "episode_retur
                   "gru_rmse_deg", "collisions")
 
 
+_INT_COLUMNS = ("iteration", "env_steps", "episodes")
+
+
 def _get(res: dict, *paths: str, default=float("nan")):
     for path in paths:
         cur: Any = res
@@ -54,7 +57,7 @@ def read_metrics(path: Path) -> list[dict[str, float]]:
     if not path.is_file():
         return []
     with path.open() as fh:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+        return [{k: int(v) if k in _INT_COLUMNS else float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
 
 
 def _write_metrics(path: Path, rows: list[dict]) -> None:
@@ -66,7 +69,10 @@ def _write_metrics(path: Path, rows: list[dict]) -> None:
     tmp.replace(path)
 
 
-def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: int, seed: int,
+DEFAULT_STEPS = 200_000
+
+
+def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: int | None, seed: int,
               n_uavs: int | None = None, resume: bool = False, checkpoint_every_s: float = 60.0,
               progress: bool = True, policy_overrides: dict | None = None, torch_threads: int = 1) -> Path:
     """Train until ``steps`` env steps; returns the final checkpoint folder."""
@@ -82,12 +88,13 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
         saved = json.loads((out / "config.json").read_text())
         scen = load_scenario(saved["scenario"])
         pol = load_policy_config(saved["policy"])
-        seed, steps = saved["seed"], max(steps, saved["steps"]) if steps else saved["steps"]
+        seed, steps = saved["seed"], steps or saved["steps"]
     else:
         if env_path is None or policy_path is None:
             raise UserInputError("train needs --env and --policy (or --resume with --out of an earlier run)")
         scen = load_scenario(env_path, n_uavs=n_uavs)
         pol = load_policy_config(policy_path, **(policy_overrides or {}))
+        steps = steps or DEFAULT_STEPS
         if ckpt.is_dir():
             raise UserInputError(f"--out {str(out)!r} already holds a run; pass --resume to continue it "
                                  f"or choose another --out")
@@ -99,6 +106,9 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
             algo.restore_from_path(str(ckpt))
             done_iters = int(json.loads((ckpt.parent / "latest.json").read_text())["iteration"])
             rows = [r for r in read_metrics(out / "metrics.csv") if r["iteration"] <= done_iters]
+            if steps != saved["steps"]:  # a longer (or shorter) target becomes the run's target
+                saved["steps"] = steps
+                (out / "config.json").write_text(json.dumps(saved, indent=2))
         else:
             out.mkdir(parents=True, exist_ok=True)
             (out / "config.json").write_text(json.dumps(
