@@ -98,7 +98,8 @@ def cmd_train(args) -> int:
     with ray_session():
         ckpt = train_run(args.env, args.policy, out, args.steps, args.seed, n_uavs=args.n_uavs,
                          resume=args.resume, checkpoint_every_s=args.checkpoint_every_s,
-                         progress=not args.no_progress, policy_overrides=dict(args.set))
+                         progress=not args.no_progress, policy_overrides=dict(args.set),
+                         tracking_uri="none" if args.no_track else args.tracking_uri)
     print(f"run folder {out}/ (checkpoint {ckpt})")
     return 0
 
@@ -174,6 +175,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     t.add_argument("--checkpoint-every-s", type=float, default=60.0, help="seconds between checkpoints")
     t.add_argument("--no-progress", action="store_true", help="no progress bar (logs, CI)")
+    t.add_argument("--tracking-uri", default=None,
+                   help="MLflow tracking URI (default $MLFLOW_TRACKING_URI or sqlite:///mlflow.db)")
+    t.add_argument("--no-track", action="store_true", help="no MLflow tracking")
     t.add_argument("--set", type=_override, action="append", default=[], metavar="KEY=VALUE",
                    help="override a policy YAML field, dotted (e.g. --set td3.warmup_steps=500)")
     t.set_defaults(func=cmd_train)

@@ -26,20 +26,30 @@ def _short_env(tmp_path: Path) -> str:
 def test_train_evaluate_resume(tmp_path, ray_session):
     env = _short_env(tmp_path)
     run = tmp_path / "run"
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     assert main(["train", "--env", env, "--policy", POLICY, "--steps", "400", "--seed", "3", "--out", str(run),
-                 "--no-progress", "--checkpoint-every-s", "0", *TINY]) == 0
+                 "--no-progress", "--checkpoint-every-s", "0", "--tracking-uri", uri, *TINY]) == 0
     rows = list(csv.DictReader((run / "metrics.csv").open()))
     assert int(rows[-1]["env_steps"]) >= 400
     assert (run / "learning_curve.png").stat().st_size > 0
     assert json.loads((run / "config.json").read_text())["seed"] == 3
 
     # interrupt: drop the last iteration's metrics row as if the process died after the checkpoint
+    run_id = (run / "mlflow_run_id").read_text()
     assert main(["train", "--resume", "--out", str(run), "--steps", "800", "--no-progress",
-                 "--checkpoint-every-s", "0"]) == 0
+                 "--checkpoint-every-s", "0", "--tracking-uri", uri]) == 0
+    assert (run / "mlflow_run_id").read_text() == run_id  # the resumed training continues its MLflow run
     rows2 = list(csv.DictReader((run / "metrics.csv").open()))
     assert int(rows2[-1]["env_steps"]) >= 800
     assert [r["iteration"] for r in rows2] == [str(i + 1) for i in range(len(rows2))]
     assert rows2[: len(rows)] == rows  # history kept, continued, not restarted
+
+    import mlflow
+
+    client = mlflow.tracking.MlflowClient(uri)
+    history = client.get_metric_history(run_id, "env_steps")
+    assert [int(m.value) for m in history][-1] >= 800 and len(history) == len(rows2)
+    assert client.get_run(run_id).data.params["seed"] == "3"
 
     assert main(["evaluate", str(run), "--episodes", "4", "--baselines", "static"]) == 0
     summary = json.loads((run / "eval" / "summary.json").read_text())
@@ -51,9 +61,9 @@ def test_train_evaluate_resume(tmp_path, ray_session):
 
 def test_train_refuses_to_overwrite_and_resume_needs_a_run(tmp_path, ray_session, capsys):
     run = tmp_path / "empty"
-    assert main(["train", "--resume", "--out", str(run), "--no-progress"]) == 2
+    assert main(["train", "--resume", "--out", str(run), "--no-progress", "--no-track"]) == 2
     assert "no run to resume" in capsys.readouterr().err
     (run / "checkpoints" / "latest").mkdir(parents=True)
-    assert main(["train", "--env", ENV, "--policy", POLICY, "--out", str(run), "--no-progress"]) == 2
+    assert main(["train", "--env", ENV, "--policy", POLICY, "--out", str(run), "--no-progress", "--no-track"]) == 2
     assert "already holds a run" in capsys.readouterr().err
     shutil.rmtree(run)

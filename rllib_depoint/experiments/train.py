@@ -74,7 +74,8 @@ DEFAULT_STEPS = 200_000
 
 def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: int | None, seed: int,
               n_uavs: int | None = None, resume: bool = False, checkpoint_every_s: float = 60.0,
-              progress: bool = True, policy_overrides: dict | None = None, torch_threads: int = 1) -> Path:
+              progress: bool = True, policy_overrides: dict | None = None, torch_threads: int = 1,
+              tracking_uri: str | None = None) -> Path:
     """Train until ``steps`` env steps; returns the final checkpoint folder."""
     from ..env import load_scenario
     from ..policies import load_policy_config, make_algorithm_config
@@ -113,13 +114,25 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
             out.mkdir(parents=True, exist_ok=True)
             (out / "config.json").write_text(json.dumps(
                 {"scenario": scen.model_dump(), "policy": pol.model_dump(), "seed": seed, "steps": steps}, indent=2))
-        return _loop(algo, out, ckpt, rows, steps, checkpoint_every_s, progress, pol.name)
+        from ..tracking import RunTracker
+
+        tracker = RunTracker(tracking_uri, out, experiment=f"depoint/{scen.name}",
+                             params={"scenario": scen.model_dump(), "policy": pol.model_dump(), "seed": seed,
+                                     "steps": steps})
+        status = "FAILED"
+        try:
+            final = _loop(algo, out, ckpt, rows, steps, checkpoint_every_s, progress, pol.name, tracker)
+            tracker.log_artifacts(out / "metrics.csv", out / "learning_curve.png", out / "config.json")
+            status = "FINISHED"
+            return final
+        finally:
+            tracker.close(status)
     finally:
         algo.stop()
 
 
 def _loop(algo, out: Path, ckpt: Path, rows: list[dict], steps: int, checkpoint_every_s: float,
-          progress: bool, label: str) -> Path:
+          progress: bool, label: str, tracker) -> Path:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from .plots import plot_learning_curves
@@ -141,6 +154,7 @@ def _loop(algo, out: Path, ckpt: Path, rows: list[dict], steps: int, checkpoint_
             env_steps = row["env_steps"]
             bar.update(task, completed=env_steps, rate=rate, rmse=row["depointing_rmse_deg"])
             _write_metrics(out / "metrics.csv", rows)
+            tracker.log_metrics(row, step=env_steps)
             if time.monotonic() - last_ckpt >= checkpoint_every_s or env_steps >= steps:
                 _checkpoint(algo, ckpt, row["iteration"])
                 last_ckpt = time.monotonic()
