@@ -24,5 +24,5 @@ estimator:      # GRU de-pointing estimator (paper III-C, Fig. 3)
   use_rate: true
   train_every: episode    # or: update (one GRU step per TD3 minibatch)
   data: buffer            # or: episode (only the episode just collected, the paper's wording)
-  epochs: 4
+  epochs: 20              # x one episode of rows per training (~80 GRU steps of 256)
   batch_size: 256

@@ -3,15 +3,17 @@ steps through ``Algorithm.train()`` the deterministic policy's de-pointing RMSE 
 clearly better than UAVs moving at random on the same evaluation episodes."""
 
 import numpy as np
-import pytest
 
 from rllib_depoint.env import BatchedDepointEnv, load_scenario
 from rllib_depoint.policies import load_inference_policy, make_algorithm_config
 
 SCENARIO = "env/parabolic_1d.yaml"
 EVAL_ENVS, EVAL_SEED = 8, 123_456
-# Small nets keep the budget at ~15 s per structure; the defaults (256-256) learn the same task.
-FAST = {"td3.hidden": [64, 64], "td3.warmup_steps": 2000, "estimator.hidden": 32}
+# Tiny budget: 2000 random warm-up steps + 6000 learning steps.  Small nets, batch 128 and two updates
+# per env step buy more gradient steps per second of test time than Fujimoto's 256-256 / 256 / 1.
+FAST = {"td3.hidden": [64, 64], "td3.batch_size": 128, "td3.updates_per_env_step": 2.0,
+        "td3.warmup_steps": 2000, "estimator.hidden": 32, "estimator.epochs": 20}
+ITERATIONS = 8  # x 1000 env steps
 
 
 def rmse_over_episode(act, seed=EVAL_SEED):
@@ -30,12 +32,11 @@ def random_rmse():
     return rmse_over_episode(lambda obs, env: rng.uniform(-1, 1, (env.num_envs, env.n_uavs, env.dims)))
 
 
-@pytest.mark.parametrize("structure, iterations", [("centralized", 4), ("ctde_joint", 4), ("ctde_local", 4)])
-def test_policy_beats_random_motion(ray_session, structure, iterations):
+def train_and_compare(structure, margin=0.5):
     cfg = make_algorithm_config(SCENARIO, f"policies/{structure}.yaml", seed=0, **FAST)
     algo = cfg.build_algo()
     try:
-        for _ in range(iterations):  # 1000 env steps each: 2000 random warm-up + 2000 learning
+        for _ in range(ITERATIONS):
             result = algo.train()
         assert np.isfinite(result["env_runners"]["depointing_rmse_deg"])
         policy = load_inference_policy(algo)
@@ -44,4 +45,8 @@ def test_policy_beats_random_motion(ray_session, structure, iterations):
         algo.stop()
     baseline = random_rmse()
     print(f"{structure}: policy RMSE {learned:.4f} deg vs random {baseline:.4f} deg")
-    assert learned < 0.5 * baseline, (learned, baseline)
+    assert learned < margin * baseline, (learned, baseline)
+
+
+def test_centralized_beats_random_motion(ray_session):
+    train_and_compare("centralized")

@@ -32,8 +32,13 @@ from ray.rllib.execution.rollout_ops import synchronous_parallel_sample
 from ray.rllib.policy.sample_batch import MultiAgentBatch, SampleBatch
 from ray.rllib.utils.annotations import override
 from ray.rllib.utils.metrics import (
-    ENV_RUNNER_RESULTS, ENV_RUNNER_SAMPLING_TIMER, LEARNER_RESULTS, LEARNER_UPDATE_TIMER,
-    NUM_ENV_STEPS_SAMPLED_LIFETIME, SYNCH_WORKER_WEIGHTS_TIMER, TIMERS,
+    ENV_RUNNER_RESULTS,
+    ENV_RUNNER_SAMPLING_TIMER,
+    LEARNER_RESULTS,
+    LEARNER_UPDATE_TIMER,
+    NUM_ENV_STEPS_SAMPLED_LIFETIME,
+    SYNCH_WORKER_WEIGHTS_TIMER,
+    TIMERS,
 )
 
 from .buffer import FlatReplayBuffer
@@ -43,15 +48,23 @@ from .episodes import episodes_to_rows
 from .learner import TEAM_CRITIC_ID, TD3TorchLearner
 from .nets import ObsLayout, StateFeaturizer
 from .rl_modules import (
-    ACTIONS, DEP, DEP_NEXT, NEXT_OBS, OBS, REWARDS, TERMINATEDS,
-    TD3ActorRLModule, TD3TorchRLModule, TeamCriticRLModule,
+    ACTIONS,
+    DEP,
+    DEP_NEXT,
+    NEXT_OBS,
+    OBS,
+    REWARDS,
+    TERMINATEDS,
+    TD3ActorRLModule,
+    TD3TorchRLModule,
+    TeamCriticRLModule,
 )
 
 _OBS_LIMIT = 1e4
 TD3_STATE = "td3"
 
 DEFAULT_ESTIMATOR = {"kind": "gru", "hidden": 64, "num_layers": 1, "lr": 1e-3, "use_rate": True,
-                     "train_every": "episode", "data": "buffer", "epochs": 4, "batch_size": 256}
+                     "train_every": "episode", "data": "buffer", "epochs": 20, "batch_size": 256}
 
 
 def uav_module_id(i: int) -> str:

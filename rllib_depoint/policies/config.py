@@ -51,7 +51,7 @@ class EstimatorSettings(StrictModel):
     #: (the paper's wording)
     data: Literal["buffer", "episode"] = "buffer"
     #: per-episode training = epochs x one episode's worth of rows (batch_size rows per step)
-    epochs: int = Field(4, ge=1)
+    epochs: int = Field(20, ge=1)
     batch_size: int = Field(256, ge=1)
 
 

@@ -10,6 +10,8 @@ deterministic anyway, and their envs would be a large, slow state to ship with e
 
 from __future__ import annotations
 
+import types
+
 import cloudpickle
 from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
 from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
@@ -20,12 +22,51 @@ _ATTRS = ("env", "_ongoing_episodes", "_cached_to_module", "_needs_initial_reset
 
 
 class _EnvSnapshotMixin:
+    def make_env(self):
+        super().make_env()
+        self._seed_action_spaces()
+
+    def _seed_action_spaces(self) -> None:
+        # Warm-up actions come from the action spaces' own RNGs, which gymnasium seeds from OS entropy
+        # unless told otherwise: seed them from the config so a fixed seed means a fixed run.
+        if self.config.seed is None or getattr(self, "env", None) is None:
+            return
+        base = int(self.config.seed) * 7919 + 1000 * int(getattr(self, "worker_index", 0))
+        spaces = []
+        if hasattr(self.env, "action_space") and not hasattr(self.env, "envs"):
+            spaces.append(self.env.action_space)
+        for sub in getattr(self.env, "envs", []):
+            env = sub.unwrapped
+            if hasattr(env, "get_action_space"):
+                agents = getattr(env, "possible_agents", None) or getattr(env, "agents", [])
+                spaces += [env.get_action_space(a) for a in agents]
+        if hasattr(self.env, "action_space"):
+            spaces.append(self.env.action_space)
+        seen = set()
+        for k, space in enumerate(spaces):
+            if space is not None and id(space) not in seen:
+                seen.add(id(space))
+                space.seed(base + k)
+
     def get_state(self, components=None, *, not_components=None, **kwargs):
         state = super().get_state(components, not_components=not_components, **kwargs)
         local = getattr(self, "worker_index", 0) == 0 and self.config.num_env_runners == 0
         if local and self._check_component(ENV_SNAPSHOT, components, not_components):
             snap = {a: getattr(self, a) for a in _ATTRS if hasattr(self, a)}
-            state[ENV_SNAPSHOT] = cloudpickle.dumps(snap)
+            # gymnasium's SyncVectorEnv keeps the generator of env constructors it was built from,
+            # which cannot pickle and is never used again after construction: leave it out.
+            held = []
+            vec = getattr(self, "env", None)
+            while vec is not None:
+                if isinstance(getattr(vec, "env_fns", None), types.GeneratorType):
+                    held.append((vec, vec.env_fns))
+                    vec.env_fns = None
+                vec = getattr(vec, "env", None)
+            try:
+                state[ENV_SNAPSHOT] = cloudpickle.dumps(snap)
+            finally:
+                for obj, fns in held:
+                    obj.env_fns = fns
         return state
 
     def set_state(self, state):

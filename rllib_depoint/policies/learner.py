@@ -26,8 +26,16 @@ from ray.rllib.utils.metrics import ALL_MODULES
 from . import td3_math
 from .nets import make_adam
 from .rl_modules import (
-    ACTIONS, DEP, DEP_NEXT, NEXT_OBS, OBS, REWARDS, TERMINATEDS,
-    TD3ActorRLModule, TD3TorchRLModule, TeamCriticRLModule,
+    ACTIONS,
+    DEP,
+    DEP_NEXT,
+    NEXT_OBS,
+    OBS,
+    REWARDS,
+    TERMINATEDS,
+    TD3ActorRLModule,
+    TD3TorchRLModule,
+    TeamCriticRLModule,
 )
 
 logger = logging.getLogger(__name__)

@@ -173,9 +173,19 @@ class Actors(nn.Module):
     the joint action is their concatenation in UAV order (what the env and the shared critic expect).
     """
 
-    def __init__(self, state_dim: int, input_index: list[list[int]], out_dims: list[int], hidden):
+    def __init__(self, state_dim: int, input_index: list[list[int]], out_dims: list[int], hidden,
+                 final_init_scale: float = 1e-2):
         super().__init__()
         self.nets = nn.ModuleList(mlp(len(ix), hidden, od, nn.Tanh()) for ix, od in zip(input_index, out_dims))
+        # Start from (nearly) zero displacement: a freshly initialised tanh actor emits roughly constant
+        # actions, which march every UAV into the test-area wall within ~50 steps, far from the beam,
+        # where the critic sees nothing to learn from.  (DDPG's small final-layer init; Fujimoto's TD3
+        # code keeps PyTorch's default -- see docs/algorithm.md.)
+        with torch.no_grad():
+            for net in self.nets:
+                last = net[-2]
+                last.weight.mul_(final_init_scale)
+                last.bias.mul_(final_init_scale)
         full = list(range(state_dim))
         self._select = [None if ix == full else ix for ix in input_index]
         for k, ix in enumerate(self._select):

@@ -1,0 +1,121 @@
+"""GRU-TD3 through RLlib: Algorithm.train() with local and remote EnvRunners, the TD3 update counts,
+weight sync to EnvRunners, checkpoint round trip with exact resume, inference from a checkpoint."""
+
+import numpy as np
+import pytest
+import torch
+
+from rllib_depoint.policies import TD3, load_inference_policy, make_algorithm_config
+
+SCENARIO = "env/parabolic_1d.yaml"
+SMALL = {"td3.hidden": [32, 32], "td3.batch_size": 64, "td3.warmup_steps": 300, "estimator.hidden": 16}
+
+
+def small_config(structure="centralized", **kw):
+    return make_algorithm_config(SCENARIO, f"policies/{structure}.yaml", seed=3, env_steps_per_iteration=300,
+                                 **{**SMALL, **kw})
+
+
+def _learner(algo):
+    return algo.learner_group._learner
+
+
+def _critic_results(res, cfg):
+    return res["learners"][cfg.critic_module_id()]
+
+
+def test_centralized_train_local_env_runner(ray_session):
+    cfg = small_config()
+    algo = cfg.build_algo()
+    try:
+        r1 = algo.train()  # warm-up only: random actions, no updates yet
+        assert cfg.critic_module_id() not in r1.get("learners", {})
+        r2 = algo.train()
+        lr = _learner(algo)
+        # one update per env step after warm-up, policy delay 2 -> half as many actor updates
+        assert lr._num_critic_updates == 300 and lr._num_actor_updates == 150
+        crit = _critic_results(r2, cfg)
+        assert np.isfinite(crit["critic_loss"]) and np.isfinite(crit["actor_loss"])
+        er = r2["env_runners"]
+        for key in ("depointing_rmse_deg", "collisions"):
+            assert key in er or r2["env_runners"].get("num_episodes", 0) == 0
+        # targets are polyak copies: moved away from the init but not equal to the main nets
+        mod = lr.module[cfg.critic_module_id()]
+        w, tw = mod.actor.nets[0][0].weight, mod._target_actor.nets[0][0].weight
+        assert not torch.equal(w, tw)
+        # the EnvRunner acts with the learner's current actor and GRU (synced by module ID)
+        runner_state = algo.env_runner.module.get_state()
+        for k, v in mod.get_state(inference_only=True).items():
+            assert np.allclose(runner_state[k], v), k
+        assert not any(k.startswith(("critic", "_target")) for k in runner_state)  # inference-only view
+        r3 = algo.train()
+        r4 = algo.train()  # > 1000 rows since the pretraining: one per-episode GRU training
+        assert "gru_rmse_deg" in r4["env_runners"] and np.isfinite(r4["env_runners"]["gru_rmse_deg"])
+        assert r4["env_runners"]["num_episodes_lifetime"] >= 1
+        assert np.isfinite(r4["env_runners"]["depointing_rmse_deg"])
+        assert lr._num_estimator_updates > 0
+        del r3
+    finally:
+        algo.stop()
+
+
+def test_ctde_shared_critic_with_remote_env_runner(ray_session):
+    cfg = make_algorithm_config(SCENARIO, "policies/ctde_joint.yaml", seed=4, env_steps_per_iteration=300,
+                                num_env_runners=1, **SMALL)
+    algo = cfg.build_algo()
+    try:
+        assert algo.env_runner_group.num_remote_env_runners() == 1
+        algo.train()
+        res = algo.train()
+        lr = _learner(algo)
+        # one shared critic module for the team; per-UAV actors
+        assert set(lr.module.keys()) == {"uav_0", "uav_1", "shared_critic"}
+        assert lr._num_critic_updates >= 300
+        assert np.isfinite(res["learners"]["shared_critic"]["critic_loss"])
+        # the remote EnvRunner holds only the actors (the critic is learner_only) with current weights
+        remote = algo.env_runner_group.foreach_env_runner(
+            lambda w: {mid: w.module[mid].get_state() for mid in w.module.keys()}, local_env_runner=False)[0]
+        assert set(remote) == {"uav_0", "uav_1"}
+        for mid in ("uav_0", "uav_1"):
+            for k, v in lr.module[mid].get_state(inference_only=True).items():
+                assert np.allclose(remote[mid][k], v), (mid, k)
+    finally:
+        algo.stop()
+
+
+def _fingerprint(res, cfg):
+    crit = _critic_results(res, cfg)
+    er = res["env_runners"]
+    values = [crit[k] for k in ("critic_loss", "actor_loss", "q_mean")] + [
+        er.get(k, np.nan) for k in ("episode_return_mean", "depointing_rmse_deg", "gru_rmse_deg")
+    ] + [res["td3/replay_buffer_size"], res["td3/env_steps_lifetime"]]
+    return [None if not np.isfinite(float(v)) else round(float(v), 10) for v in values]
+
+
+@pytest.mark.parametrize("structure", ["centralized", "ctde_local"])
+def test_checkpoint_round_trip_resumes_exactly(ray_session, tmp_path, structure):
+    cfg = small_config(structure)
+    algo = cfg.build_algo()
+    try:
+        for _ in range(3):
+            algo.train()
+        algo.save_to_path(str(tmp_path / "ckpt"))
+        expected = [_fingerprint(algo.train(), cfg) for _ in range(2)]  # crosses a GRU training too
+        probe = np.random.default_rng(0).normal(size=(4, 5, 4)).astype(np.float32)
+        expected_act = load_inference_policy(algo).act(probe)
+    finally:
+        algo.stop()
+    restored = TD3.from_checkpoint(str(tmp_path / "ckpt"))
+    try:
+        assert len(restored._buffer) == 900
+        got = [_fingerprint(restored.train(), cfg) for _ in range(2)]
+        assert got == expected
+        assert np.allclose(load_inference_policy(restored).act(probe), expected_act, atol=1e-6)
+    finally:
+        restored.stop()
+    # a checkpoint also serves decisions without building the algorithm
+    policy = load_inference_policy(str(tmp_path / "ckpt"))
+    acts = policy.act(probe)
+    assert acts.shape == (4, 2, 1) and np.all(np.abs(acts) <= 1)
+    policy.reset(4)
+    assert np.array_equal(policy.act(probe), acts)  # deterministic, stateless
