@@ -118,8 +118,9 @@ def cmd_evaluate(args) -> int:
 def cmd_reproduce(args) -> int:
     from .experiments.reproduce import reproduce
 
-    reproduce(args.rows, args.seeds, args.quick, Path(args.runs), Path(args.results), args.parallel,
-              args.episodes or (50 if args.quick else 500), args.resume)
+    seeds = args.seeds or (1 if args.quick else 3)
+    reproduce(args.rows, seeds, args.quick, Path(args.runs), Path(args.results), args.parallel,
+              args.episodes or (50 if args.quick else 500), args.resume, steps=args.steps)
     return 0
 
 
@@ -192,10 +193,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("reproduce", help="train and evaluate every Table I row; write docs/results/table1.*")
     r.add_argument("--rows", nargs="+", default=None, help="row keys (default: all; see docs/results)")
-    r.add_argument("--seeds", type=_positive_int, default=3)
+    r.add_argument("--seeds", type=_positive_int, default=None, help="training seeds per row (default 3; quick 1)")
     r.add_argument("--quick", action="store_true", help="reduced budget (about 10 minutes on 2 cores)")
     r.add_argument("--parallel", type=_positive_int, default=2, help="trainings at a time (default 2)")
     r.add_argument("--episodes", type=_positive_int, default=None, help="test episodes (default 500, quick 50)")
+    r.add_argument("--steps", type=_positive_int, default=None, help="env steps per training (overrides the rows')")
     r.add_argument("--runs", default="runs/table1", help="folder for the training runs")
     r.add_argument("--results", default="docs/results", help="folder for table1.md/.csv")
     r.add_argument("--resume", action="store_true", help="continue a partial reproduction")

@@ -31,15 +31,15 @@ class Row:
     paper_mean: float
     paper_min: float
     paper_max: float
-    steps: int = 200_000  # full budget per seed
+    steps: int = 60_000  # full budget per seed, sized so all rows x 3 seeds fit ~2.5-3 h on 2 cores
     quick_steps: int = 6_000
     overrides: dict = field(default_factory=dict)
 
 
 TABLE1 = [
-    Row("1d_uav_parabolic", "1D UAVs, Parabolic", "parabolic_1d", "centralized", 2, 0.039, 0.036, 0.124, 100_000),
+    Row("1d_uav_parabolic", "1D UAVs, Parabolic", "parabolic_1d", "centralized", 2, 0.039, 0.036, 0.124, 40_000),
     Row("1d_static_parabolic", "1D Static Parabolic", "parabolic_1d", None, 2, 0.054, 0.0459, 0.059),
-    Row("1d_uav_ula", "1D UAVs ULA", "ula_1d", "centralized", 2, 0.060, 0.029, 0.164, 100_000),
+    Row("1d_uav_ula", "1D UAVs ULA", "ula_1d", "centralized", 2, 0.060, 0.029, 0.164, 40_000),
     Row("1d_static_ula", "1D Static ULA", "ula_1d", None, 2, 0.108, 0.048, 0.426),
     Row("2d_2uav_rate", "2D 2UAVs (Δθ)", "parabolic_2d", "centralized", 2, 0.373, 0.204, 0.684),
     Row("2d_3uav_rate", "2D 3UAVs (Δθ)", "parabolic_2d", "centralized", 3, 0.057, 0.047, 0.377),
@@ -66,7 +66,7 @@ def _train_cmd(row: Row, seed: int, run: Path, steps: int, resume: bool) -> list
 
 
 def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, results: Path, parallel: int,
-              episodes: int, resume: bool) -> list[dict]:
+              episodes: int, resume: bool, steps: int | None = None) -> list[dict]:
     unknown = [k for k in (rows or []) if k not in ROWS]
     if unknown:
         raise UserInputError(f"--rows: unknown row(s) {unknown}; allowed: {', '.join(ROWS)}")
@@ -76,24 +76,33 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
     for row in selected:
         if row.policy is None:
             continue
-        steps = row.quick_steps if quick else row.steps
+        row_steps = steps or (row.quick_steps if quick else row.steps)
         for s in range(seeds):
             run = out_runs / f"{row.key}_s{s}"
             if (run / "eval" / "summary.json").is_file():
                 continue
             done = (run / "checkpoints" / "latest.json").is_file()
-            jobs.append((row, s, run, steps, done and resume))
-    est = sum(j[3] for j in jobs) / 250.0 / max(1, parallel)  # ~250 env steps/s per training process
+            jobs.append((row, s, run, row_steps, done and resume))
+    # measured: ~80 env steps/s per training process with two running on 2 cores, plus evaluation
+    est = sum(j[3] for j in jobs) / 80.0 / max(1, parallel) + 60.0 * len(jobs) / max(1, parallel)
     print(f"{len(jobs)} trainings to run, {parallel} at a time; expected about {est / 60:.0f} min")
-    _run_parallel(jobs, parallel, episodes)
-    table = []
-    for row in selected:
-        table.append(_row_result(row, seeds, out_runs, episodes))
-    _write_results(table, results, quick)
-    return table
+    static_rows: dict[str, dict] = {}
+
+    def write_table() -> list[dict]:
+        # rewritten after every finished training, so a partial reproduction still leaves its figures
+        table = []
+        for row in selected:
+            if row.policy is None and row.key not in static_rows:
+                static_rows[row.key] = _row_result(row, seeds, out_runs, episodes)
+            table.append(static_rows.get(row.key) or _row_result(row, seeds, out_runs, episodes))
+        _write_results(table, results, quick, episodes)
+        return table
+
+    _run_parallel(jobs, parallel, episodes, on_done=write_table)
+    return write_table()
 
 
-def _run_parallel(jobs, parallel: int, episodes: int) -> None:
+def _run_parallel(jobs, parallel: int, episodes: int, on_done=None) -> None:
     running: list[tuple[subprocess.Popen, tuple]] = []
     pending = list(jobs)
     while pending or running:
@@ -106,13 +115,15 @@ def _run_parallel(jobs, parallel: int, episodes: int) -> None:
             if s > 0:  # baselines do not depend on the training seed: evaluate them once per row
                 cmd_eval += ["--baselines"]
             shell = " ".join(map(_quote, cmd)) + " && " + " ".join(map(_quote, cmd_eval))
-            print(f"start {run.name}")
+            print(f"start {run.name}", flush=True)
             running.append((subprocess.Popen(shell, shell=True, stdout=log, stderr=subprocess.STDOUT), (row, s, run)))
         time.sleep(2)
         for proc, meta in list(running):
             if proc.poll() is not None:
                 running.remove((proc, meta))
-                print(f"done  {meta[2].name} (exit {proc.returncode})")
+                print(f"done  {meta[2].name} (exit {proc.returncode})", flush=True)
+                if on_done is not None:
+                    on_done()
 
 
 def _quote(x: str) -> str:
@@ -159,7 +170,7 @@ def _baseline(per_seed: list[dict], name: str) -> float:
     return float(np.mean(vals)) if vals else float("nan")
 
 
-def _write_results(table: list[dict], results: Path, quick: bool) -> None:
+def _write_results(table: list[dict], results: Path, quick: bool, episodes: int) -> None:
     import csv
 
     results.mkdir(parents=True, exist_ok=True)
@@ -170,6 +181,10 @@ def _write_results(table: list[dict], results: Path, quick: bool) -> None:
         w.writeheader()
         w.writerows(table)
     lines = [f"# Table I reproduction{' (quick budget)' if quick else ''}", "",
+             f"RMSE in degrees over {episodes} test episodes per seed (steps >= 50); 'ours' is the mean over "
+             "training seeds of each seed's average RMSE, ± the spread (std) across seeds; min / max over all "
+             "seeds' episodes. static: CRB-optimal fixed sensors; follow: classical formation-following "
+             "baseline; CRB: Cramér–Rao bound at the policy's positions.", "",
              "| condition | paper avg | paper min / max | ours avg ± seed std | ours min / max | static | follow | CRB | seeds |",
              "|---|---|---|---|---|---|---|---|---|"]
     for r in table:
