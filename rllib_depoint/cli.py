@@ -53,19 +53,6 @@ def cmd_baseline(args) -> int:
     return 0
 
 
-def cmd_demo(args) -> int:
-    """The main job on embedded defaults: static-sensor evaluation of the default scenario."""
-    from .env import load_scenario
-    from .experiments.baseline import evaluate_controllers
-
-    cfg = load_scenario(args.env)
-    print(f"scenario {cfg.name}: static CRB-optimal sensors vs random motion, {args.episodes} test episodes")
-    with output_dir(args.out) as tmp:
-        evaluate_controllers(cfg, ["static", "random"], args.episodes, tmp)
-    print(f"wrote {args.out}/ (baseline.csv, baseline.md, trace_static.png, error_cdf.png)")
-    return 0
-
-
 @contextlib.contextmanager
 def ray_session(num_cpus: int = 2):
     """Local Ray on embedded defaults; an instance that is already running (a test session, a cluster
@@ -80,6 +67,27 @@ def ray_session(num_cpus: int = 2):
     finally:
         if started:
             ray.shutdown()
+
+
+def cmd_demo(args) -> int:
+    """The main job on embedded defaults (local Ray, MLflow on ./mlflow.db): train GRU-TD3 (centralized)
+    on the default scenario, then evaluate it beside the static and follow baselines and the CRB."""
+    from .env import load_scenario
+    from .experiments.evaluate import evaluate_policy
+    from .experiments.train import train_run
+
+    policy = str(Path(__file__).resolve().parent.parent / "policies" / "centralized.yaml")
+    cfg = load_scenario(args.env)
+    out = Path(args.out)
+    if out.exists():  # the demo's own folder: a new demo replaces it
+        shutil.rmtree(out)
+    print(f"demo: GRU-TD3 (centralized) on {cfg.name}, {args.steps} env steps, then {args.episodes} test episodes")
+    with ray_session():
+        train_run(args.env, policy, out / "run", args.steps, args.seed, progress=not args.no_progress,
+                  tracking_uri=args.tracking_uri)
+    evaluate_policy(out / "run", episodes=args.episodes, out=out / "run" / "eval")
+    print(f"wrote {out}/run/ (metrics.csv, learning_curve.png, checkpoints/, eval/summary.md, eval/report.md)")
+    return 0
 
 
 def cmd_train(args) -> int:
@@ -205,8 +213,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("demo", help="the main job on embedded defaults")
     d.add_argument("--env", type=_existing_file, default=default_env)
-    d.add_argument("--episodes", type=_positive_int, default=500)
+    d.add_argument("--episodes", type=_positive_int, default=100)
+    d.add_argument("--steps", type=_positive_int, default=15_000, help="env steps to train (default 15000)")
+    d.add_argument("--seed", type=int, default=0)
     d.add_argument("--out", default="demo_out")
+    d.add_argument("--tracking-uri", default=None, help="MLflow URI (default sqlite:///mlflow.db)")
+    d.add_argument("--no-progress", action="store_true")
     d.set_defaults(func=cmd_demo)
     return p
 
