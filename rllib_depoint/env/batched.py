@@ -26,7 +26,8 @@ from .scenario import Scenario, build_scenario
 
 @dataclass(frozen=True)
 class ObsLayout:
-    """Column slices of one observation row: [positions_deg (N*d, UAV-major), powers_db (N), eval_deg (d)]."""
+    """Column slices of one observation row: [positions_deg (N*d, UAV-major), powers_db (N), eval_deg (d,
+    ESA only), estimate_deg (d, with observation.include_estimate)]."""
 
     n_uavs: int
     dims: int
@@ -35,6 +36,7 @@ class ObsLayout:
     eval_angle: slice | None
     width: int
     history: int
+    estimate: slice | None = None
 
 
 def obs_layout(cfg: ScenarioConfig) -> ObsLayout:
@@ -44,7 +46,11 @@ def obs_layout(cfg: ScenarioConfig) -> ObsLayout:
     pw = slice(n * d, n * d + n)
     ev = slice(n * d + n, n * d + n + d) if esa else None
     width = n * d + n + (d if esa else 0)
-    return ObsLayout(n, d, pos, pw, ev, width, cfg.episode.history)
+    est = None
+    if cfg.observation.include_estimate:
+        est = slice(width, width + d)
+        width += d
+    return ObsLayout(n, d, pos, pw, ev, width, cfg.episode.history, est)
 
 
 def pair_collisions(positions_deg: np.ndarray, distance_deg: float) -> np.ndarray:
@@ -150,6 +156,8 @@ class BatchedDepointEnv:
         parts = [self.positions.reshape(self.num_envs, -1), powers]
         if self.layout.eval_angle is not None:
             parts.append(np.broadcast_to(self.scenario.evaluation_angle_deg, (self.num_envs, self.dims)))
+        if self.layout.estimate is not None:
+            parts.append(self.estimate)
         return np.concatenate(parts, axis=1).astype(np.float32)
 
     def _info(self, powers, error, collisions) -> dict[str, np.ndarray]:

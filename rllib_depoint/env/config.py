@@ -96,6 +96,13 @@ class EstimatorConfig(StrictModel):
     refine: bool = False
 
 
+class ObservationConfig(StrictModel):
+    #: append the pattern matcher's de-pointing estimate (d columns, degrees) to every observation row.
+    #: Off in the paper's setting (positions, powers, evaluation angle); on, the GRU starts from the
+    #: measurement the test system makes anyway instead of re-deriving it from raw powers.
+    include_estimate: bool = False
+
+
 class RewardConfig(StrictModel):
     start_step: int = Field(50, ge=0)
     collision_penalty: float = Field(0.1, ge=0)
@@ -113,6 +120,7 @@ class ScenarioConfig(StrictModel):
     noise: NoiseConfig = Field(default_factory=NoiseConfig)
     motion: MotionConfig = Field(default_factory=MotionConfig)
     estimator: EstimatorConfig = Field(default_factory=EstimatorConfig)
+    observation: ObservationConfig = Field(default_factory=ObservationConfig)
     reward: RewardConfig = Field(default_factory=RewardConfig)
     episode: EpisodeConfig = Field(default_factory=EpisodeConfig)
 
