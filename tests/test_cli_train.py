@@ -23,9 +23,10 @@ def _short_env(tmp_path: Path) -> str:
     return str(p)
 
 
-def test_train_evaluate_resume(tmp_path, ray_session):
+def test_train_evaluate_resume(tmp_path, ray_session, monkeypatch):
     env = _short_env(tmp_path)
-    run = tmp_path / "run"
+    monkeypatch.chdir(tmp_path)
+    run = Path("run")  # relative, as a user types it (RLlib's save_to_path needs it made absolute)
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     assert main(["train", "--env", env, "--policy", POLICY, "--steps", "400", "--seed", "3", "--out", str(run),
                  "--no-progress", "--checkpoint-every-s", "0", "--tracking-uri", uri, *TINY]) == 0

@@ -71,6 +71,7 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
     if unknown:
         raise UserInputError(f"--rows: unknown row(s) {unknown}; allowed: {', '.join(ROWS)}")
     selected = [ROWS[k] for k in rows] if rows else TABLE1
+    out_runs = out_runs.resolve()
     out_runs.mkdir(parents=True, exist_ok=True)
     jobs = []
     for row in selected:

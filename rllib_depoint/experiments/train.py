@@ -80,7 +80,7 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
     from ..env import load_scenario
     from ..policies import load_policy_config, make_algorithm_config
 
-    out = Path(out)
+    out = Path(out).resolve()  # RLlib's save_to_path reads a relative path as a URI without a scheme
     ckpt = out / "checkpoints" / "latest"
     if resume:
         if not (out / "config.json").is_file() or not ckpt.is_dir():

@@ -68,7 +68,7 @@ def load_inference_policy(source, num_threads: int | None = 1) -> InferencePolic
     else:
         from ray.rllib.core.rl_module.multi_rl_module import MultiRLModule
 
-        path = Path(source) / "learner_group" / "learner" / "rl_module"
+        path = Path(source).resolve() / "learner_group" / "learner" / "rl_module"  # pyarrow wants absolute
         if not path.is_dir():
             from ..errors import UserInputError
 
