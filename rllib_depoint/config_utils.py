@@ -86,6 +86,28 @@ def deep_update(base: dict, override: dict) -> dict:
     return out
 
 
+def source_data(source: Any, model: type[BaseModel]) -> tuple[dict[str, Any], str]:
+    """(raw data, where it came from) for a YAML path, a dict or an already-validated config."""
+    if isinstance(source, model):
+        return source.model_dump(), "config object"
+    if isinstance(source, dict):
+        return dict(source), "config dict"
+    return read_yaml(source), str(source)
+
+
+def apply_dotted_overrides(data: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    """Apply ``{"td3.warmup_steps": 500, "noise": {...}}``-style overrides onto raw config data."""
+    for key, value in overrides.items():
+        section: dict[str, Any] = {}
+        cursor = section
+        parts = key.split(".")
+        for p in parts[:-1]:
+            cursor = cursor.setdefault(p, {})
+        cursor[parts[-1]] = value
+        data = deep_update(data, section)
+    return data
+
+
 def validate(model: type[M], data: dict[str, Any], source: str) -> M:
     try:
         return model.model_validate(data)

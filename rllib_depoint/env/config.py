@@ -12,7 +12,7 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import Field, model_validator
 
-from ..config_utils import StrictModel, deep_update, read_yaml, validate
+from ..config_utils import StrictModel, apply_dotted_overrides, deep_update, source_data, validate
 from ..errors import ConfigError
 
 
@@ -139,25 +139,13 @@ def load_scenario(source: str | Path | dict[str, Any] | ScenarioConfig, **overri
     """Scenario from a YAML path, a dict or a config; ``n_uavs=`` and ``dims=`` override the geometry,
     other keyword arguments are dotted paths or top-level sections (``{"noise": {"peak_snr_db": 20}}``).
     """
-    if isinstance(source, ScenarioConfig):
-        data, where = source.model_dump(), "config object"
-    elif isinstance(source, dict):
-        data, where = dict(source), "config dict"
-    else:
-        data, where = read_yaml(source), str(source)
+    data, where = source_data(source, ScenarioConfig)
     for key in ("n_uavs", "dims"):
         if key in overrides and overrides[key] is not None:
             data = deep_update(data, {"geometry": {key: overrides.pop(key)}})
         else:
             overrides.pop(key, None)
-    for key, value in overrides.items():
-        section = {}
-        cursor = section
-        parts = key.split(".")
-        for p in parts[:-1]:
-            cursor = cursor.setdefault(p, {})
-        cursor[parts[-1]] = value
-        data = deep_update(data, section)
+    data = apply_dotted_overrides(data, overrides)
     cfg = validate(ScenarioConfig, data, where)
     if cfg.aut.kind == "measured":
         path = Path(cfg.aut.path)

@@ -11,7 +11,7 @@ from typing import Any, Literal
 
 from pydantic import Field, model_validator
 
-from ..config_utils import StrictModel, deep_update, read_yaml, validate
+from ..config_utils import StrictModel, apply_dotted_overrides, source_data, validate
 
 Structure = Literal["centralized", "ctde_joint", "ctde_local"]
 
@@ -73,18 +73,6 @@ def load_policy_config(source: str | Path | dict[str, Any] | PolicyConfig, **ove
     """Policy config from a YAML path, a dict or a config; ``overrides`` are dotted keys
     (``load_policy_config("policies/centralized.yaml", **{"td3.warmup_steps": 500})``) or sections.
     Raises ``ConfigError`` naming the bad field."""
-    if isinstance(source, PolicyConfig):
-        data, where = source.model_dump(), "config object"
-    elif isinstance(source, dict):
-        data, where = dict(source), "config dict"
-    else:
-        data, where = read_yaml(source), str(source)
-    for key, value in overrides.items():
-        section: dict[str, Any] = {}
-        cursor = section
-        parts = key.split(".")
-        for p in parts[:-1]:
-            cursor = cursor.setdefault(p, {})
-        cursor[parts[-1]] = value
-        data = deep_update(data, section)
+    data, where = source_data(source, PolicyConfig)
+    data = apply_dotted_overrides(data, overrides)
     return validate(PolicyConfig, data, where)
