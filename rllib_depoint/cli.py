@@ -128,7 +128,8 @@ def cmd_reproduce(args) -> int:
 
     seeds = args.seeds or (1 if args.quick else 3)
     reproduce(args.rows, seeds, args.quick, Path(args.runs), Path(args.results), args.parallel,
-              args.episodes or (50 if args.quick else 500), args.resume, steps=args.steps)
+              args.episodes or (50 if args.quick else 500), args.resume, steps=args.steps,
+              report_only=args.report_only)
     return 0
 
 
@@ -209,6 +210,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--runs", default="runs/table1", help="folder for the training runs")
     r.add_argument("--results", default="docs/results", help="folder for table1.md/.csv")
     r.add_argument("--resume", action="store_true", help="continue a partial reproduction")
+    r.add_argument("--report-only", action="store_true",
+                   help="only rewrite table1.md/.csv and the plots from the runs that exist")
     r.set_defaults(func=cmd_reproduce)
 
     d = sub.add_parser("demo", help="the main job on embedded defaults")

@@ -68,3 +68,18 @@ def test_train_refuses_to_overwrite_and_resume_needs_a_run(tmp_path, ray_session
     assert main(["train", "--env", ENV, "--policy", POLICY, "--out", str(run), "--no-progress", "--no-track"]) == 2
     assert "already holds a run" in capsys.readouterr().err
     shutil.rmtree(run)
+
+
+def test_reproduce_tiny_writes_table(tmp_path):
+    runs, results = tmp_path / "runs", tmp_path / "results"
+    assert main(["reproduce", "--rows", "1d_uav_parabolic", "1d_static_parabolic", "--seeds", "1", "--steps", "500",
+                 "--episodes", "2", "--runs", str(runs), "--results", str(results), "--quick"]) == 0
+    rows = {r["row"]: r for r in csv.DictReader((results / "table1.csv").open())}
+    assert set(rows) == {"1d_uav_parabolic", "1d_static_parabolic"}
+    assert rows["1d_uav_parabolic"]["seeds"] == "1" and float(rows["1d_uav_parabolic"]["ours_mean"]) > 0
+    assert 0.02 < float(rows["1d_static_parabolic"]["ours_mean"]) < 0.1
+    assert "1D UAVs, Parabolic" in (results / "table1.md").read_text()
+    assert (results / "curve_1d_uav_parabolic.png").stat().st_size > 0
+    # a second call with --resume trains nothing and rewrites the same table
+    assert main(["reproduce", "--rows", "1d_uav_parabolic", "--seeds", "1", "--runs", str(runs),
+                 "--results", str(results), "--resume", "--report-only"]) == 0

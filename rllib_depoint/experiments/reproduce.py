@@ -49,6 +49,9 @@ TABLE1 = [
     Row("2d_3uav_dec", "2D 3UAVs Dec* (Δθ)", "parabolic_2d", "ctde_joint", 3, 0.105, 0.092, 0.213),
     Row("2d_4uav_dec", "2D 4UAVs Dec* (Δθ)", "parabolic_2d", "ctde_joint", 4, 0.071, 0.065, 0.149),
     Row("2d_4uav_dec_local", "2D 4UAVs Dec* (Δθ, ŝi)", "parabolic_2d", "ctde_local", 4, 0.060, 0.049, 0.115),
+    # Fig. 4's ablation (not a Table I row in the paper): the 1D dish without the GRU estimator
+    Row("1d_uav_parabolic_nogru", "1D UAVs, Parabolic, no GRU (Fig. 4)", "parabolic_1d", "centralized", 2,
+        float("nan"), float("nan"), float("nan"), 40_000, overrides={"estimator.kind": "none"}),
 ]
 ROWS = {r.key: r for r in TABLE1}
 
@@ -66,7 +69,7 @@ def _train_cmd(row: Row, seed: int, run: Path, steps: int, resume: bool) -> list
 
 
 def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, results: Path, parallel: int,
-              episodes: int, resume: bool, steps: int | None = None) -> list[dict]:
+              episodes: int, resume: bool, steps: int | None = None, report_only: bool = False) -> list[dict]:
     unknown = [k for k in (rows or []) if k not in ROWS]
     if unknown:
         raise UserInputError(f"--rows: unknown row(s) {unknown}; allowed: {', '.join(ROWS)}")
@@ -86,7 +89,8 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
             jobs.append((row, s, run, row_steps, done and resume))
     # measured: ~80 env steps/s per training process with two running on 2 cores, plus evaluation
     est = sum(j[3] for j in jobs) / 80.0 / max(1, parallel) + 60.0 * len(jobs) / max(1, parallel)
-    print(f"{len(jobs)} trainings to run, {parallel} at a time; expected about {est / 60:.0f} min")
+    if not report_only:
+        print(f"{len(jobs)} trainings to run, {parallel} at a time; expected about {est / 60:.0f} min")
     static_rows: dict[str, dict] = {}
 
     def write_table() -> list[dict]:
@@ -97,9 +101,11 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
                 static_rows[row.key] = _row_result(row, seeds, out_runs, episodes)
             table.append(static_rows.get(row.key) or _row_result(row, seeds, out_runs, episodes))
         _write_results(table, results, quick, episodes)
+        _write_plots(selected, seeds, out_runs, results)
         return table
 
-    _run_parallel(jobs, parallel, episodes, on_done=write_table)
+    if not report_only:
+        _run_parallel(jobs, parallel, episodes, on_done=write_table)
     return write_table()
 
 
@@ -166,6 +172,30 @@ def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
     return res
 
 
+def _write_plots(rows: list[Row], seeds: int, out_runs: Path, results: Path) -> None:
+    """Learning curves per row (all seeds; the 1D dish with and without the GRU together, as Fig. 4) and
+    the 2D formations (Fig. 5) of seed 0's evaluation."""
+    import shutil
+
+    from .plots import plot_learning_curves
+    from .train import read_metrics
+
+    def runs_of(key: str) -> list[list[dict]]:
+        out = [read_metrics(out_runs / f"{key}_s{s}" / "metrics.csv") for s in range(seeds)]
+        return [r for r in out if r]
+
+    curves = {r.key: runs_of(r.key) for r in rows if r.policy is not None}
+    for row in rows:
+        if curves.get(row.key):
+            plot_learning_curves({row.condition: curves[row.key]}, results / f"curve_{row.key}.png", title=row.condition)
+        formation = out_runs / f"{row.key}_s0" / "eval" / "formation.png"
+        if formation.is_file():
+            shutil.copyfile(formation, results / f"formation_{row.key}.png")
+    fig4 = {ROWS[k].condition: curves[k] for k in ("1d_uav_parabolic", "1d_uav_parabolic_nogru") if curves.get(k)}
+    if fig4:
+        plot_learning_curves(fig4, results / "fig4_1d_gru_vs_nogru.png", title="1D parabolic: with and without GRU")
+
+
 def _baseline(per_seed: list[dict], name: str) -> float:
     vals = [p[name]["mean_rmse_deg"] for p in per_seed if name in p]
     return float(np.mean(vals)) if vals else float("nan")
@@ -182,6 +212,9 @@ def _write_results(table: list[dict], results: Path, quick: bool, episodes: int)
         w.writeheader()
         w.writerows(table)
     lines = [f"# Table I reproduction{' (quick budget)' if quick else ''}", "",
+             "Command: `depoint reproduce" + (" --quick" if quick else "") + f" --episodes {episodes}`; "
+             "plots beside this file: `curve_<row>.png` (learning curves, all seeds), `formation_<row>.png` "
+             "(2D), `fig4_1d_gru_vs_nogru.png`.", "",
              f"RMSE in degrees over {episodes} test episodes per seed (steps >= 50); 'ours' is the mean over "
              "training seeds of each seed's average RMSE, ± the spread (std) across seeds; min / max over all "
              "seeds' episodes. static: CRB-optimal fixed sensors; follow: classical formation-following "
@@ -189,7 +222,9 @@ def _write_results(table: list[dict], results: Path, quick: bool, episodes: int)
              "| condition | paper avg | paper min / max | ours avg ± seed std | ours min / max | static | follow | CRB | seeds |",
              "|---|---|---|---|---|---|---|---|---|"]
     for r in table:
-        lines.append(f"| {r['condition']} | {r['paper_mean']:.3f} | {r['paper_min_max']} | "
+        paper = "–" if r["paper_mean"] != r["paper_mean"] else f"{r['paper_mean']:.3f}"
+        paper_mm = "–" if "nan" in r["paper_min_max"] else r["paper_min_max"]
+        lines.append(f"| {r['condition']} | {paper} | {paper_mm} | "
                      f"{r['ours_mean']:.4f} ± {r['ours_std']:.4f} | {r['ours_min']:.4f} / {r['ours_max']:.4f} | "
                      f"{r['static']:.4f} | {r['follow']:.4f} | {r['crb']:.4f} | {r['seeds']} |")
     (results / "table1.md").write_text("\n".join(lines) + "\n")
