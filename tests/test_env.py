@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 from gymnasium.utils.env_checker import check_env
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
@@ -216,10 +216,15 @@ def test_same_seed_same_episode(p):
 
 
 @PROPERTY_SETTINGS
-@given(positions=st.lists(st.tuples(st.floats(-5, 5), st.floats(-5, 5)), min_size=2, max_size=8),
-       distance=st.floats(0.0, 3.0), dims=st.sampled_from([1, 2]))
+# No subnormal floats: torch (imported by other tests in the same process) switches the CPU to
+# flush-denormals-to-zero, under which numpy and math.dist disagree on distances of ~1e-310 deg.
+@given(positions=st.lists(st.tuples(st.floats(-5, 5, allow_subnormal=False), st.floats(-5, 5, allow_subnormal=False)),
+                          min_size=2, max_size=8),
+       distance=st.floats(0.0, 3.0, allow_subnormal=False), dims=st.sampled_from([1, 2]))
 def test_pair_collisions_equals_brute_force(positions, distance, dims):
     pos = np.asarray(positions)[None, :, :dims]
+    # a pair exactly at the threshold is decided by the last bit of two different distance formulas
+    assume(all(abs(math.dist(p, q) - distance) > 1e-12 for p, q in itertools.combinations(pos[0].tolist(), 2)))
     np.testing.assert_array_equal(pair_collisions(pos, distance), _brute_force_pairs(pos, distance))
 
 
