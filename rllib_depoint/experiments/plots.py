@@ -11,6 +11,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)  # figures are made in loops (rows x seeds): free each one
+    return path
+
+
 def plot_trace(trace: dict, path: str | Path, episode: int = 0, title: str = "") -> Path:
     """True vs measured de-pointing over one episode (axis 0), with UAV positions."""
     path = Path(path)
@@ -32,10 +39,7 @@ def plot_trace(trace: dict, path: str | Path, episode: int = 0, title: str = "")
     axes[-1, 0].set_xlabel("step")
     if title:
         axes[0, 0].set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_error_cdf(errors_by_label: dict[str, np.ndarray], path: str | Path, title: str = "") -> Path:
@@ -52,10 +56,7 @@ def plot_error_cdf(errors_by_label: dict[str, np.ndarray], path: str | Path, tit
     ax.legend()
     if title:
         ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_learning_curves(curves: dict, path: str | Path, title: str = "") -> Path:
@@ -91,10 +92,7 @@ def plot_learning_curves(curves: dict, path: str | Path, title: str = "") -> Pat
     ax_r.legend(fontsize=8)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_formation(trace: dict, path: str | Path, episode: int = 0, every: int = 50, title: str = "") -> Path:
@@ -116,7 +114,4 @@ def plot_formation(trace: dict, path: str | Path, episode: int = 0, every: int =
     ax.legend(fontsize=7)
     if title:
         ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
