@@ -102,6 +102,7 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
             table.append(static_rows.get(row.key) or _row_result(row, seeds, out_runs, episodes))
         _write_results(table, results, quick, episodes)
         _write_plots(selected, seeds, out_runs, results)
+        _archive_summaries(out_runs, results / "runs")
         return table
 
     if not report_only:
@@ -170,6 +171,20 @@ def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
                static=_baseline(per_seed, "static"), follow=_baseline(per_seed, "follow"),
                crb=float(np.mean([p["policy"]["crb_rmse_deg"] for p in per_seed])), seeds=len(per_seed))
     return res
+
+
+def _archive_summaries(out_runs: Path, archive: Path) -> None:
+    """Keep each evaluated run's small files (config, metrics, evaluation summary) beside the table:
+    run folders with checkpoints and replay buffers are too large to commit."""
+    import shutil
+
+    for summary in out_runs.glob("*/eval/summary.json"):
+        run = summary.parent.parent
+        dest = archive / run.name
+        dest.mkdir(parents=True, exist_ok=True)
+        for src in (run / "config.json", run / "metrics.csv", summary, run / "eval" / "summary.md"):
+            if src.is_file():
+                shutil.copyfile(src, dest / src.name)
 
 
 def _write_plots(rows: list[Row], seeds: int, out_runs: Path, results: Path) -> None:
