@@ -19,10 +19,6 @@ class StrictModel(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
 
-def format_validation_error(exc: ValidationError, source: str) -> str:
-    return _format_errors(exc, source, None)
-
-
 def _format_errors(exc: ValidationError, source: str, model: type[BaseModel] | None) -> str:
     lines = [f"invalid configuration in {source}:"]
     for err in exc.errors():

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -32,9 +32,6 @@ class EpisodeStats:
             "crb_rmse_deg": float(self.crb_rmse_deg.mean()),
             "collisions_per_episode": float(self.collisions.mean()),
         }
-
-    def as_dict(self) -> dict[str, list]:
-        return {k: np.asarray(v).tolist() for k, v in asdict(self).items()}
 
 
 def episode_rmse(errors_deg: np.ndarray, steps: np.ndarray, start_step: int) -> np.ndarray:

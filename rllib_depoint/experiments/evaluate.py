@@ -10,8 +10,6 @@ import csv
 import json
 from pathlib import Path
 
-import numpy as np
-
 from ..env import BatchedDepointEnv, load_scenario
 from ..errors import UserInputError
 from ..evaluation.controllers import FollowController, StaticController
@@ -90,8 +88,3 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
         (out / "summary.json").write_text(json.dumps(rows, indent=2, default=float))
     return rows
 
-
-def summary_statistics(rmse_per_episode: np.ndarray) -> dict[str, float]:
-    """Table I columns from per-episode RMSEs: average, min, max."""
-    r = np.asarray(rmse_per_episode, float)
-    return {"mean_rmse_deg": float(r.mean()), "min_rmse_deg": float(r.min()), "max_rmse_deg": float(r.max())}
