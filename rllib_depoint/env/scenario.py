@@ -7,6 +7,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..physics.estimator import PatternMatcher
 from ..physics.measurement import ProbeNoise
 from ..physics.motion import DepointingMotion
@@ -34,8 +35,6 @@ def build_pattern(cfg: ScenarioConfig) -> Pattern:
                            evaluation_angle_deg=tuple(aut.evaluation_angle_deg))
     pattern = load_pattern_file(aut.path, candidate_step_deg=aut.candidate_step_deg)
     if pattern.dims != dims:
-        from ..errors import ConfigError
-
         raise ConfigError(f"aut.path: pattern file is {pattern.dims}D but geometry.dims is {dims}")
     return pattern
 
