@@ -100,13 +100,14 @@ def cmd_train(args) -> int:
 
         if args.env is None or args.policy is None:
             raise UserInputError("train needs --env and --policy (or --resume --out <run>)")
-        load_scenario(args.env, n_uavs=args.n_uavs)
+        load_scenario(args.env, n_uavs=args.n_uavs, **dict(args.env_set))
         load_policy_config(args.policy, **dict(args.set))
     out = Path(args.out or f"runs/{Path(args.env or 'run').stem}_{Path(args.policy or 'policy').stem}_s{args.seed}")
     with ray_session():
         ckpt = train_run(args.env, args.policy, out, args.steps, args.seed, n_uavs=args.n_uavs,
                          resume=args.resume, checkpoint_every_s=args.checkpoint_every_s,
                          progress=not args.no_progress, policy_overrides=dict(args.set),
+                         env_overrides=dict(args.env_set),
                          tracking_uri="none" if args.no_track else args.tracking_uri)
     print(f"run folder {out}/ (checkpoint {ckpt})")
     return 0
@@ -190,6 +191,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--no-track", action="store_true", help="no MLflow tracking")
     t.add_argument("--set", type=_override, action="append", default=[], metavar="KEY=VALUE",
                    help="override a policy YAML field, dotted (e.g. --set td3.warmup_steps=500)")
+    t.add_argument("--env-set", type=_override, action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario YAML field, dotted (e.g. --env-set action.mode=offset)")
     t.set_defaults(func=cmd_train)
 
     e = sub.add_parser("evaluate", help="evaluate a trained run or checkpoint on test episodes (Table I format)")

@@ -54,7 +54,7 @@ def test_train_evaluate_resume(tmp_path, ray_session, monkeypatch):
 
     assert main(["evaluate", str(run), "--episodes", "4", "--baselines", "static"]) == 0
     summary = json.loads((run / "eval" / "summary.json").read_text())
-    assert [r["controller"] for r in summary] == ["policy", "static"]
+    assert [r["controller"] for r in summary] == ["policy", "policy_gru", "static"]
     assert all(r["episodes"] == 4 and r["mean_rmse_deg"] > 0 for r in summary)
     for f in ("report.md", "rmse_per_episode.csv", "trace_policy.png", "summary.md"):
         assert (run / "eval" / f).stat().st_size > 0

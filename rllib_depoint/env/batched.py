@@ -1,8 +1,9 @@
 """The de-pointing measurement environment, stepping E copies in lockstep as arrays.
 
 One step:
-1. each UAV moves by its action (in [-1, 1] per axis, times ``max_step_deg``), perfect control, clipped to
-   the test area;
+1. each UAV moves by its action (in [-1, 1] per axis): ``action.mode: step`` moves it by ``action *
+   max_step_deg``; ``offset`` heads for ``latest estimate + action * offset_range_deg`` (offsets
+   made mean-free: the formation is centred on the measurement), at most ``max_step_deg`` per axis; perfect control, clipped to the test area;
 2. the AUT beam de-pointing advances by its random-acceleration motion;
 3. every probe measures the received power (dB) from its (possibly mis-known) position;
 4. the pattern matcher turns powers and positions into the measured de-pointing, using the previous
@@ -109,7 +110,15 @@ class BatchedDepointEnv:
             raise RuntimeError("call reset() before step() (and after an episode is truncated)")
         g = self.cfg.geometry
         a = np.clip(np.asarray(actions, float).reshape(self.num_envs, self.n_uavs, self.dims), -1.0, 1.0)
-        self.positions = np.clip(self.positions + a * g.max_step_deg, -g.area_halfwidth_deg, g.area_halfwidth_deg)
+        if self.cfg.action.mode == "offset":
+            # the actor shapes the formation; its centre stays on the measurement (a free centre lets
+            # the matcher's window, centred on the formation, drag the estimate along: runaway)
+            off = a * self.cfg.action.offset_range_deg
+            target = self.estimate[:, None, :] + off - off.mean(axis=1, keepdims=True)
+            move = np.clip(target - self.positions, -g.max_step_deg, g.max_step_deg)
+        else:
+            move = a * g.max_step_deg
+        self.positions = np.clip(self.positions + move, -g.area_halfwidth_deg, g.area_halfwidth_deg)
         self.motion_state = self.scenario.motion.step(self.motion_state, self._rng)
         powers = self._measure()
         prior = self.estimate if self.cfg.estimator.prior == "previous" else self.positions.mean(axis=1)

@@ -103,6 +103,19 @@ class ObservationConfig(StrictModel):
     include_estimate: bool = False
 
 
+class ActionConfig(StrictModel):
+    #: what an action in [-1, 1] per axis means:
+    #: ``step`` (the paper's setting): a displacement of ``action * geometry.max_step_deg``;
+    #: ``offset``: the UAV's next position relative to the latest measured de-pointing, ``estimate +
+    #: action * offset_range_deg`` with the offsets' mean removed (the formation is centred on the
+    #: measurement), reached no faster than ``geometry.max_step_deg`` per axis and step.
+    #: ``offset`` is the paper's "position to go in the next time step" in the frame of the measurement,
+    #: so the actor learns a formation instead of a tracking controller (needs
+    #: ``observation.include_estimate`` so that the policy sees that frame).
+    mode: Literal["step", "offset"] = "step"
+    offset_range_deg: float = Field(2.0, gt=0)
+
+
 class RewardConfig(StrictModel):
     start_step: int = Field(50, ge=0)
     collision_penalty: float = Field(0.1, ge=0)
@@ -121,6 +134,7 @@ class ScenarioConfig(StrictModel):
     motion: MotionConfig = Field(default_factory=MotionConfig)
     estimator: EstimatorConfig = Field(default_factory=EstimatorConfig)
     observation: ObservationConfig = Field(default_factory=ObservationConfig)
+    action: ActionConfig = Field(default_factory=ActionConfig)
     reward: RewardConfig = Field(default_factory=RewardConfig)
     episode: EpisodeConfig = Field(default_factory=EpisodeConfig)
 
@@ -132,6 +146,10 @@ class ScenarioConfig(StrictModel):
             raise ValueError("aut.kind 'ura' is a 2D array: geometry.dims must be 2 (use 'ula' for 1D)")
         if self.reward.start_step >= self.episode.length:
             raise ValueError("reward.start_step must be smaller than episode.length")
+        if self.action.mode == "offset" and not self.observation.include_estimate:
+            raise ValueError("action.mode 'offset' places UAVs relative to the measured de-pointing: set "
+                             "observation.include_estimate: true so the policy observes it (allowed: "
+                             "action.mode 'step' with either setting)")
         return self
 
 

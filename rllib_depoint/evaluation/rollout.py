@@ -21,10 +21,13 @@ class EpisodeStats:
     crb_rmse_deg: np.ndarray
     collisions: np.ndarray
     mean_reward: np.ndarray
+    #: per-episode RMSE of the controller's own de-pointing estimate (the policy's GRU), if it has one
+    own_rmse_deg: np.ndarray | None = None
 
     def row(self) -> dict[str, float]:
-        """Table I columns: average, min and max of the per-episode RMSE, plus the CRB on the same episodes."""
-        return {
+        """Table I columns: average, min and max of the per-episode RMSE, plus the CRB on the same episodes
+        (and ``gru_*`` columns for a controller that estimates the de-pointing itself)."""
+        out = {
             "episodes": int(self.rmse_deg.size),
             "mean_rmse_deg": float(self.rmse_deg.mean()),
             "min_rmse_deg": float(self.rmse_deg.min()),
@@ -32,6 +35,11 @@ class EpisodeStats:
             "crb_rmse_deg": float(self.crb_rmse_deg.mean()),
             "collisions_per_episode": float(self.collisions.mean()),
         }
+        if self.own_rmse_deg is not None:
+            out.update(gru_mean_rmse_deg=float(self.own_rmse_deg.mean()),
+                       gru_min_rmse_deg=float(self.own_rmse_deg.min()),
+                       gru_max_rmse_deg=float(self.own_rmse_deg.max()))
+        return out
 
 
 def episode_rmse(errors_deg: np.ndarray, steps: np.ndarray, start_step: int) -> np.ndarray:
@@ -49,12 +57,13 @@ def run_episodes(env: BatchedDepointEnv, controller, n_episodes: int, seed: int 
     """
     sc = env.scenario
     start = env.cfg.reward.start_step
-    rmse, crb, coll, rew, traces = [], [], [], [], []
+    rmse, crb, coll, rew, traces, own = [], [], [], [], [], []
+    estimates = getattr(controller, "estimate_deg", None)  # a controller's own measurement, if any
     n_batches = -(-n_episodes // env.num_envs)
     for b in range(n_batches):
         obs = env.reset(seed=seed + b, positions_deg=controller.initial_positions_deg(env))
         controller.reset(env)
-        errs, crbs, steps, cols, rews = [], [], [], [], []
+        errs, crbs, steps, cols, rews, own_errs = [], [], [], [], [], []
         true_t, est_t, pos_t = [], [], []
         for _ in range(env.episode_length):
             obs, reward, truncated, info = env.step(controller.act(obs, env))
@@ -62,6 +71,8 @@ def run_episodes(env: BatchedDepointEnv, controller, n_episodes: int, seed: int 
             steps.append(info["step"][0])
             cols.append(info["collisions"])
             rews.append(reward)
+            if estimates is not None:
+                own_errs.append(np.linalg.norm(estimates(obs) - info["depointing_deg"], axis=-1))
             if with_crb:
                 crbs.append(crb_rmse_deg(sc.pattern, sc.noise, info["positions_deg"], info["depointing_deg"]))
             if record:
@@ -72,6 +83,8 @@ def run_episodes(env: BatchedDepointEnv, controller, n_episodes: int, seed: int 
                 break
         steps = np.asarray(steps)
         rmse.append(episode_rmse(np.asarray(errs), steps, start))
+        if own_errs:
+            own.append(episode_rmse(np.asarray(own_errs), steps, start))
         if with_crb:
             # Where the geometry is (nearly) singular the bound is huge; no windowed matcher errs by more
             # than its search window, so the per-step bound is capped there to keep averages meaningful.
@@ -86,7 +99,7 @@ def run_episodes(env: BatchedDepointEnv, controller, n_episodes: int, seed: int 
                            "positions_deg": np.stack(pos_t, 1)})
     cut = slice(0, n_episodes)
     stats = EpisodeStats(np.concatenate(rmse)[cut], np.concatenate(crb)[cut], np.concatenate(coll)[cut],
-                         np.concatenate(rew)[cut])
+                         np.concatenate(rew)[cut], np.concatenate(own)[cut] if own else None)
     if record:
         merged = {k: np.concatenate([t[k] for t in traces])[cut] if k != "steps" else traces[0][k]
                   for k in traces[0]}

@@ -26,6 +26,12 @@ class PolicyController:
 
     def __init__(self, policy):
         self.policy = policy
+        if not policy.has_estimator:
+            self.estimate_deg = None  # the no-GRU ablation makes no measurement of its own
+
+    def estimate_deg(self, obs):
+        """The policy's GRU measurement of the current de-pointing (E, d), degrees."""
+        return self.policy.estimate_deg(obs)
 
     def initial_positions_deg(self, env):
         return None
@@ -61,15 +67,28 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
     policy = load_inference_policy(ckpt)
     env = BatchedDepointEnv(cfg, num_envs=min(num_envs, episodes), seed=seed)
     label = f"{cfg.name} {saved['policy'].get('name', 'policy')} ({cfg.geometry.n_uavs} UAVs)"
-    controllers = [("policy", PolicyController(policy), label)]
+    controllers = [("policy", PolicyController(policy), label, env)]
+    # The classical controllers command displacements, so they run on the same physics and episodes
+    # with the paper's step actions whatever action parametrisation the policy was trained with.
+    base_env = env
+    if cfg.action.mode != "step":
+        base_cfg = cfg.model_copy(update={"action": cfg.action.model_copy(update={"mode": "step"})})
+        base_env = BatchedDepointEnv(base_cfg, num_envs=env.num_envs, seed=seed)
     makers = {"static": StaticController, "follow": FollowController}
     for b in baselines:
-        controllers.append((b, makers[b](env), f"{cfg.name} {b} ({cfg.geometry.n_uavs} sensors)"))
+        controllers.append((b, makers[b](base_env), f"{cfg.name} {b} ({cfg.geometry.n_uavs} sensors)", base_env))
     rows, per_episode, traces = [], {}, {}
-    for key, ctl, cond in controllers:
-        stats, trace = run_episodes(env, ctl, episodes, seed=seed, record=True)
+    for key, ctl, cond, ctl_env in controllers:
+        stats, trace = run_episodes(ctl_env, ctl, episodes, seed=seed, record=True)
         rows.append({"condition": cond, "controller": key, **stats.row()})
         per_episode[key] = stats.rmse_deg
+        if stats.own_rmse_deg is not None:
+            # the same episodes measured by the policy's GRU (paper Fig. 3: the 5-step block -> estimate)
+            r = rows[-1]
+            rows.append({**r, "condition": f"{cond}, GRU measurement", "controller": f"{key}_gru",
+                         "mean_rmse_deg": r["gru_mean_rmse_deg"], "min_rmse_deg": r["gru_min_rmse_deg"],
+                         "max_rmse_deg": r["gru_max_rmse_deg"]})
+            per_episode[f"{key}_gru"] = stats.own_rmse_deg
         traces[key] = trace
     print(format_rows(rows))
     if out is not None:

@@ -31,15 +31,23 @@ class Row:
     paper_mean: float
     paper_min: float
     paper_max: float
-    steps: int = 60_000  # full budget per seed, sized so all rows x 3 seeds fit ~2.5-3 h on 2 cores
+    steps: int = 25_000  # full budget per seed, sized so all rows x 3 seeds fit ~2.5 h on 2 cores
     quick_steps: int = 6_000
-    overrides: dict = field(default_factory=dict)
+    overrides: dict = field(default_factory=dict)  # policy YAML fields (dotted)
+    env_overrides: dict = field(default_factory=lambda: dict(PROJECT_SETTING))  # scenario YAML fields
+
+
+#: This project's setting for the Table I rows (docs/results/README.md says why): actions place each UAV
+#: relative to the latest measured de-pointing, and the policy's GRU reads that measurement.  The paper's
+#: own setting (step actions, GRU on raw powers) is kept for the Fig. 4 ablation rows (``PAPER_SETTING``).
+PROJECT_SETTING = {"action.mode": "offset", "observation.include_estimate": True}
+PAPER_SETTING: dict = {}
 
 
 TABLE1 = [
-    Row("1d_uav_parabolic", "1D UAVs, Parabolic", "parabolic_1d", "centralized", 2, 0.039, 0.036, 0.124, 40_000),
+    Row("1d_uav_parabolic", "1D UAVs, Parabolic", "parabolic_1d", "centralized", 2, 0.039, 0.036, 0.124, 20_000),
     Row("1d_static_parabolic", "1D Static Parabolic", "parabolic_1d", None, 2, 0.054, 0.0459, 0.059),
-    Row("1d_uav_ula", "1D UAVs ULA", "ula_1d", "centralized", 2, 0.060, 0.029, 0.164, 40_000),
+    Row("1d_uav_ula", "1D UAVs ULA", "ula_1d", "centralized", 2, 0.060, 0.029, 0.164, 20_000),
     Row("1d_static_ula", "1D Static ULA", "ula_1d", None, 2, 0.108, 0.048, 0.426),
     Row("2d_2uav_rate", "2D 2UAVs (Δθ)", "parabolic_2d", "centralized", 2, 0.373, 0.204, 0.684),
     Row("2d_3uav_rate", "2D 3UAVs (Δθ)", "parabolic_2d", "centralized", 3, 0.057, 0.047, 0.377),
@@ -49,9 +57,13 @@ TABLE1 = [
     Row("2d_3uav_dec", "2D 3UAVs Dec* (Δθ)", "parabolic_2d", "ctde_joint", 3, 0.105, 0.092, 0.213),
     Row("2d_4uav_dec", "2D 4UAVs Dec* (Δθ)", "parabolic_2d", "ctde_joint", 4, 0.071, 0.065, 0.149),
     Row("2d_4uav_dec_local", "2D 4UAVs Dec* (Δθ, ŝi)", "parabolic_2d", "ctde_local", 4, 0.060, 0.049, 0.115),
-    # Fig. 4's ablation (not a Table I row in the paper): the 1D dish without the GRU estimator
-    Row("1d_uav_parabolic_nogru", "1D UAVs, Parabolic, no GRU (Fig. 4)", "parabolic_1d", "centralized", 2,
-        float("nan"), float("nan"), float("nan"), 40_000, overrides={"estimator.kind": "none"}),
+    # Fig. 4's ablation (not a Table I row in the paper), in the paper's own setting: the 1D dish with
+    # and without the GRU estimator
+    Row("1d_uav_parabolic_paper", "1D UAVs, Parabolic, paper setting (Fig. 4)", "parabolic_1d", "centralized",
+        2, 0.039, 0.036, 0.124, 40_000, env_overrides=PAPER_SETTING),
+    Row("1d_uav_parabolic_nogru", "1D UAVs, Parabolic, paper setting, no GRU (Fig. 4)", "parabolic_1d",
+        "centralized", 2, float("nan"), float("nan"), float("nan"), 40_000, overrides={"estimator.kind": "none"},
+        env_overrides=PAPER_SETTING),
 ]
 ROWS = {r.key: r for r in TABLE1}
 
@@ -65,6 +77,8 @@ def _train_cmd(row: Row, seed: int, run: Path, steps: int, resume: bool) -> list
             "--n-uavs", str(row.n_uavs)]
     for k, v in row.overrides.items():
         cmd += ["--set", f"{k}={json.dumps(v)}"]
+    for k, v in row.env_overrides.items():
+        cmd += ["--env-set", f"{k}={json.dumps(v)}"]
     return cmd
 
 
@@ -153,7 +167,7 @@ def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
         st = run_episodes(env, StaticController(env), episodes).row()
         res.update(ours_mean=st["mean_rmse_deg"], ours_std=0.0, ours_min=st["min_rmse_deg"],
                    ours_max=st["max_rmse_deg"], static=st["mean_rmse_deg"], follow=float("nan"),
-                   crb=st["crb_rmse_deg"], seeds=0)
+                   crb=st["crb_rmse_deg"], gru_mean=float("nan"), gru_std=float("nan"), seeds=0)
         return res
     per_seed = []
     for s in range(seeds):
@@ -162,9 +176,13 @@ def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
             per_seed.append({r["controller"]: r for r in json.loads(f.read_text())})
     if not per_seed:
         res.update(ours_mean=float("nan"), ours_std=float("nan"), ours_min=float("nan"), ours_max=float("nan"),
-                   static=float("nan"), follow=float("nan"), crb=float("nan"), seeds=0)
+                   static=float("nan"), follow=float("nan"), crb=float("nan"), gru_mean=float("nan"),
+                   gru_std=float("nan"), seeds=0)
         return res
     means = np.array([p["policy"]["mean_rmse_deg"] for p in per_seed])
+    gru = np.array([p["policy_gru"]["mean_rmse_deg"] for p in per_seed if "policy_gru" in p])
+    res.update(gru_mean=float(gru.mean()) if gru.size else float("nan"),
+               gru_std=float(gru.std()) if gru.size else float("nan"))
     res.update(ours_mean=float(means.mean()), ours_std=float(means.std()),
                ours_min=float(min(p["policy"]["min_rmse_deg"] for p in per_seed)),
                ours_max=float(max(p["policy"]["max_rmse_deg"] for p in per_seed)),
@@ -206,9 +224,14 @@ def _write_plots(rows: list[Row], seeds: int, out_runs: Path, results: Path) -> 
         formation = out_runs / f"{row.key}_s0" / "eval" / "formation.png"
         if formation.is_file():
             shutil.copyfile(formation, results / f"formation_{row.key}.png")
-    fig4 = {ROWS[k].condition: curves[k] for k in ("1d_uav_parabolic", "1d_uav_parabolic_nogru") if curves.get(k)}
+    fig4 = {ROWS[k].condition: curves[k] for k in ("1d_uav_parabolic_paper", "1d_uav_parabolic_nogru")
+            if curves.get(k)}
     if fig4:
         plot_learning_curves(fig4, results / "fig4_1d_gru_vs_nogru.png", title="1D parabolic: with and without GRU")
+
+
+def _pm(mean, std) -> str:
+    return "–" if mean is None or mean != mean else f"{mean:.4f} ± {std:.4f}"
 
 
 def _baseline(per_seed: list[dict], name: str) -> float:
@@ -221,7 +244,7 @@ def _write_results(table: list[dict], results: Path, quick: bool, episodes: int)
 
     results.mkdir(parents=True, exist_ok=True)
     cols = ["row", "condition", "paper_mean", "paper_min_max", "ours_mean", "ours_std", "ours_min", "ours_max",
-            "static", "follow", "crb", "seeds"]
+            "gru_mean", "gru_std", "static", "follow", "crb", "seeds"]
     with (results / "table1.csv").open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=cols)
         w.writeheader()
@@ -232,15 +255,18 @@ def _write_results(table: list[dict], results: Path, quick: bool, episodes: int)
              "(2D), `fig4_1d_gru_vs_nogru.png`.", "",
              f"RMSE in degrees over {episodes} test episodes per seed (steps >= 50); 'ours' is the mean over "
              "training seeds of each seed's average RMSE, ± the spread (std) across seeds; min / max over all "
-             "seeds' episodes. static: CRB-optimal fixed sensors; follow: classical formation-following "
-             "baseline; CRB: Cramér–Rao bound at the policy's positions.", "",
-             "| condition | paper avg | paper min / max | ours avg ± seed std | ours min / max | static | follow | CRB | seeds |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "seeds' episodes; the measured de-pointing is the pattern match of each step (paper IV-A). "
+             "GRU: the same episodes measured by the policy's GRU estimator instead (paper Fig. 3). "
+             "static: CRB-optimal fixed sensors; follow: classical formation-following baseline; CRB: "
+             "Cramér–Rao bound of one step's match at the policy's positions.", "",
+             "| condition | paper avg | paper min / max | ours avg ± seed std | ours min / max | GRU avg ± seed std "
+             "| static | follow | CRB | seeds |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in table:
         paper = "–" if r["paper_mean"] != r["paper_mean"] else f"{r['paper_mean']:.3f}"
         paper_mm = "–" if "nan" in r["paper_min_max"] else r["paper_min_max"]
         lines.append(f"| {r['condition']} | {paper} | {paper_mm} | "
                      f"{r['ours_mean']:.4f} ± {r['ours_std']:.4f} | {r['ours_min']:.4f} / {r['ours_max']:.4f} | "
-                     f"{r['static']:.4f} | {r['follow']:.4f} | {r['crb']:.4f} | {r['seeds']} |")
+                     f"{_pm(r.get('gru_mean'), r.get('gru_std'))} | {r['static']:.4f} | {r['follow']:.4f} | {r['crb']:.4f} | {r['seeds']} |")
     (results / "table1.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

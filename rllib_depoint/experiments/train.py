@@ -75,7 +75,7 @@ DEFAULT_STEPS = 200_000
 def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: int | None, seed: int,
               n_uavs: int | None = None, resume: bool = False, checkpoint_every_s: float = 60.0,
               progress: bool = True, policy_overrides: dict | None = None, torch_threads: int = 1,
-              tracking_uri: str | None = None) -> Path:
+              tracking_uri: str | None = None, env_overrides: dict | None = None) -> Path:
     """Train until ``steps`` env steps; returns the final checkpoint folder."""
     from ..env import load_scenario
     from ..policies import load_policy_config, make_algorithm_config
@@ -93,7 +93,7 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
     else:
         if env_path is None or policy_path is None:
             raise UserInputError("train needs --env and --policy (or --resume with --out of an earlier run)")
-        scen = load_scenario(env_path, n_uavs=n_uavs)
+        scen = load_scenario(env_path, n_uavs=n_uavs, **(env_overrides or {}))
         pol = load_policy_config(policy_path, **(policy_overrides or {}))
         steps = steps or DEFAULT_STEPS
         if ckpt.is_dir():

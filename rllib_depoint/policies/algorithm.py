@@ -151,7 +151,8 @@ class TD3Config(AlgorithmConfig):
         from ..env import obs_layout
 
         lay = obs_layout(self.scenario_config())
-        return ObsLayout(lay.n_uavs, lay.dims, lay.width, lay.history)
+        return ObsLayout(lay.n_uavs, lay.dims, lay.width, lay.history,
+                         None if lay.estimate is None else lay.estimate.start)
 
     @property
     def is_team_structure(self) -> bool:
@@ -169,7 +170,7 @@ class TD3Config(AlgorithmConfig):
         lay = self.obs_layout()
         return {
             "layout": {"n_uavs": lay.n_uavs, "dims": lay.dims, "n_features": lay.n_features,
-                       "horizon": lay.horizon},
+                       "horizon": lay.horizon, "estimate_at": lay.estimate_at},
             "hidden": list(self.hidden), "estimator": dict(self.estimator_config), "action_dim": action_dim,
             "input_index": input_index, "exploration_noise": self.exploration_noise,
         }

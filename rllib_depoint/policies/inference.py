@@ -25,6 +25,11 @@ class InferencePolicy:
         if num_threads:
             torch.set_num_threads(num_threads)
 
+    @property
+    def has_estimator(self) -> bool:
+        """False for the no-GRU ablation, which makes no de-pointing measurement of its own."""
+        return self.modules[0].estimator is not None
+
     def reset(self, num_envs: int = 1) -> None:
         """No memory to clear (see module docstring)."""
 
@@ -73,7 +78,13 @@ def load_inference_policy(source, num_threads: int | None = 1) -> InferencePolic
             from ..errors import UserInputError
 
             raise UserInputError(f"{source!s} is not a TD3 checkpoint (no {path})")
-        mrm = MultiRLModule.from_checkpoint(path)
+        try:
+            mrm = MultiRLModule.from_checkpoint(path)
+        except (RuntimeError, KeyError, ValueError) as exc:  # e.g. weights of another network layout
+            from ..errors import UserInputError
+
+            raise UserInputError(f"{source!s}: the checkpoint does not load into this version's TD3 modules "
+                                 f"({str(exc).splitlines()[0]}); retrain it with this version") from exc
         modules = {k: mrm[k] for k in mrm.keys()}
     acting = _acting(modules)
     lay = acting[0].layout

@@ -61,6 +61,8 @@ class ObsLayout:
     dims: int
     n_features: int
     horizon: int
+    #: first column of the pattern matcher's estimate (observation.include_estimate), None without it
+    estimate_at: int | None = None
 
     @property
     def n_pos(self) -> int:
@@ -74,7 +76,9 @@ class GRUEstimator(nn.Module):
     once from warm-up data (``fit_normalizer``) and kept in buffers, so they travel with the weights to
     EnvRunners and into checkpoints.  (A translation-equivariant variant -- positions relative to the
     formation centre, powers relative to their mean -- generalised worse on random-walk data, where
-    the UAVs are often off the main lobe and only the prior |dep| ~ rms is informative.)
+    the UAVs are often off the main lobe and only the prior |dep| ~ rms is informative.)  With the
+    matcher's estimate in the observation (``observation.include_estimate``) the GRU is a residual on that
+    estimate, and reads positions relative to it (see ``_inputs``).
 
     The output for row k estimates the de-pointing at that row's time step: the last row is the
     current estimate, row H-2 the previous one, which gives the estimate's rate from one block (no
@@ -84,32 +88,61 @@ class GRUEstimator(nn.Module):
     def __init__(self, layout: ObsLayout, hidden: int = 64, num_layers: int = 1):
         super().__init__()
         self.layout = layout
-        self.gru = nn.GRU(layout.n_features, hidden, num_layers=num_layers, batch_first=True)
+        n_in = layout.n_features + (layout.dims if layout.estimate_at is not None else 0)
+        self.gru = nn.GRU(n_in, hidden, num_layers=num_layers, batch_first=True)
         self.head = nn.Linear(hidden, layout.dims)
-        self.register_buffer("feat_mean", torch.zeros(layout.n_features))
-        self.register_buffer("feat_std", torch.ones(layout.n_features))
+        if layout.estimate_at is not None:
+            # Residual on the matcher's estimate: the GRU starts as exactly the per-step measurement and
+            # only learns what the history adds (smoothing, lock recovery) -- it cannot do worse early on.
+            nn.init.zeros_(self.head.weight)
+            nn.init.zeros_(self.head.bias)
+        self.register_buffer("feat_mean", torch.zeros(n_in))
+        self.register_buffer("feat_std", torch.ones(n_in))
         # Scale of the targets (deg): the net predicts dep / dep_scale.
         self.register_buffer("dep_scale", torch.ones(1))
 
     @torch.no_grad()
     def fit_normalizer(self, obs_block: torch.Tensor, dep: torch.Tensor) -> None:
         """Standardisation from a sample of blocks (B, H, F) and their current de-pointing (B, d)."""
-        f = obs_block[:, -1, :]
+        f = self._inputs(obs_block).reshape(-1, self.feat_mean.numel())
         self.feat_mean.copy_(f.mean(0))
         self.feat_std.copy_(f.std(0).clamp_min(1e-3))
-        self.dep_scale.copy_(dep.pow(2).mean().sqrt().clamp_min(1e-3).reshape(1))
+        target = dep - self._matcher(obs_block)[:, -1] if self.layout.estimate_at is not None else dep
+        self.dep_scale.copy_(target.pow(2).mean().sqrt().clamp_min(1e-3).reshape(1))
+
+    def _matcher(self, obs_block: torch.Tensor) -> torch.Tensor:
+        at = self.layout.estimate_at
+        return obs_block[..., at: at + self.layout.dims]
+
+    def _inputs(self, obs_block: torch.Tensor) -> torch.Tensor:
+        """The rows the GRU reads.  With the matcher's estimate in the block, positions and estimates are
+        taken relative to the latest estimate (which is appended on its own): the residual to learn is
+        ~0.01 deg, far below the spread of absolute positions, so it has to be visible in the inputs."""
+        lay = self.layout
+        if lay.estimate_at is None:
+            return obs_block
+        anchor = self._matcher(obs_block)[:, -1:, :]  # (B, 1, d)
+        b, h, _ = obs_block.shape
+        pos = obs_block[..., : lay.n_pos].reshape(b, h, lay.n_uavs, lay.dims) - anchor[:, :, None, :]
+        rest = obs_block[..., lay.n_pos: lay.estimate_at]
+        est = self._matcher(obs_block) - anchor
+        tail = obs_block[..., lay.estimate_at + lay.dims:]
+        return torch.cat([pos.reshape(b, h, -1), rest, est, tail, anchor.expand(b, h, lay.dims)], dim=-1)
 
     def forward(self, obs_block: torch.Tensor) -> torch.Tensor:
         """obs_block (B, H, F) -> estimates (B, H, d) in degrees."""
-        out, _ = self.gru((obs_block - self.feat_mean) / self.feat_std)
-        return self.head(out) * self.dep_scale
+        out, _ = self.gru((self._inputs(obs_block) - self.feat_mean) / self.feat_std)
+        delta = self.head(out) * self.dep_scale
+        return delta if self.layout.estimate_at is None else self._matcher(obs_block) + delta
 
 
 class StateFeaturizer(nn.Module):
     """Observation block -> estimated state S-hat (paper III-C, Table I).
 
     With the GRU: S-hat = UAV positions relative to the estimated beam direction (N*d values, UAV-major)
-    plus, if ``use_rate``, the estimate's change since the previous step (d values).  Positions are
+    plus, if ``use_rate``, the estimate's change since the previous step (d values).  With the matcher's
+    estimate in the observation, positions are taken relative to it instead (the frame of ``offset``
+    actions) and the GRU's correction to it (d values) is added.  Positions are
     divided by the position spread of the warm-up data so the actor/critic see O(1) inputs.
     Without a GRU ("no-GRU" ablation of Fig. 4) S-hat is the whole standardised block, flattened.
     """
@@ -129,7 +162,12 @@ class StateFeaturizer(nn.Module):
         lay = self.layout
         if not self.use_gru:
             return lay.horizon * lay.n_features
-        return lay.n_pos + (lay.dims if self.use_rate else 0)
+        return lay.n_pos + (lay.dims if self.use_rate else 0) + (lay.dims if self.anchored else 0)
+
+    @property
+    def anchored(self) -> bool:
+        """Positions relative to the matcher's estimate (in the observation), plus the GRU's correction."""
+        return self.layout.estimate_at is not None and self.use_gru
 
     def per_uav_slices(self) -> list[list[int]]:
         """Column indices of S-hat that belong to each UAV (for ctde_local actors)."""
@@ -159,11 +197,17 @@ class StateFeaturizer(nn.Module):
             return x.reshape(x.shape[0], -1)
         pos = obs_block[:, -1, : lay.n_pos].reshape(-1, lay.n_uavs, lay.dims)
         est = estimates[:, -1, :]
-        rel = (pos - est[:, None, :]).reshape(-1, lay.n_pos) / self.pos_scale
-        if not self.use_rate:
-            return rel
-        rate = (estimates[:, -1, :] - estimates[:, -2, :]) / self.rate_scale
-        return torch.cat([rel, rate], dim=-1)
+        parts = []
+        if self.anchored:
+            # the frame offset actions are given in: the latest measurement; the GRU says how far off it is
+            matcher = obs_block[:, -1, lay.estimate_at: lay.estimate_at + lay.dims]
+            parts = [(pos - matcher[:, None, :]).reshape(-1, lay.n_pos) / self.pos_scale,
+                     (est - matcher) / self.pos_scale]
+        else:
+            parts = [(pos - est[:, None, :]).reshape(-1, lay.n_pos) / self.pos_scale]
+        if self.use_rate:
+            parts.append((estimates[:, -1, :] - estimates[:, -2, :]) / self.rate_scale)
+        return torch.cat(parts, dim=-1)
 
 
 class Actors(nn.Module):

@@ -33,7 +33,7 @@ GRU_ESTIMATE = "gru_estimate_deg"  # extra model output, scored by callbacks.py
 
 def layout_from(mc: Dict[str, Any]) -> ObsLayout:
     lay = mc["layout"]
-    return ObsLayout(lay["n_uavs"], lay["dims"], lay["n_features"], lay["horizon"])
+    return ObsLayout(lay["n_uavs"], lay["dims"], lay["n_features"], lay["horizon"], lay.get("estimate_at"))
 
 
 class _EstimatingMixin:

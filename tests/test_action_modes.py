@@ -1,0 +1,83 @@
+"""``action.mode``: step (the paper's displacements) and offset (formation relative to the measurement)."""
+
+import numpy as np
+import pytest
+import torch
+
+from rllib_depoint.env import BatchedDepointEnv, load_scenario, obs_layout
+from rllib_depoint.errors import ConfigError
+from rllib_depoint.evaluation.controllers import FollowController, crb_optimal_formation
+from rllib_depoint.evaluation.rollout import run_episodes
+from rllib_depoint.policies.nets import GRUEstimator, ObsLayout, StateFeaturizer
+
+OFFSET = {"action.mode": "offset", "observation.include_estimate": True}
+
+
+def test_offset_mode_needs_the_estimate_in_the_observation():
+    with pytest.raises(ConfigError) as err:
+        load_scenario("env/parabolic_2d.yaml", **{"action.mode": "offset"})
+    assert "observation.include_estimate" in str(err.value) and "step" in str(err.value)
+    with pytest.raises(ConfigError) as err:
+        load_scenario("env/parabolic_2d.yaml", **{"action.mode": "jump"})
+    assert "'step'" in str(err.value) and "'offset'" in str(err.value)
+
+
+def test_offset_actions_head_for_mean_free_offsets_around_the_measurement_within_the_step_limit():
+    cfg = load_scenario("env/parabolic_2d.yaml", **OFFSET, **{"episode.length": 200})
+    g = cfg.geometry
+    env = BatchedDepointEnv(cfg, num_envs=4, seed=3)
+    env.reset()
+    a = np.random.default_rng(0).uniform(-1, 1, size=(4, 3, 2))
+    off = a * cfg.action.offset_range_deg
+    off -= off.mean(axis=1, keepdims=True)
+    for _ in range(150):
+        before, est = env.positions.copy(), env.estimate.copy()
+        env.step(a)
+        step = np.clip(est[:, None, :] + off - before, -g.max_step_deg, g.max_step_deg)
+        np.testing.assert_allclose(env.positions, np.clip(before + step, -g.area_halfwidth_deg, g.area_halfwidth_deg))
+
+
+def test_a_constant_crb_formation_in_offset_mode_measures_like_the_follow_baseline():
+    """Offset actions equal to the CRB-optimal shape: no learning, and already near the classical baseline."""
+    cfg = load_scenario("env/parabolic_2d.yaml", **OFFSET, **{"episode.length": 300})
+    env = BatchedDepointEnv(cfg, num_envs=8)
+    shape = crb_optimal_formation(env, prior_rms_deg=0.0)
+    shape -= shape.mean(axis=0)
+
+    class Shape:
+        def initial_positions_deg(self, env):
+            return None  # random start, as a policy
+
+        def reset(self, env):
+            pass
+
+        def act(self, obs, env):
+            return np.broadcast_to(shape / cfg.action.offset_range_deg, (env.num_envs, 3, 2))
+
+    step_cfg = load_scenario("env/parabolic_2d.yaml", **{"episode.length": 300})
+    step_env = BatchedDepointEnv(step_cfg, num_envs=8)
+    ours = run_episodes(env, Shape(), 8, with_crb=False).rmse_deg.mean()
+    follow = run_episodes(step_env, FollowController(step_env), 8, with_crb=False).rmse_deg.mean()
+    assert ours < 1.5 * follow and ours < 0.1
+
+
+def test_gru_on_the_matcher_estimate_starts_as_that_estimate():
+    cfg = load_scenario("env/parabolic_2d.yaml", **OFFSET)
+    lay = obs_layout(cfg)
+    net_lay = ObsLayout(lay.n_uavs, lay.dims, lay.width, lay.history, lay.estimate.start)
+    env = BatchedDepointEnv(cfg, num_envs=16, seed=0)
+    obs = env.reset()
+    for _ in range(10):
+        obs, _, _, info = env.step(np.zeros((16, 3, 2)))
+    obs_t = torch.as_tensor(obs)
+    gru = GRUEstimator(net_lay, hidden=8)
+    gru.fit_normalizer(obs_t, torch.as_tensor(info["depointing_deg"], dtype=torch.float32))
+    est = gru(obs_t)
+    np.testing.assert_allclose(est[:, -1].detach().numpy(), info["estimate_deg"], rtol=1e-6)
+    feat = StateFeaturizer(net_lay, use_gru=True, use_rate=True)
+    state = feat(obs_t, est).detach()
+    assert state.shape == (16, feat.state_dim) and feat.state_dim == 6 + 2 + 2
+    # positions are in the measurement's frame, the GRU's correction is (still) zero
+    rel = (env.positions - info["estimate_deg"][:, None, :]).reshape(16, -1)
+    np.testing.assert_allclose(state[:, :6].numpy(), rel / float(feat.pos_scale), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(state[:, 6:8].numpy(), 0.0, atol=1e-6)
