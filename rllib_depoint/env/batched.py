@@ -2,8 +2,8 @@
 
 One step:
 1. each UAV moves by its action (in [-1, 1] per axis): ``action.mode: step`` moves it by ``action *
-   max_step_deg``; ``offset`` heads for ``latest estimate + action * offset_range_deg`` (offsets
-   made mean-free: the formation is centred on the measurement), at most ``max_step_deg`` per axis; perfect control, clipped to the test area;
+   max_step_deg``; ``offset`` heads for ``latest estimate + action * offset_range_deg`` (plus the
+   CRB-optimal formation with ``action.base: crb``; offsets made mean-free: the formation is centred on the measurement), at most ``max_step_deg`` per axis; perfect control, clipped to the test area;
 2. the AUT beam de-pointing advances by its random-acceleration motion;
 3. every probe measures the received power (dB) from its (possibly mis-known) position;
 4. the pattern matcher turns powers and positions into the measured de-pointing, using the previous
@@ -77,6 +77,12 @@ class BatchedDepointEnv:
         self._rng = np.random.default_rng(seed)
         self._t = 0
         self._needs_reset = True
+        self._base_offsets = np.zeros((self.n_uavs, self.dims))
+        if self.cfg.action.mode == "offset" and self.cfg.action.base == "crb":
+            from .scenario import crb_formation_deg
+
+            base = crb_formation_deg(self.cfg, prior_rms_deg=0.0)
+            self._base_offsets = base - base.mean(axis=0)
 
     # ------------------------------------------------------------------ API
     def reset(self, seed: int | None = None, positions_deg: np.ndarray | None = None) -> np.ndarray:
@@ -97,8 +103,8 @@ class BatchedDepointEnv:
         self._t = 0
         self._needs_reset = False
         powers = self._measure()
-        # the matcher's first prior is the formation centre: nothing better is known yet
-        self.estimate = self.scenario.matcher.estimate(self.positions, powers, self.positions.mean(axis=1))
+        self.estimate = None  # no earlier estimate: a "previous" prior starts from the formation centre
+        self.estimate = self.scenario.matcher.estimate(self.positions, powers, self._prior())
         row = self._row(powers)
         self._history = np.repeat(row[:, None, :], self.layout.history, axis=1)
         self.last_info = self._info(powers, np.zeros(e), np.zeros(e, dtype=np.int64))
@@ -113,7 +119,7 @@ class BatchedDepointEnv:
         if self.cfg.action.mode == "offset":
             # the actor shapes the formation; its centre stays on the measurement (a free centre lets
             # the matcher's window, centred on the formation, drag the estimate along: runaway)
-            off = a * self.cfg.action.offset_range_deg
+            off = a * self.cfg.action.offset_range_deg + self._base_offsets
             target = self.estimate[:, None, :] + off - off.mean(axis=1, keepdims=True)
             move = np.clip(target - self.positions, -g.max_step_deg, g.max_step_deg)
         else:
@@ -121,8 +127,7 @@ class BatchedDepointEnv:
         self.positions = np.clip(self.positions + move, -g.area_halfwidth_deg, g.area_halfwidth_deg)
         self.motion_state = self.scenario.motion.step(self.motion_state, self._rng)
         powers = self._measure()
-        prior = self.estimate if self.cfg.estimator.prior == "previous" else self.positions.mean(axis=1)
-        self.estimate = self.scenario.matcher.estimate(self.positions, powers, prior)
+        self.estimate = self.scenario.matcher.estimate(self.positions, powers, self._prior())
         error = self.error_deg
         collisions = pair_collisions(self.positions, g.collision_distance_deg)
         r = self.cfg.reward
@@ -151,6 +156,15 @@ class BatchedDepointEnv:
     def step_index(self) -> int:
         """Index of the next step within the episode (0 right after reset)."""
         return self._t
+
+    def _prior(self) -> np.ndarray:
+        """Centre (E, d) of the matcher's search window (``estimator.prior``)."""
+        prior = self.cfg.estimator.prior
+        if prior == "nominal":  # the AUT's commanded direction: de-pointing is small by definition
+            return np.zeros((self.num_envs, self.dims))
+        if prior == "previous" and self.estimate is not None:
+            return self.estimate
+        return self.positions.mean(axis=1)
 
     def _measure(self) -> np.ndarray:
         sc = self.scenario

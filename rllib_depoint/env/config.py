@@ -91,8 +91,10 @@ class EstimatorConfig(StrictModel):
     #: candidate window half-width around the prior, degrees per axis
     search_halfwidth_deg: float = Field(1.5, gt=0)
     #: centre of the search window: the UAV formation's centre, or the previous estimate (tracks further
-    #: but, once a sidelobe match pulls it off the main lobe, it may never come back)
-    prior: Literal["centre", "previous"] = "centre"
+    #: but, once a sidelobe match pulls it off the main lobe, it may never come back), or the nominal
+    #: direction 0 (a fixed window: it needs a half-width of ~3x the motion RMS, and cannot be dragged
+    #: away by a formation that follows its own estimate)
+    prior: Literal["centre", "previous", "nominal"] = "centre"
     refine: bool = False
 
 
@@ -114,6 +116,10 @@ class ActionConfig(StrictModel):
     #: ``observation.include_estimate`` so that the policy sees that frame).
     mode: Literal["step", "offset"] = "step"
     offset_range_deg: float = Field(2.0, gt=0)
+    #: ``offset`` only: ``none`` -- the action is the offset itself; ``crb`` -- the action is a residual
+    #: on the CRB-optimal centred formation (residual policy learning: action 0 is the classical
+    #: formation, and the actor learns what improves on it)
+    base: Literal["none", "crb"] = "none"
 
 
 class RewardConfig(StrictModel):
@@ -150,7 +156,16 @@ class ScenarioConfig(StrictModel):
             raise ValueError("action.mode 'offset' places UAVs relative to the measured de-pointing: set "
                              "observation.include_estimate: true so the policy observes it (allowed: "
                              "action.mode 'step' with either setting)")
+        if self.action.base != "none" and self.action.mode != "offset":
+            raise ValueError(f"action.base {self.action.base!r} is a formation for offset actions: set "
+                             "action.mode: offset, or action.base: none")
         return self
+
+
+def with_step_actions(cfg: ScenarioConfig) -> ScenarioConfig:
+    """The same physics with the paper's step actions: what the classical controllers (which command
+    displacements) run on beside a policy trained with another action parametrisation."""
+    return cfg.model_copy(update={"action": ActionConfig()})
 
 
 def load_scenario(source: str | Path | dict[str, Any] | ScenarioConfig, **overrides: Any) -> ScenarioConfig:

@@ -13,7 +13,7 @@ from ..physics.measurement import ProbeNoise
 from ..physics.motion import DepointingMotion
 from ..physics.pattern_file import load_pattern_file
 from ..physics.patterns import ParabolicDish, Pattern, PlanarArray, UniformLinearArray
-from .config import ScenarioConfig
+from .config import ScenarioConfig, with_step_actions
 
 
 def build_pattern(cfg: ScenarioConfig) -> Pattern:
@@ -81,3 +81,24 @@ def _build_cached(cfg_json: str) -> Scenario:
     matcher = PatternMatcher(pattern, search_halfwidth_deg=cfg.estimator.search_halfwidth_deg,
                              search_range_deg=cfg.geometry.area_halfwidth_deg, refine=cfg.estimator.refine)
     return Scenario(cfg, pattern, noise, motion, matcher)
+
+
+@lru_cache(maxsize=32)
+def _formation_cached(cfg_json: str, prior_rms_deg: float | None) -> np.ndarray:
+    from ..physics.crb import optimal_static_formation
+
+    cfg = ScenarioConfig.model_validate_json(cfg_json)
+    sc = build_scenario(cfg)
+    prior = cfg.motion.rms_deg if prior_rms_deg is None else prior_rms_deg
+    return optimal_static_formation(sc.pattern, sc.noise, cfg.geometry.n_uavs, prior_rms_deg=prior,
+                                    area_halfwidth_deg=cfg.geometry.area_halfwidth_deg,
+                                    min_separation_deg=cfg.geometry.collision_distance_deg)
+
+
+def crb_formation_deg(cfg: ScenarioConfig, prior_rms_deg: float | None = None) -> np.ndarray:
+    """CRB-optimal formation (N, d), degrees, with the CRB averaged over de-pointings of RMS
+    ``prior_rms_deg`` (default: the scenario's motion RMS; 0: the beam exactly at the formation centre).
+    Computed once per scenario (a few seconds of Nelder-Mead) and cached."""
+    neutral = with_step_actions(cfg).model_copy(
+        update={"observation": cfg.observation.model_copy(update={"include_estimate": False})})
+    return _formation_cached(neutral.model_dump_json(), prior_rms_deg).copy()

@@ -6,31 +6,16 @@ UAVs are placed at reset (None: at random, as for RL policies).
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import numpy as np
 
 from ..env.batched import BatchedDepointEnv
-from ..physics.crb import optimal_static_formation
-
-
-@lru_cache(maxsize=32)
-def _formation_cached(cfg_json: str, prior_rms_deg: float | None = None) -> np.ndarray:
-    from ..env.config import ScenarioConfig
-    from ..env.scenario import build_scenario
-
-    cfg = ScenarioConfig.model_validate_json(cfg_json)
-    sc = build_scenario(cfg)
-    prior = cfg.motion.rms_deg if prior_rms_deg is None else prior_rms_deg
-    return optimal_static_formation(sc.pattern, sc.noise, cfg.geometry.n_uavs, prior_rms_deg=prior,
-                                    area_halfwidth_deg=cfg.geometry.area_halfwidth_deg,
-                                    min_separation_deg=cfg.geometry.collision_distance_deg)
+from ..env.scenario import crb_formation_deg
 
 
 def crb_optimal_formation(env: BatchedDepointEnv, prior_rms_deg: float | None = None) -> np.ndarray:
     """CRB-optimal formation (N, d), degrees, with the CRB averaged over de-pointings of RMS
     ``prior_rms_deg`` (default: the scenario's motion RMS; 0: the beam exactly at the formation centre)."""
-    return _formation_cached(env.cfg.model_dump_json(), prior_rms_deg).copy()
+    return crb_formation_deg(env.cfg, prior_rms_deg)
 
 
 class StaticController:

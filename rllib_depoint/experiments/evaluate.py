@@ -11,6 +11,7 @@ import json
 from pathlib import Path
 
 from ..env import BatchedDepointEnv, load_scenario
+from ..env.config import with_step_actions
 from ..errors import UserInputError
 from ..evaluation.controllers import FollowController, StaticController
 from ..evaluation.rollout import TEST_SEED_BASE, run_episodes
@@ -72,8 +73,7 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
     # with the paper's step actions whatever action parametrisation the policy was trained with.
     base_env = env
     if cfg.action.mode != "step":
-        base_cfg = cfg.model_copy(update={"action": cfg.action.model_copy(update={"mode": "step"})})
-        base_env = BatchedDepointEnv(base_cfg, num_envs=env.num_envs, seed=seed)
+        base_env = BatchedDepointEnv(with_step_actions(cfg), num_envs=env.num_envs, seed=seed)
     makers = {"static": StaticController, "follow": FollowController}
     for b in baselines:
         controllers.append((b, makers[b](base_env), f"{cfg.name} {b} ({cfg.geometry.n_uavs} sensors)", base_env))

@@ -40,8 +40,9 @@ class Row:
 #: This project's setting for the Table I rows (docs/results/README.md says why): actions place each UAV
 #: relative to the latest measured de-pointing, and the policy's GRU reads that measurement.  The paper's
 #: own setting (step actions, GRU on raw powers) is kept for the Fig. 4 ablation rows (``PAPER_SETTING``).
-PROJECT_SETTING = {"action.mode": "offset", "observation.include_estimate": True}
-PAPER_SETTING: dict = {}
+PROJECT_SETTING = {"action.mode": "offset", "action.base": "crb", "action.offset_range_deg": 0.5,
+                   "observation.include_estimate": True}
+PAPER_SETTING = {"action.mode": "step", "action.base": "none", "observation.include_estimate": False}
 
 
 TABLE1 = [
@@ -159,10 +160,11 @@ def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
            "paper_min_max": f"{row.paper_min} / {row.paper_max}"}
     if row.policy is None:
         from ..env import BatchedDepointEnv, load_scenario
+        from ..env.config import with_step_actions
         from ..evaluation.controllers import StaticController
         from ..evaluation.rollout import run_episodes
 
-        cfg = load_scenario(ROOT / "env" / f"{row.env}.yaml", n_uavs=row.n_uavs)
+        cfg = with_step_actions(load_scenario(ROOT / "env" / f"{row.env}.yaml", n_uavs=row.n_uavs))
         env = BatchedDepointEnv(cfg, num_envs=min(100, episodes))
         st = run_episodes(env, StaticController(env), episodes).row()
         res.update(ours_mean=st["mean_rmse_deg"], ours_std=0.0, ours_min=st["min_rmse_deg"],
