@@ -81,3 +81,12 @@ def test_gru_on_the_matcher_estimate_starts_as_that_estimate():
     rel = (env.positions - info["estimate_deg"][:, None, :]).reshape(16, -1)
     np.testing.assert_allclose(state[:, :6].numpy(), rel / float(feat.pos_scale), rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(state[:, 6:8].numpy(), 0.0, atol=1e-6)
+
+
+def test_nominal_prior_keeps_the_search_window_on_the_commanded_direction():
+    cfg = load_scenario("env/parabolic_2d.yaml", **{"estimator.prior": "nominal", "episode.length": 60})
+    env = BatchedDepointEnv(cfg, num_envs=16, seed=2)
+    env.reset(positions_deg=np.array([[3.0, 3.0], [4.0, 3.0], [3.0, 4.0]]))  # far off the beam
+    for _ in range(20):
+        _, _, _, info = env.step(np.zeros((16, 3, 2)))
+        assert np.abs(info["estimate_deg"]).max() <= cfg.estimator.search_halfwidth_deg + 1e-9

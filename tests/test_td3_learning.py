@@ -50,3 +50,26 @@ def train_and_compare(structure, margin=0.5):
 
 def test_centralized_beats_random_motion(ray_session):
     train_and_compare("centralized")
+
+
+def test_project_setting_gru_measures_better_than_the_per_step_match(ray_session):
+    """This project's setting (offset actions on the CRB formation, GRU residual on the matcher's
+    estimate): the GRU starts as exactly the per-step pattern match, so measuring the same test episodes
+    more accurately than the match is what it learned from the history of the block."""
+    from rllib_depoint.evaluation.rollout import run_episodes
+    from rllib_depoint.experiments.evaluate import PolicyController
+    from rllib_depoint.experiments.reproduce import PROJECT_SETTING
+
+    scen = load_scenario("env/ula_1d.yaml", **PROJECT_SETTING)
+    algo = make_algorithm_config(scen, "policies/centralized.yaml", seed=0, **FAST).build_algo()
+    try:
+        for _ in range(ITERATIONS):
+            algo.train()
+        policy = load_inference_policy(algo)
+    finally:
+        algo.stop()
+    env = BatchedDepointEnv(scen, num_envs=EVAL_ENVS)
+    row = run_episodes(env, PolicyController(policy), EVAL_ENVS, seed=EVAL_SEED, with_crb=False).row()
+    print(f"project setting: match {row['mean_rmse_deg']:.4f} deg, GRU {row['gru_mean_rmse_deg']:.4f} deg")
+    assert row["mean_rmse_deg"] < 0.15  # the residual formation keeps the match near the static level
+    assert row["gru_mean_rmse_deg"] < 0.85 * row["mean_rmse_deg"]
