@@ -73,21 +73,30 @@ def cmd_demo(args) -> int:
     """The main job on embedded defaults (local Ray, MLflow on ./mlflow.db): train GRU-TD3 (centralized)
     on the default scenario, then evaluate it beside the static and follow baselines and the CRB."""
     from .env import load_scenario
+    from .env.config import SETTINGS
     from .experiments.evaluate import evaluate_policy
     from .experiments.train import train_run
 
     policy = str(Path(__file__).resolve().parent.parent / "policies" / "centralized.yaml")
-    cfg = load_scenario(args.env)
+    setting = SETTINGS[args.setting]
+    cfg = load_scenario(args.env, **setting)
     out = Path(args.out)
     if out.exists():  # the demo's own folder: a new demo replaces it
         shutil.rmtree(out)
-    print(f"demo: GRU-TD3 (centralized) on {cfg.name}, {args.steps} env steps, then {args.episodes} test episodes")
+    print(f"demo: GRU-TD3 (centralized) on {cfg.name} in the {args.setting}'s setting, {args.steps} env steps, "
+          f"then {args.episodes} test episodes")
     with ray_session():
         train_run(args.env, policy, out / "run", args.steps, args.seed, progress=not args.no_progress,
-                  tracking_uri=args.tracking_uri)
+                  tracking_uri=args.tracking_uri, env_overrides=setting)
     evaluate_policy(out / "run", episodes=args.episodes, out=out / "run" / "eval")
     print(f"wrote {out}/run/ (metrics.csv, learning_curve.png, checkpoints/, eval/summary.md, eval/report.md)")
     return 0
+
+
+def _env_overrides(args) -> dict:
+    from .env.config import SETTINGS
+
+    return {**(SETTINGS[args.setting] if args.setting else {}), **dict(args.env_set)}
 
 
 def cmd_train(args) -> int:
@@ -100,14 +109,14 @@ def cmd_train(args) -> int:
 
         if args.env is None or args.policy is None:
             raise UserInputError("train needs --env and --policy (or --resume --out <run>)")
-        load_scenario(args.env, n_uavs=args.n_uavs, **dict(args.env_set))
+        load_scenario(args.env, n_uavs=args.n_uavs, **_env_overrides(args))
         load_policy_config(args.policy, **dict(args.set))
     out = Path(args.out or f"runs/{Path(args.env or 'run').stem}_{Path(args.policy or 'policy').stem}_s{args.seed}")
     with ray_session():
         ckpt = train_run(args.env, args.policy, out, args.steps, args.seed, n_uavs=args.n_uavs,
                          resume=args.resume, checkpoint_every_s=args.checkpoint_every_s,
                          progress=not args.no_progress, policy_overrides=dict(args.set),
-                         env_overrides=dict(args.env_set),
+                         env_overrides=_env_overrides(args),
                          tracking_uri="none" if args.no_track else args.tracking_uri)
     print(f"run folder {out}/ (checkpoint {ckpt})")
     return 0
@@ -193,6 +202,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a policy YAML field, dotted (e.g. --set td3.warmup_steps=500)")
     t.add_argument("--env-set", type=_override, action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario YAML field, dotted (e.g. --env-set action.mode=offset)")
+    t.add_argument("--setting", choices=["project", "paper"], default=None,
+                   help="apply a measurement-system setting's scenario fields (docs/results/README.md) before "
+                        "--env-set; default: the scenario YAML as written")
     t.set_defaults(func=cmd_train)
 
     e = sub.add_parser("evaluate", help="evaluate a trained run or checkpoint on test episodes (Table I format)")
@@ -225,6 +237,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="demo_out")
     d.add_argument("--tracking-uri", default=None, help="MLflow URI (default sqlite:///mlflow.db)")
     d.add_argument("--no-progress", action="store_true")
+    d.add_argument("--setting", choices=["project", "paper"], default="project",
+                   help="measurement-system setting (docs/results/README.md): this project's (default) or the paper's")
     d.set_defaults(func=cmd_demo)
     return p
 

@@ -14,6 +14,7 @@ from rllib_depoint.experiments.report import measurement_statistics
 
 ROOT = Path(__file__).resolve().parents[1]
 SCEN = str(ROOT / "env" / "parabolic_1d.yaml")
+POL = str(ROOT / "policies" / "centralized.yaml")
 
 
 def test_baseline_writes_rows_report_and_plots(tmp_path, capsys):
@@ -34,6 +35,11 @@ def test_baseline_writes_rows_report_and_plots(tmp_path, capsys):
     (["baseline", "--env", SCEN, "--n-uavs", "9"], "n_uavs"),
     (["train", "--env", SCEN], "--policy"),
     (["train", "--set", "nokey"], "KEY=VALUE"),
+    (["train", "--env", SCEN, "--policy", POL, "--env-set", "action.mode=jump"],
+     "'offset'"),
+    (["train", "--env", SCEN, "--policy", POL, "--env-set", "action.mode=offset"],
+     "observation.include_estimate"),
+    (["train", "--env", SCEN, "--policy", POL, "--setting", "best"], "invalid choice"),
     (["evaluate", "no/such/run"], "does not exist"),
     (["reproduce", "--rows", "nonsense", "--quick"], "allowed"),
 ])

@@ -162,6 +162,16 @@ class ScenarioConfig(StrictModel):
         return self
 
 
+#: Dotted scenario overrides of the two measurement-system settings (docs/results/README.md): the paper's
+#: (UAVs commanded by displacements; the GRU reads positions and powers) and this project's (actions are
+#: residuals on the CRB-optimal formation around the latest measurement; the GRU refines that measurement).
+SETTINGS: dict[str, dict[str, Any]] = {
+    "paper": {"action.mode": "step", "action.base": "none", "observation.include_estimate": False},
+    "project": {"action.mode": "offset", "action.base": "crb", "action.offset_range_deg": 0.5,
+                "observation.include_estimate": True},
+}
+
+
 def with_step_actions(cfg: ScenarioConfig) -> ScenarioConfig:
     """The same physics with the paper's step actions: what the classical controllers (which command
     displacements) run on beside a policy trained with another action parametrisation."""

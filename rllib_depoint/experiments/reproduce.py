@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..env.config import SETTINGS
 from ..errors import UserInputError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -40,9 +41,8 @@ class Row:
 #: This project's setting for the Table I rows (docs/results/README.md says why): actions place each UAV
 #: relative to the latest measured de-pointing, and the policy's GRU reads that measurement.  The paper's
 #: own setting (step actions, GRU on raw powers) is kept for the Fig. 4 ablation rows (``PAPER_SETTING``).
-PROJECT_SETTING = {"action.mode": "offset", "action.base": "crb", "action.offset_range_deg": 0.5,
-                   "observation.include_estimate": True}
-PAPER_SETTING = {"action.mode": "step", "action.base": "none", "observation.include_estimate": False}
+PROJECT_SETTING = SETTINGS["project"]
+PAPER_SETTING = SETTINGS["paper"]
 
 
 TABLE1 = [
