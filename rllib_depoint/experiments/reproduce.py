@@ -255,14 +255,16 @@ def _write_results(table: list[dict], results: Path, quick: bool, episodes: int)
              "Command: `depoint reproduce" + (" --quick" if quick else "") + f" --episodes {episodes}`; "
              "plots beside this file: `curve_<row>.png` (learning curves, all seeds), `formation_<row>.png` "
              "(2D), `fig4_1d_gru_vs_nogru.png`.", "",
+             "Setting: the Table I rows use this project's setting (offset actions on the CRB formation, "
+             "GRU residual on the match; README.md), the Fig. 4 rows the paper's.", "",
              f"RMSE in degrees over {episodes} test episodes per seed (steps >= 50); 'ours' is the mean over "
              "training seeds of each seed's average RMSE, ± the spread (std) across seeds; min / max over all "
              "seeds' episodes; the measured de-pointing is the pattern match of each step (paper IV-A). "
              "GRU: the same episodes measured by the policy's GRU estimator instead (paper Fig. 3). "
              "static: CRB-optimal fixed sensors; follow: classical formation-following baseline; CRB: "
              "Cramér–Rao bound of one step's match at the policy's positions.", "",
-             "| condition | paper avg | paper min / max | ours avg ± seed std | ours min / max | GRU avg ± seed std "
-             "| static | follow | CRB | seeds |",
+             "| condition | paper avg | paper min / max | ours (match) avg ± seed std | ours (match) min / max "
+             "| ours (GRU) avg ± seed std | static | follow | CRB | seeds |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in table:
         paper = "–" if r["paper_mean"] != r["paper_mean"] else f"{r['paper_mean']:.3f}"
