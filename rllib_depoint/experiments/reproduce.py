@@ -102,8 +102,9 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
                 continue
             done = (run / "checkpoints" / "latest.json").is_file()
             jobs.append((row, s, run, row_steps, done and resume))
-    # measured: ~80 env steps/s per training process with two running on 2 cores, plus evaluation
-    est = sum(j[3] for j in jobs) / 80.0 / max(1, parallel) + 60.0 * len(jobs) / max(1, parallel)
+    # measured (2026-12-13, 2 cores, two trainings at a time): 57-80 env steps/s per training process
+    # (2D-1D), plus ~30-60 s of evaluation per seed
+    est = sum(j[3] for j in jobs) / 60.0 / max(1, parallel) + 45.0 * len(jobs) / max(1, parallel)
     if not report_only:
         print(f"{len(jobs)} trainings to run, {parallel} at a time; expected about {est / 60:.0f} min")
     static_rows: dict[str, dict] = {}
