@@ -87,3 +87,19 @@ class FollowController:
         # aim where the beam will be after this step
         target = (self.angle + self.rate)[:, None, :] + self.offsets[None]
         return np.clip((target - env.positions) / env.cfg.geometry.max_step_deg, -1.0, 1.0)
+
+
+class ZeroResidualController:
+    """Offset actions of zero: with ``action.base: crb`` the CRB-optimal centred formation on the latest
+    measurement, from a random start like a policy's.  What a residual policy adds is its gain over this."""
+
+    name = "formation"
+
+    def initial_positions_deg(self, env):
+        return None
+
+    def reset(self, env):
+        pass
+
+    def act(self, obs, env):
+        return np.zeros((env.num_envs, env.n_uavs, env.dims))

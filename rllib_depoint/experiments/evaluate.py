@@ -13,7 +13,7 @@ from pathlib import Path
 from ..env import BatchedDepointEnv, load_scenario
 from ..env.config import with_step_actions
 from ..errors import UserInputError
-from ..evaluation.controllers import FollowController, StaticController
+from ..evaluation.controllers import FollowController, StaticController, ZeroResidualController
 from ..evaluation.rollout import TEST_SEED_BASE, run_episodes
 from .plots import plot_formation, plot_trace
 from .report import write_report
@@ -77,6 +77,10 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
     makers = {"static": StaticController, "follow": FollowController}
     for b in baselines:
         controllers.append((b, makers[b](base_env), f"{cfg.name} {b} ({cfg.geometry.n_uavs} sensors)", base_env))
+    if cfg.action.mode == "offset" and cfg.action.base != "none":
+        # the residual policy's own starting point, in its own action space and from random starts
+        controllers.append(("formation", ZeroResidualController(), f"{cfg.name} zero residual "
+                            f"({cfg.geometry.n_uavs} UAVs, {cfg.action.base} formation)", env))
     rows, per_episode, traces = [], {}, {}
     for key, ctl, cond, ctl_env in controllers:
         stats, trace = run_episodes(ctl_env, ctl, episodes, seed=seed, record=True)

@@ -190,6 +190,7 @@ def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
                ours_min=float(min(p["policy"]["min_rmse_deg"] for p in per_seed)),
                ours_max=float(max(p["policy"]["max_rmse_deg"] for p in per_seed)),
                static=_baseline(per_seed, "static"), follow=_baseline(per_seed, "follow"),
+               formation=_baseline(per_seed, "formation"),
                crb=float(np.mean([p["policy"]["crb_rmse_deg"] for p in per_seed])), seeds=len(per_seed))
     return res
 
@@ -233,6 +234,10 @@ def _write_plots(rows: list[Row], seeds: int, out_runs: Path, results: Path) -> 
         plot_learning_curves(fig4, results / "fig4_1d_gru_vs_nogru.png", title="1D parabolic: with and without GRU")
 
 
+def _num(x) -> str:
+    return "–" if x is None or x != x else f"{x:.4f}"
+
+
 def _pm(mean, std) -> str:
     return "–" if mean is None or mean != mean else f"{mean:.4f} ± {std:.4f}"
 
@@ -247,7 +252,7 @@ def _write_results(table: list[dict], results: Path, quick: bool, episodes: int)
 
     results.mkdir(parents=True, exist_ok=True)
     cols = ["row", "condition", "paper_mean", "paper_min_max", "ours_mean", "ours_std", "ours_min", "ours_max",
-            "gru_mean", "gru_std", "static", "follow", "crb", "seeds"]
+            "gru_mean", "gru_std", "static", "follow", "formation", "crb", "seeds"]
     with (results / "table1.csv").open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=cols)
         w.writeheader()
@@ -262,16 +267,19 @@ def _write_results(table: list[dict], results: Path, quick: bool, episodes: int)
              "training seeds of each seed's average RMSE, ± the spread (std) across seeds; min / max over all "
              "seeds' episodes; the measured de-pointing is the pattern match of each step (paper IV-A). "
              "GRU: the same episodes measured by the policy's GRU estimator instead (paper Fig. 3). "
-             "static: CRB-optimal fixed sensors; follow: classical formation-following baseline; CRB: "
+             "static: CRB-optimal fixed sensors; follow: classical formation-following baseline; zero "
+             "residual: the policy's action space with action 0 (the CRB formation on the match, from random "
+             "starts; what the residual policy starts from); CRB: "
              "Cramér–Rao bound of one step's match at the policy's positions.", "",
              "| condition | paper avg | paper min / max | ours (match) avg ± seed std | ours (match) min / max "
-             "| ours (GRU) avg ± seed std | static | follow | CRB | seeds |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| ours (GRU) avg ± seed std | static | follow | zero residual | CRB | seeds |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in table:
         paper = "–" if r["paper_mean"] != r["paper_mean"] else f"{r['paper_mean']:.3f}"
         paper_mm = "–" if "nan" in r["paper_min_max"] else r["paper_min_max"]
         lines.append(f"| {r['condition']} | {paper} | {paper_mm} | "
                      f"{r['ours_mean']:.4f} ± {r['ours_std']:.4f} | {r['ours_min']:.4f} / {r['ours_max']:.4f} | "
-                     f"{_pm(r.get('gru_mean'), r.get('gru_std'))} | {r['static']:.4f} | {r['follow']:.4f} | {r['crb']:.4f} | {r['seeds']} |")
+                     f"{_pm(r.get('gru_mean'), r.get('gru_std'))} | {r['static']:.4f} | {r['follow']:.4f} | "
+                     f"{_num(r.get('formation'))} | {r['crb']:.4f} | {r['seeds']} |")
     (results / "table1.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
