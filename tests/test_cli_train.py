@@ -83,3 +83,18 @@ def test_reproduce_tiny_writes_table(tmp_path):
     # a second call with --resume trains nothing and rewrites the same table
     assert main(["reproduce", "--rows", "1d_uav_parabolic", "--seeds", "1", "--runs", str(runs),
                  "--results", str(results), "--resume", "--report-only"]) == 0
+
+
+def test_train_and_evaluate_in_the_project_setting(tmp_path, ray_session):
+    env, run = _short_env(tmp_path), tmp_path / "project"
+    assert main(["train", "--env", env, "--policy", POLICY, "--setting", "project", "--steps", "400",
+                 "--out", str(run), "--no-progress", "--no-track", *TINY]) == 0
+    scenario = json.loads((run / "config.json").read_text())["scenario"]
+    assert scenario["action"] == {"mode": "offset", "offset_range_deg": 0.5, "base": "crb"}
+    assert scenario["observation"]["include_estimate"] is True
+    assert main(["evaluate", str(run), "--episodes", "4", "--baselines", "static"]) == 0
+    summary = {r["controller"]: r for r in json.loads((run / "eval" / "summary.json").read_text())}
+    assert list(summary) == ["policy", "policy_gru", "static", "formation"]
+    assert summary["policy_gru"]["mean_rmse_deg"] == summary["policy"]["gru_mean_rmse_deg"]
+    # the static baseline runs with step actions on the same episodes as in the paper's setting
+    assert 0.02 < summary["static"]["mean_rmse_deg"] < 0.2
