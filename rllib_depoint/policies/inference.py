@@ -1,7 +1,8 @@
 """Deterministic decisions from a trained algorithm or checkpoint, without RLlib's sampling stack.
 
 ``policy = load_inference_policy(checkpoint_dir)``; ``actions = policy.act(obs_blocks)`` maps
-observation blocks (E, H, F) to actions (E, N, d) in [-1, 1] (displacements times ``max_step_deg``, or formation offsets, per ``action.mode``).
+observation blocks (E, H, F) to actions (E, N, d) in [-1, 1] (displacements times ``max_step_deg``, or
+formation offsets, per the scenario's ``action.mode``).
 The policy is stateless: the rate input (the estimate's change) is computed from the block itself
 (GRU outputs at rows H-1 and H-2), so ``reset(E)`` only exists for API symmetry with stateful policies.
 """
