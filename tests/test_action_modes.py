@@ -90,3 +90,35 @@ def test_nominal_prior_keeps_the_search_window_on_the_commanded_direction():
     for _ in range(20):
         _, _, _, info = env.step(np.zeros((16, 3, 2)))
         assert np.abs(info["estimate_deg"]).max() <= cfg.estimator.search_halfwidth_deg + 1e-9
+
+
+def test_the_window_prior_is_clipped_to_the_plausible_depointing_range():
+    cfg = load_scenario("env/parabolic_2d.yaml", **{"estimator.prior_limit_deg": 1.5})
+    env = BatchedDepointEnv(cfg, num_envs=3, seed=0)
+    far = np.array([[4.0, -4.5], [4.2, -4.0], [3.8, -4.2]])  # a formation far off the beam
+    env.reset(positions_deg=far)
+    np.testing.assert_allclose(env._prior(), np.tile([1.5, -1.5], (3, 1)))
+    # the estimate is searched where the beam can be, not around the formation
+    assert np.all(np.abs(env.estimate) <= 1.5 + cfg.estimator.search_halfwidth_deg + 1e-9)
+    with pytest.raises(ConfigError) as err:
+        load_scenario("env/parabolic_2d.yaml", **{"estimator.prior_limit_deg": -1})
+    assert "estimator.prior_limit_deg" in str(err.value)
+
+
+def test_a_clipped_prior_lets_a_formation_that_starts_far_from_the_beam_acquire_it():
+    from rllib_depoint.env.config import SETTINGS
+
+    def late_errors(limit):
+        cfg = load_scenario("env/parabolic_2d.yaml", **{**SETTINGS["project"], "estimator.prior_limit_deg": limit})
+        env = BatchedDepointEnv(cfg, num_envs=100, seed=0)
+        corners = np.random.default_rng(1).choice([-4.0, 4.0], size=(100, 1, 2))
+        env.reset(positions_deg=corners + crb_optimal_formation(env, 0.0)[None])
+        zero = np.zeros((100, 3, 2))
+        errors = [env.step(zero)[3]["error_deg"] for _ in range(150)]
+        return np.array(errors[100:])  # after the 40 steps a UAV needs to fly 4 deg
+
+    free, clipped = late_errors(None), late_errors(1.5)
+    # a window centred on the far formation keeps matching sidelobes in some episodes; clipped, every
+    # episode has found the beam
+    assert np.sqrt((clipped**2).mean(axis=0)).max() < 0.15
+    assert (np.sqrt((free**2).mean(axis=0)) > 0.3).sum() >= 2

@@ -160,12 +160,16 @@ class BatchedDepointEnv:
 
     def _prior(self) -> np.ndarray:
         """Centre (E, d) of the matcher's search window (``estimator.prior``)."""
-        prior = self.cfg.estimator.prior
-        if prior == "nominal":  # the AUT's commanded direction: de-pointing is small by definition
+        est = self.cfg.estimator
+        if est.prior == "nominal":  # the AUT's commanded direction: de-pointing is small by definition
             return np.zeros((self.num_envs, self.dims))
-        if prior == "previous" and self.estimate is not None:
-            return self.estimate
-        return self.positions.mean(axis=1)
+        if est.prior == "previous" and self.estimate is not None:
+            centre = self.estimate
+        else:
+            centre = self.positions.mean(axis=1)
+        if est.prior_limit_deg is not None:
+            centre = np.clip(centre, -est.prior_limit_deg, est.prior_limit_deg)
+        return centre
 
     def _measure(self) -> np.ndarray:
         sc = self.scenario

@@ -95,6 +95,10 @@ class EstimatorConfig(StrictModel):
     #: direction 0 (a fixed window: it needs a half-width of ~3x the motion RMS, and cannot be dragged
     #: away by a formation that follows its own estimate)
     prior: Literal["centre", "previous", "nominal"] = "centre"
+    #: clip the window's centre to [-limit, limit] per axis, degrees: the plausible de-pointing range
+    #: (a few motion RMS). A formation that starts far from the beam then still searches where the beam
+    #: can be, instead of around itself (acquisition); null: unclipped
+    prior_limit_deg: float | None = Field(None, gt=0)
     refine: bool = False
 
 
@@ -166,9 +170,10 @@ class ScenarioConfig(StrictModel):
 #: (UAVs commanded by displacements; the GRU reads positions and powers) and this project's (actions are
 #: residuals on the CRB-optimal formation around the latest measurement; the GRU refines that measurement).
 SETTINGS: dict[str, dict[str, Any]] = {
-    "paper": {"action.mode": "step", "action.base": "none", "observation.include_estimate": False},
+    "paper": {"action.mode": "step", "action.base": "none", "observation.include_estimate": False,
+              "estimator.prior_limit_deg": None},
     "project": {"action.mode": "offset", "action.base": "crb", "action.offset_range_deg": 0.5,
-                "observation.include_estimate": True},
+                "observation.include_estimate": True, "estimator.prior_limit_deg": 1.5},
 }
 
 
