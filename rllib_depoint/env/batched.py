@@ -78,12 +78,15 @@ class BatchedDepointEnv:
         self._rng = np.random.default_rng(seed)
         self._t = 0
         self._needs_reset = True
+        # offsets of the base formation from the beam it is built around (offset mode), and their mean: the
+        # formation centre minus the beam (0 for the symmetric formations of an unknown level; a calibrated
+        # level makes off-centre ones optimal, e.g. 2 probes at right angles around the beam in 2D)
         self._base_offsets = np.zeros((self.n_uavs, self.dims))
         if self.cfg.action.mode == "offset" and self.cfg.action.base == "crb":
             from .scenario import crb_formation_deg
 
-            base = crb_formation_deg(self.cfg, prior_rms_deg=0.0)
-            self._base_offsets = base - base.mean(axis=0)
+            self._base_offsets = crb_formation_deg(self.cfg, prior_rms_deg=0.0)
+        self._base_centre = self._base_offsets.mean(axis=0)
 
     # ------------------------------------------------------------------ API
     def reset(self, seed: int | None = None, positions_deg: np.ndarray | None = None) -> np.ndarray:
@@ -101,6 +104,11 @@ class BatchedDepointEnv:
         else:
             self.positions = np.clip(np.broadcast_to(np.asarray(positions_deg, float), (e, n, d)), -area, area).copy()
         self.motion_state = self.scenario.motion.initial_state(e, self._rng)
+        est = self.cfg.estimator
+        # the received level differs from the calibrated one by a fixed error per episode (with an
+        # unknown level the matcher removes any offset, so none is drawn and the random stream is unchanged)
+        self._level_error_db = (self._rng.normal(0.0, est.calibration_error_db, size=(e, 1))
+                                if est.gain_offset == "calibrated" else 0.0)
         self._t = 0
         self._needs_reset = False
         powers = self._measure()
@@ -120,8 +128,8 @@ class BatchedDepointEnv:
         if self.cfg.action.mode == "offset":
             # the actor shapes the formation; its centre stays on the measurement (a free centre lets
             # the matcher's window, centred on the formation, drag the estimate along: runaway)
-            off = a * self.cfg.action.offset_range_deg + self._base_offsets
-            target = self.estimate[:, None, :] + off - off.mean(axis=1, keepdims=True)
+            res = a * self.cfg.action.offset_range_deg
+            target = self.estimate[:, None, :] + self._base_offsets + res - res.mean(axis=1, keepdims=True)
             move = np.clip(target - self.positions, -g.max_step_deg, g.max_step_deg)
         else:
             move = a * g.max_step_deg
@@ -165,8 +173,8 @@ class BatchedDepointEnv:
             return np.zeros((self.num_envs, self.dims))
         if est.prior == "previous" and self.estimate is not None:
             centre = self.estimate
-        else:
-            centre = self.positions.mean(axis=1)
+        else:  # the beam the formation is built around
+            centre = self.positions.mean(axis=1) - self._base_centre
         if est.prior_limit_deg is not None:
             centre = np.clip(centre, -est.prior_limit_deg, est.prior_limit_deg)
         return centre
@@ -178,7 +186,7 @@ class BatchedDepointEnv:
         if sigma > 0:  # the probe is not exactly where the UAV believes it is
             where = where + self._rng.normal(0.0, sigma, size=where.shape)
         gain = sc.pattern.gain_db(where, self.depointing_deg[:, None, :])
-        return sc.noise.measure_db(gain, self._rng)
+        return sc.noise.measure_db(gain, self._rng) + self._level_error_db
 
     def _row(self, powers: np.ndarray) -> np.ndarray:
         parts = [self.positions.reshape(self.num_envs, -1), powers]

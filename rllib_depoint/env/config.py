@@ -100,6 +100,13 @@ class EstimatorConfig(StrictModel):
     #: can be, instead of around itself (acquisition); null: unclipped
     prior_limit_deg: float | None = Field(None, gt=0)
     refine: bool = False
+    #: the AUT's received level (EIRP, path loss, probe gain) is ``unknown``: matched as a free common
+    #: offset, so N probes determine N - 1 unknowns (2 probes cannot fix a 2D de-pointing in one step);
+    #: or ``calibrated``: measured before the test (e.g. a pass through the beam peak), known to within
+    #: ``calibration_error_db``
+    gain_offset: Literal["unknown", "calibrated"] = "unknown"
+    #: RMS error (dB) of a calibrated reference level, drawn once per episode
+    calibration_error_db: float = Field(0.2, ge=0)
 
 
 class ObservationConfig(StrictModel):

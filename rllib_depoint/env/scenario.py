@@ -57,6 +57,12 @@ class Scenario:
     def n_uavs(self) -> int:
         return self.cfg.geometry.n_uavs
 
+    def crb_rmse_deg(self, positions_deg, depointing_deg) -> np.ndarray:
+        """Cramer-Rao bound (degrees RMS) of one step's measurement with this scenario's estimator."""
+        from ..physics.crb import crb_rmse_deg
+
+        return crb_rmse_deg(self.pattern, self.noise, positions_deg, depointing_deg, self.matcher.known_offset)
+
     @property
     def evaluation_angle_deg(self) -> np.ndarray | None:
         if self.cfg.aut.kind in ("ula", "ura"):
@@ -79,7 +85,8 @@ def _build_cached(cfg_json: str) -> Scenario:
                               natural_freq_hz=cfg.motion.natural_freq_hz, damping=cfg.motion.damping,
                               rms_deg=cfg.motion.rms_deg)
     matcher = PatternMatcher(pattern, search_halfwidth_deg=cfg.estimator.search_halfwidth_deg,
-                             search_range_deg=cfg.geometry.area_halfwidth_deg, refine=cfg.estimator.refine)
+                             search_range_deg=cfg.geometry.area_halfwidth_deg, refine=cfg.estimator.refine,
+                             known_offset=cfg.estimator.gain_offset == "calibrated")
     return Scenario(cfg, pattern, noise, motion, matcher)
 
 
@@ -92,7 +99,8 @@ def _formation_cached(cfg_json: str, prior_rms_deg: float | None) -> np.ndarray:
     prior = cfg.motion.rms_deg if prior_rms_deg is None else prior_rms_deg
     return optimal_static_formation(sc.pattern, sc.noise, cfg.geometry.n_uavs, prior_rms_deg=prior,
                                     area_halfwidth_deg=cfg.geometry.area_halfwidth_deg,
-                                    min_separation_deg=cfg.geometry.collision_distance_deg)
+                                    min_separation_deg=cfg.geometry.collision_distance_deg,
+                                    known_offset=cfg.estimator.gain_offset == "calibrated")
 
 
 def crb_formation_deg(cfg: ScenarioConfig, prior_rms_deg: float | None = None) -> np.ndarray:

@@ -7,7 +7,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..env.batched import BatchedDepointEnv
-from ..physics.crb import crb_rmse_deg
 
 #: test episodes use seeds from here on, disjoint from any training seed (< 10^6)
 TEST_SEED_BASE = 10_000_000
@@ -74,7 +73,7 @@ def run_episodes(env: BatchedDepointEnv, controller, n_episodes: int, seed: int 
             if estimates is not None:
                 own_errs.append(np.linalg.norm(estimates(obs) - info["depointing_deg"], axis=-1))
             if with_crb:
-                crbs.append(crb_rmse_deg(sc.pattern, sc.noise, info["positions_deg"], info["depointing_deg"]))
+                crbs.append(sc.crb_rmse_deg(info["positions_deg"], info["depointing_deg"]))
             if record:
                 true_t.append(info["depointing_deg"])
                 est_t.append(info["estimate_deg"])

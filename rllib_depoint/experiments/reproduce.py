@@ -51,6 +51,10 @@ TABLE1 = [
     Row("1d_uav_ula", "1D UAVs ULA", "ula_1d", "centralized", 2, 0.060, 0.029, 0.164, 20_000),
     Row("1d_static_ula", "1D Static ULA", "ula_1d", None, 2, 0.108, 0.048, 0.426),
     Row("2d_2uav_rate", "2D 2UAVs (Δθ)", "parabolic_2d", "centralized", 2, 0.373, 0.204, 0.684),
+    # the same row with a calibrated reference level (estimator.gain_offset): with an unknown level, 2 powers
+    # cannot fix a 2D de-pointing in one step (3 unknowns), a calibrated level makes the step determined
+    Row("2d_2uav_rate_cal", "2D 2UAVs (Δθ), calibrated level", "parabolic_2d", "centralized", 2, 0.373, 0.204,
+        0.684, env_overrides={**PROJECT_SETTING, "estimator.gain_offset": "calibrated"}),
     Row("2d_3uav_rate", "2D 3UAVs (Δθ)", "parabolic_2d", "centralized", 3, 0.057, 0.047, 0.377),
     Row("2d_3uav_norate", "2D 3UAVs (no Δθ)", "parabolic_2d", "centralized", 3, 0.069, 0.049, 0.176,
         overrides={"estimator.use_rate": False}),

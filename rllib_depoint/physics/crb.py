@@ -6,6 +6,8 @@ nuisance parameter, as in the estimator).  The Fisher information for theta = (d
 
     J = sum_n g_n g_n^T / sigma_n^2,   g_n = (dG/d delta_1, ..., dG/d delta_d, 1)
 
+With ``known_offset`` (a calibrated reference level) c is not estimated and the last component is dropped.
+
 and the bound on the de-pointing error is the (d x d) block of J^-1; we report its trace's square root,
 the bound on the RMS error in degrees.  Derivatives are central differences of the true pattern.
 """
@@ -21,8 +23,10 @@ from .patterns import Pattern
 _FD_STEP_DEG = 1e-3
 
 
-def fisher_information(pattern: Pattern, noise: ProbeNoise, positions_deg, depointing_deg) -> np.ndarray:
-    """Fisher information (..., d+1, d+1) for positions (..., N, d) and de-pointing (..., d)."""
+def fisher_information(pattern: Pattern, noise: ProbeNoise, positions_deg, depointing_deg,
+                       known_offset: bool = False) -> np.ndarray:
+    """Fisher information (..., d+1, d+1) for positions (..., N, d) and de-pointing (..., d); (..., d, d)
+    with ``known_offset``."""
     positions_deg = np.asarray(positions_deg, float)
     beam = np.asarray(depointing_deg, float)[..., None, :]
     d = pattern.dims
@@ -32,20 +36,22 @@ def fisher_information(pattern: Pattern, noise: ProbeNoise, positions_deg, depoi
         h[axis] = _FD_STEP_DEG
         grads.append((pattern.gain_db(positions_deg, beam + h) - pattern.gain_db(positions_deg, beam - h))
                      / (2 * _FD_STEP_DEG))
-    g = np.stack(grads + [np.ones_like(grads[0])], axis=-1)  # (..., N, d+1)
+    nuisance = [] if known_offset else [np.ones_like(grads[0])]
+    g = np.stack(grads + nuisance, axis=-1)  # (..., N, d+1), or (..., N, d) with a known offset
     sigma = noise.sigma_db(pattern.gain_db(positions_deg, beam))
     return np.einsum("...ni,...nj->...ij", g / sigma[..., None] ** 2, g)
 
 
-def crb_rmse_deg(pattern: Pattern, noise: ProbeNoise, positions_deg, depointing_deg) -> np.ndarray:
+def crb_rmse_deg(pattern: Pattern, noise: ProbeNoise, positions_deg, depointing_deg,
+                 known_offset: bool = False) -> np.ndarray:
     """Cramer-Rao bound on the RMS de-pointing error (degrees), shape (...).
 
     Singular geometries (e.g. fewer sensors than unknowns) give ``inf``.
     """
-    j = fisher_information(pattern, noise, positions_deg, depointing_deg)
+    j = fisher_information(pattern, noise, positions_deg, depointing_deg, known_offset)
     d = pattern.dims
     # a tiny ridge keeps singular J invertible; its effect on a well-posed bound is negligible
-    ridge = 1e-12 * np.eye(d + 1)
+    ridge = 1e-12 * np.eye(j.shape[-1])
     cov = np.linalg.inv(j + ridge)
     var = np.trace(cov[..., :d, :d], axis1=-2, axis2=-1)
     return np.where(var > 1e8, np.inf, np.sqrt(np.maximum(var, 0.0)))
@@ -53,7 +59,7 @@ def crb_rmse_deg(pattern: Pattern, noise: ProbeNoise, positions_deg, depointing_
 
 def optimal_static_formation(pattern: Pattern, noise: ProbeNoise, n_sensors: int, prior_rms_deg: float = 0.0,
                              n_prior_samples: int = 64, seed: int = 0, area_halfwidth_deg: float = 5.0,
-                             min_separation_deg: float = 0.1) -> np.ndarray:
+                             min_separation_deg: float = 0.1, known_offset: bool = False) -> np.ndarray:
     """Static sensor positions (N, d) in degrees minimising the mean squared CRB.
 
     The CRB is averaged over de-pointings drawn from N(0, prior_rms_deg^2) per axis (0: nominal only), so
@@ -68,15 +74,21 @@ def optimal_static_formation(pattern: Pattern, noise: ProbeNoise, n_sensors: int
 
     def objective(flat: np.ndarray) -> float:
         pos = np.clip(flat.reshape(n_sensors, d), -area_halfwidth_deg, area_halfwidth_deg)
-        bound = crb_rmse_deg(pattern, noise, np.broadcast_to(pos, (deltas.shape[0],) + pos.shape), deltas)
+        bound = crb_rmse_deg(pattern, noise, np.broadcast_to(pos, (deltas.shape[0],) + pos.shape), deltas,
+                             known_offset)
         diff = pos[:, None, :] - pos[None, :, :]
         dist = np.sqrt((diff**2).sum(-1))[np.triu_indices(n_sensors, 1)]
         penalty = np.sum(np.maximum(min_separation_deg - dist, 0.0)) * 10.0
         return float(np.mean(np.minimum(bound, 1e3) ** 2)) + penalty
 
     best, best_val = None, np.inf
-    for radius in hpbw * np.array([0.25, 0.4, 0.55, 0.7, 0.9]):
-        start = _regular_formation(n_sensors, d, radius)
+    starts = [_regular_formation(n_sensors, d, r) for r in hpbw * np.array([0.25, 0.4, 0.55, 0.7, 0.9])]
+    if known_offset and d == 2:
+        # a known level lets N probes fix N unknowns, and a symmetric polygon around the beam is then not
+        # always best (2 probes on a line through the beam are singular): also start from n vertices of
+        # an (n+1)-gon, off-centre
+        starts += [_regular_formation(n_sensors + 1, d, r)[:n_sensors] for r in hpbw * np.array([0.25, 0.4, 0.55])]
+    for start in starts:
         res = minimize(objective, start.ravel(), method="Nelder-Mead",
                        options={"xatol": 1e-4, "fatol": 1e-12, "maxiter": 4000 * n_sensors * d})
         if res.fun < best_val:

@@ -29,12 +29,15 @@ class PatternMatcher:
     search_halfwidth_deg: half-width of the candidate window around the prior, per axis (degrees).
     search_range_deg: candidates are kept inside [-range, range] per axis (the reference library extent).
     refine: parabolic sub-grid refinement of the best candidate (per axis).
+    known_offset: the reference level is calibrated (c = 0 is known): the cost is sum_n r_n^2, so N
+        sensors determine up to N unknowns instead of N - 1.
     """
 
     pattern: Pattern
     search_halfwidth_deg: float = 1.5
     search_range_deg: float = 5.0
     refine: bool = False
+    known_offset: bool = False
     _offsets: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -62,7 +65,8 @@ class PatternMatcher:
         # (E, N, G) layout: the reductions over the few sensors run vectorised along the many candidates
         ref = self.pattern.reference_db(positions_deg[:, :, None, :], candidates_deg[:, None, :, :])
         resid = measured_db[:, :, None] - ref
-        resid -= resid.mean(axis=1, keepdims=True)
+        if not self.known_offset:
+            resid -= resid.mean(axis=1, keepdims=True)
         return np.einsum("eng,eng->eg", resid, resid)
 
     def estimate(self, positions_deg, measured_db, prior_deg) -> np.ndarray:
@@ -113,7 +117,8 @@ def exhaustive_match(matcher: PatternMatcher, positions_deg, measured_db, prior_
     for cand in cands:
         ref = matcher.pattern.reference_db(positions_deg, np.broadcast_to(cand, positions_deg.shape))
         resid = measured_db - ref
-        resid = resid - resid.mean()
+        if not matcher.known_offset:
+            resid = resid - resid.mean()
         cost = float(np.dot(resid, resid))
         if cost < best_cost:
             best_cost, best = cost, cand
