@@ -122,3 +122,19 @@ def test_a_clipped_prior_lets_a_formation_that_starts_far_from_the_beam_acquire_
     # episode has found the beam
     assert np.sqrt((clipped**2).mean(axis=0)).max() < 0.15
     assert (np.sqrt((free**2).mean(axis=0)) > 0.3).sum() >= 2
+
+
+def test_a_calibrated_level_is_off_by_its_calibration_error_once_per_episode():
+    cal = {"estimator.gain_offset": "calibrated", "estimator.calibration_error_db": 0.5}
+    env = BatchedDepointEnv(load_scenario("env/parabolic_2d.yaml", **cal), num_envs=400, seed=0)
+    env.reset()
+    err = np.asarray(env._level_error_db)
+    assert err.shape == (400, 1) and 0.4 < err.std() < 0.6
+    first = err.copy()
+    env.step(np.zeros((400, 3, 2)))
+    np.testing.assert_array_equal(env._level_error_db, first)  # fixed within the episode
+    # an unknown level draws nothing: the paper's random stream is unchanged
+    assert np.all(BatchedDepointEnv(load_scenario("env/parabolic_2d.yaml"), num_envs=2)._level_error_db == 0)
+    with pytest.raises(ConfigError) as bad:
+        load_scenario("env/parabolic_2d.yaml", **{"estimator.gain_offset": "guess"})
+    assert "'unknown'" in str(bad.value) and "'calibrated'" in str(bad.value)

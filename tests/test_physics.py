@@ -297,3 +297,38 @@ def test_optimal_static_formation_2d_three_sensors():
         assert best < crb_rmse_deg(dish, noise, naive, np.zeros(2))
     line = np.array([[-1.0, 0.0], [0.0, 0.0], [1.0, 0.0]])
     assert best < crb_rmse_deg(dish, noise, line, np.zeros(2))
+
+
+# ------------------------------------------------------------------ calibrated reference level
+def test_a_known_level_lets_two_probes_fix_a_2d_depointing():
+    dish, noise = ParabolicDish(dims=2), ProbeNoise(peak_snr_db=30.0)
+    pair = np.array([[1.2, 0.0], [0.0, 1.2]])  # at right angles around the beam
+    beam = np.array([0.15, -0.2])
+    assert np.isinf(crb_rmse_deg(dish, noise, pair, beam))  # unknown level: 3 unknowns, 2 powers
+    known = float(crb_rmse_deg(dish, noise, pair, beam, known_offset=True))
+    assert np.isfinite(known) and known < 0.3
+    # with more probes than unknowns, knowing the level still helps: the bound can only drop
+    tri = np.array([[1.0, 0.0], [-0.5, 0.87], [-0.5, -0.87]])
+    assert crb_rmse_deg(dish, noise, tri, beam, known_offset=True) < crb_rmse_deg(dish, noise, tri, beam)
+    # the matcher with a known level finds the beam exactly from noiseless powers of the two probes;
+    # with an unknown level a whole line of candidates matches as well
+    grid_beam = np.array([[0.15, -0.2]])
+    powers = dish.gain_db(pair[None], grid_beam[:, None, :])
+    prior = np.zeros((1, 2))
+    known_est = PatternMatcher(dish, search_halfwidth_deg=1.0, known_offset=True).estimate(pair[None], powers, prior)
+    np.testing.assert_allclose(known_est, grid_beam, atol=1e-9)
+    near = {}
+    for known_offset in (False, True):
+        m = PatternMatcher(dish, search_halfwidth_deg=1.0, known_offset=known_offset)
+        cand = m.candidates(prior)
+        good = m.costs(pair[None], powers, cand)[0] < 0.01  # within 0.1 dB RMS of the measured powers
+        near[known_offset] = np.linalg.norm(cand[0, good] - grid_beam, axis=1)
+    assert near[False].max() > 0.5 and near[True].max() < 0.1
+
+
+def test_the_crb_formation_with_a_known_level_puts_two_probes_at_right_angles():
+    dish, noise = ParabolicDish(dims=2), ProbeNoise(peak_snr_db=30.0)
+    form = optimal_static_formation(dish, noise, 2, known_offset=True)
+    assert np.isfinite(crb_rmse_deg(dish, noise, form, np.zeros(2), known_offset=True))
+    u = form / np.linalg.norm(form, axis=1, keepdims=True)
+    assert abs(float(u[0] @ u[1])) < 0.1  # the beam sees the two probes at ~90 degrees

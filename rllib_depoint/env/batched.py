@@ -78,6 +78,7 @@ class BatchedDepointEnv:
         self._rng = np.random.default_rng(seed)
         self._t = 0
         self._needs_reset = True
+        self._level_error_db: np.ndarray | float = 0.0
         # offsets of the base formation from the beam it is built around (offset mode), and their mean: the
         # formation centre minus the beam (0 for the symmetric formations of an unknown level; a calibrated
         # level makes off-centre ones optimal, e.g. 2 probes at right angles around the beam in 2D)
