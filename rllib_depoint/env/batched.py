@@ -3,8 +3,9 @@
 One step:
 1. each UAV moves by its action (in [-1, 1] per axis): ``action.mode: step`` moves it by ``action *
    max_step_deg``; ``offset`` heads for ``latest estimate + action * offset_range_deg`` (plus the
-   CRB-optimal formation with ``action.base: crb``; offsets made mean-free, so the formation is centred
-   on the measurement), at most ``max_step_deg`` per axis; perfect control, clipped to the test area;
+   CRB-optimal formation's offsets from the beam with ``action.base: crb``; the residuals made mean-free,
+   so the formation stays built around the measurement), at most ``max_step_deg`` per axis; perfect
+   control, clipped to the test area;
 2. the AUT beam de-pointing advances by its random-acceleration motion;
 3. every probe measures the received power (dB) from its (possibly mis-known) position;
 4. the pattern matcher turns powers and positions into the measured de-pointing, using the previous
