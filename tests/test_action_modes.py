@@ -138,3 +138,17 @@ def test_a_calibrated_level_is_off_by_its_calibration_error_once_per_episode():
     with pytest.raises(ConfigError) as bad:
         load_scenario("env/parabolic_2d.yaml", **{"estimator.gain_offset": "guess"})
     assert "'unknown'" in str(bad.value) and "'calibrated'" in str(bad.value)
+
+
+def test_with_a_calibrated_level_two_uavs_measure_a_2d_depointing():
+    from rllib_depoint.env.config import SETTINGS, with_step_actions
+
+    def follow_rmse(level):
+        cfg = with_step_actions(load_scenario("env/parabolic_2d.yaml", n_uavs=2, **{
+            **SETTINGS["project"], "estimator.gain_offset": level, "episode.length": 300}))
+        env = BatchedDepointEnv(cfg, num_envs=20, seed=0)
+        return run_episodes(env, FollowController(env), 20).rmse_deg.mean()
+
+    # unknown level: one power difference per step, the match wanders along a line (> 1 deg);
+    # calibrated: the off-centre right-angle formation fixes both axes every step
+    assert follow_rmse("calibrated") < 0.15 < 1.0 < follow_rmse("unknown")

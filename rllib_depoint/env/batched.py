@@ -83,12 +83,17 @@ class BatchedDepointEnv:
         # offsets of the base formation from the beam it is built around (offset mode), and their mean: the
         # formation centre minus the beam (0 for the symmetric formations of an unknown level; a calibrated
         # level makes off-centre ones optimal, e.g. 2 probes at right angles around the beam in 2D)
-        self._base_offsets = np.zeros((self.n_uavs, self.dims))
-        if self.cfg.action.mode == "offset" and self.cfg.action.base == "crb":
-            from .scenario import crb_formation_deg
+        # (with step actions and a calibrated level, the classical controllers fly that formation: the
+        # window is centred on the beam it is built around as well)
+        from .scenario import crb_formation_deg
 
+        self._base_offsets = np.zeros((self.n_uavs, self.dims))
+        self._base_centre = np.zeros(self.dims)
+        if self.cfg.action.mode == "offset" and self.cfg.action.base == "crb":
             self._base_offsets = crb_formation_deg(self.cfg, prior_rms_deg=0.0)
-        self._base_centre = self._base_offsets.mean(axis=0)
+            self._base_centre = self._base_offsets.mean(axis=0)
+        elif self.cfg.estimator.gain_offset == "calibrated":
+            self._base_centre = crb_formation_deg(self.cfg, prior_rms_deg=0.0).mean(axis=0)
 
     # ------------------------------------------------------------------ API
     def reset(self, seed: int | None = None, positions_deg: np.ndarray | None = None) -> np.ndarray:

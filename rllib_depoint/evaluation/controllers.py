@@ -55,7 +55,8 @@ class RandomController:
 
 
 class FollowController:
-    """Keep the CRB-optimal formation centred on the latest de-pointing estimate.
+    """Keep the CRB-optimal formation on the latest de-pointing estimate (centred on it for an unknown
+    reference level; at its off-centre offsets from the beam for a calibrated one).
 
     The pattern-match estimate is smoothed by an alpha-beta filter (the steady-state Kalman filter of a
     constant-velocity model, which is what the random-acceleration motion looks like over a few steps);
@@ -66,9 +67,10 @@ class FollowController:
     name = "follow"
 
     def __init__(self, env: BatchedDepointEnv, alpha: float = 0.3, beta: float = 0.02):
-        # centred formation: the beam is kept at the formation centre, so no motion prior
+        # the formation's offsets from the beam (no motion prior: the formation moves with the beam)
         self.offsets = crb_optimal_formation(env, prior_rms_deg=0.0)
-        self.offsets -= self.offsets.mean(axis=0)
+        if env.cfg.estimator.gain_offset == "unknown":  # symmetric up to the optimiser's tolerance
+            self.offsets -= self.offsets.mean(axis=0)
         self.alpha, self.beta = alpha, beta
 
     def initial_positions_deg(self, env):
