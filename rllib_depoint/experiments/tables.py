@@ -10,10 +10,11 @@ COLUMNS = ("condition", "episodes", "mean_rmse_deg", "min_rmse_deg", "max_rmse_d
 
 
 def format_rows(rows: list[dict]) -> str:
-    head = f"{'condition':<48} {'avg RMSE':>9} {'min / max RMSE':>17} {'CRB':>7} {'episodes':>8}"
+    w = max([48] + [len(r["condition"]) for r in rows])  # long labels widen the column, not shift it
+    head = f"{'condition':<{w}} {'avg RMSE':>9} {'min / max RMSE':>17} {'CRB':>7} {'episodes':>8}"
     lines = [head, "-" * len(head)]
     for r in rows:
-        lines.append(f"{r['condition']:<48} {r['mean_rmse_deg']:>9.4f} "
+        lines.append(f"{r['condition']:<{w}} {r['mean_rmse_deg']:>9.4f} "
                      f"{r['min_rmse_deg']:>8.4f} / {r['max_rmse_deg']:<6.4f} {r['crb_rmse_deg']:>7.4f} "
                      f"{r['episodes']:>8d}")
     return "\n".join(lines)
