@@ -110,7 +110,14 @@ def test_checkpoint_round_trip_resumes_exactly(ray_session, tmp_path, structure)
         assert len(restored._buffer) == 900
         got = [_fingerprint(restored.train(), cfg) for _ in range(2)]
         assert got == expected
-        assert np.allclose(load_inference_policy(restored).act(probe), expected_act, atol=1e-6)
+        policy = load_inference_policy(restored)
+        assert np.allclose(policy.act(probe), expected_act, atol=1e-6)
+        # acting on the block just measured reuses that GRU pass and decides exactly the same
+        policy.estimate_deg(probe)
+        assert np.array_equal(policy.act(probe), policy.act(probe.copy()))
+        other = probe + 0.5
+        policy.estimate_deg(other)
+        assert np.array_equal(policy.act(probe), policy.act(probe.copy()))  # a stale pass is not reused
     finally:
         restored.stop()
     # a checkpoint also serves decisions without building the algorithm

@@ -25,6 +25,9 @@ class InferencePolicy:
             m.eval()
         if num_threads:
             torch.set_num_threads(num_threads)
+        # (obs block, GRU output) of the latest ``estimate_deg`` call: an evaluation loop measures the new
+        # block and then acts on that same block, so the GRU runs once per step instead of twice
+        self._last_estimate: tuple[np.ndarray, torch.Tensor] | None = None
 
     @property
     def has_estimator(self) -> bool:
@@ -39,9 +42,14 @@ class InferencePolicy:
         obs = torch.as_tensor(np.asarray(obs_blocks, np.float32))
         if obs.ndim == 2:
             obs = obs[None]
+        cached = self._last_estimate
+        reuse = cached is not None and cached[0] is obs_blocks
         outs = []
-        for m in self.modules:
-            state, _ = m.featurize(obs)
+        for i, m in enumerate(self.modules):
+            if reuse and i == 0:
+                state = m.featurizer(obs, cached[1])
+            else:
+                state, _ = m.featurize(obs)
             outs.append(m.actor(state))
         a = torch.cat(outs, dim=-1) if len(outs) > 1 else outs[0]
         return a.numpy().reshape(obs.shape[0], self.n_uavs, self.dims)
@@ -53,7 +61,9 @@ class InferencePolicy:
         if m.estimator is None:
             return None
         obs = torch.as_tensor(np.asarray(obs_blocks, np.float32))
-        return m.estimator(obs if obs.ndim == 3 else obs[None])[:, -1].numpy()
+        est = m.estimator(obs if obs.ndim == 3 else obs[None])
+        self._last_estimate = (obs_blocks, est)
+        return est[:, -1].numpy()
 
 
 def _acting(modules: dict) -> list:
