@@ -107,8 +107,10 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
             done = (run / "checkpoints" / "latest.json").is_file()
             jobs.append((row, s, run, row_steps, done and resume))
     # measured (2026-12-13, 2 cores, two trainings at a time): 57-80 env steps/s per training process
-    # (2D-1D), plus ~30-60 s of evaluation per seed
-    est = sum(j[3] for j in jobs) / 60.0 / max(1, parallel) + 45.0 * len(jobs) / max(1, parallel)
+    # (2D-1D), plus 15-340 s of evaluation per seed at 200 test episodes (seed 0 adds the baselines);
+    # round 3 announced 117 min at 45 s per evaluation and took ~138 min
+    eval_s = 0.6 * episodes
+    est = sum(j[3] for j in jobs) / 60.0 / max(1, parallel) + eval_s * len(jobs) / max(1, parallel)
     if not report_only:
         print(f"{len(jobs)} trainings to run, {parallel} at a time; expected about {est / 60:.0f} min")
     static_rows: dict[str, dict] = {}
