@@ -8,30 +8,13 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 from .errors import UserInputError
+from .outputs import check_output_target, output_dir
 
 EXIT_BAD_INPUT = 2
-
-
-@contextlib.contextmanager
-def output_dir(path: str | Path):
-    """Write into a temporary sibling folder and move it into place only on success."""
-    final = Path(path)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
-    try:
-        yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    if final.exists():
-        shutil.rmtree(final)
-    tmp.rename(final)
 
 
 def _scenario(args):
@@ -45,7 +28,7 @@ def cmd_baseline(args) -> int:
 
     cfg = _scenario(args)
     if args.out:
-        with output_dir(args.out) as tmp:
+        with output_dir(args.out, "baseline", overwrite=args.overwrite) as tmp:
             evaluate_controllers(cfg, args.controller, args.episodes, tmp)
         print(f"wrote {args.out}/")
     else:
@@ -76,19 +59,20 @@ def cmd_demo(args) -> int:
     from .env.config import SETTINGS
     from .experiments.evaluate import evaluate_policy
     from .experiments.train import train_run
+    from .tracking import check_tracking_uri
 
     policy = str(Path(__file__).resolve().parent.parent / "policies" / "centralized.yaml")
     setting = SETTINGS[args.setting]
     cfg = load_scenario(args.env, **setting)
     out = Path(args.out)
-    if out.exists():  # the demo's own folder: a new demo replaces it
-        shutil.rmtree(out)
-    print(f"demo: GRU-TD3 (centralized) on {cfg.name} in the {args.setting}'s setting, {args.steps} env steps, "
-          f"then {args.episodes} test episodes")
-    with ray_session():
-        train_run(args.env, policy, out / "run", args.steps, args.seed, progress=not args.no_progress,
-                  tracking_uri=args.tracking_uri, env_overrides=setting)
-    evaluate_policy(out / "run", episodes=args.episodes, out=out / "run" / "eval")
+    check_tracking_uri(args.tracking_uri)
+    with output_dir(out, "demo", overwrite=args.overwrite) as tmp:
+        print(f"demo: GRU-TD3 (centralized) on {cfg.name} in the {args.setting}'s setting, {args.steps} env "
+              f"steps, then {args.episodes} test episodes")
+        with ray_session():
+            train_run(args.env, policy, tmp / "run", args.steps, args.seed, progress=not args.no_progress,
+                      tracking_uri=args.tracking_uri, env_overrides=setting)
+        evaluate_policy(tmp / "run", episodes=args.episodes, out=tmp / "run" / "eval")
     print(f"wrote {out}/run/ (metrics.csv, learning_curve.png, checkpoints/, eval/summary.md, eval/report.md)")
     return 0
 
@@ -112,6 +96,13 @@ def cmd_train(args) -> int:
         load_scenario(args.env, n_uavs=args.n_uavs, **_env_overrides(args))
         load_policy_config(args.policy, **dict(args.set))
     out = Path(args.out or f"runs/{Path(args.env or 'run').stem}_{Path(args.policy or 'policy').stem}_s{args.seed}")
+    if not args.resume:
+        from .outputs import fresh_run_folder
+
+        fresh_run_folder(out)
+    from .tracking import check_tracking_uri
+
+    check_tracking_uri("none" if args.no_track else args.tracking_uri)
     with ray_session():
         ckpt = train_run(args.env, args.policy, out, args.steps, args.seed, n_uavs=args.n_uavs,
                          resume=args.resume, checkpoint_every_s=args.checkpoint_every_s,
@@ -127,7 +118,8 @@ def cmd_evaluate(args) -> int:
 
     _, run = resolve_run(args.source)
     out = Path(args.out) if args.out else run / "eval"
-    with output_dir(out) as tmp:
+    check_output_target(out, overwrite=args.overwrite)
+    with output_dir(out, "evaluate", overwrite=args.overwrite) as tmp:
         evaluate_policy(args.source, episodes=args.episodes, out=tmp, baselines=tuple(args.baselines))
     print(f"wrote {out}/")
     return 0
@@ -181,7 +173,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--controller", nargs="+", choices=["static", "follow", "random"], default=["static"])
     b.add_argument("--episodes", type=_positive_int, default=500, help="test episodes (default 500)")
     b.add_argument("--n-uavs", type=_positive_int, default=None, help="override geometry.n_uavs")
-    b.add_argument("--out", default=None, help="folder for CSV, markdown and plots")
+    b.add_argument("--out", default=None, help="folder for CSV, markdown and plots (new or empty)")
+    b.add_argument("--overwrite", action="store_true", help="replace an earlier baseline output in --out")
     b.set_defaults(func=cmd_baseline)
 
     t = sub.add_parser("train", help="train GRU-TD3 with RLlib on the local Ray")
@@ -211,6 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("source", help="run folder (runs/<name>) or a checkpoint inside one")
     e.add_argument("--episodes", type=_positive_int, default=500, help="test episodes (default 500)")
     e.add_argument("--out", default=None, help="output folder (default <run>/eval)")
+    e.add_argument("--overwrite", action="store_true", help="replace an earlier evaluation in --out")
     e.add_argument("--baselines", nargs="*", choices=["static", "follow"], default=["static", "follow"],
                    help="classical baselines evaluated on the same episodes (default: static follow)")
     e.set_defaults(func=cmd_evaluate)
@@ -235,15 +229,34 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--steps", type=_positive_int, default=15_000, help="env steps to train (default 15000)")
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--out", default="demo_out")
+    d.add_argument("--overwrite", action="store_true", help="replace an earlier demo output in --out")
     d.add_argument("--tracking-uri", default=None, help="MLflow URI (default sqlite:///mlflow.db)")
     d.add_argument("--no-progress", action="store_true")
     d.add_argument("--setting", choices=["project", "paper"], default="project",
                    help="measurement-system setting (docs/results/README.md): this project's (default) or the paper's")
     d.set_defaults(func=cmd_demo)
+
+    runs = sub.add_parser("runs", help="housekeeping of tracked runs")
+    runs_sub = runs.add_subparsers(dest="runs_command", required=True, metavar="ACTION")
+    tidy = runs_sub.add_parser("tidy", help="mark KILLED the RUNNING MLflow runs whose driver is gone")
+    tidy.add_argument("--tracking-uri", default=None, help="MLflow URI (default $MLFLOW_TRACKING_URI or sqlite:///mlflow.db)")
+    tidy.set_defaults(func=cmd_runs_tidy)
     return p
 
 
+def cmd_runs_tidy(args) -> int:
+    from .tracking import tidy_runs
+
+    done = tidy_runs(args.tracking_uri)
+    for run_id, reason in done:
+        print(f"marked KILLED: {run_id} ({reason})")
+    print(f"{len(done)} run(s) marked KILLED" if done else "no RUNNING run with a dead driver on this host")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
+    from .experiments.train import TrainingStopped
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -251,6 +264,9 @@ def main(argv: list[str] | None = None) -> int:
     except UserInputError as exc:
         print(f"depoint: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except TrainingStopped as exc:
+        print(f"depoint: training {exc}; final checkpoint written, continue with --resume", file=sys.stderr)
+        return 128 + exc.signum
 
 
 if __name__ == "__main__":

@@ -45,25 +45,35 @@ class PolicyController:
 
 
 def resolve_run(source: str | Path) -> tuple[Path, Path]:
-    """(checkpoint folder, run folder) from a run folder or a checkpoint inside one."""
+    """(verified checkpoint folder, run folder) from a run folder or a checkpoint inside one.
+
+    Raises ``UserInputError`` for a missing, truncated, modified or foreign checkpoint or run config
+    (before anything is unpickled: see checkpoints.py).
+    """
+    from .checkpoints import find_checkpoint, verify
+
     source = Path(source)
     if not source.exists():
         raise UserInputError(f"{str(source)!r} does not exist: pass a run folder (runs/<name>) or a checkpoint")
-    if (source / "checkpoints" / "latest").is_dir():
-        return source / "checkpoints" / "latest", source
-    for parent in [source, *source.parents]:
+    if (source / "config.json").is_file():
+        found = find_checkpoint(source / "checkpoints")
+        if found is None:
+            raise UserInputError(f"{str(source)!r} holds no checkpoint yet (its training has not saved one)")
+        return found.path, source
+    for parent in source.parents:
         if (parent / "config.json").is_file():
-            return source, parent
-    raise UserInputError(f"{str(source)!r} is neither a run folder (with checkpoints/latest) nor a checkpoint "
-                         f"inside one (no config.json above it)")
+            return verify(source).path, parent
+    raise UserInputError(f"{str(source)!r} is neither a run folder (with config.json and checkpoints/) nor a "
+                         f"checkpoint inside one (no config.json above it)")
 
 
 def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = None, num_envs: int = 100,
                     seed: int = TEST_SEED_BASE, baselines=("static", "follow")) -> list[dict]:
     from ..policies import load_inference_policy
+    from .train import read_run_config
 
     ckpt, run = resolve_run(source)
-    saved = json.loads((run / "config.json").read_text())
+    saved = read_run_config(run / "config.json")
     cfg = load_scenario(saved["scenario"])
     policy = load_inference_policy(ckpt)
     env = BatchedDepointEnv(cfg, num_envs=min(num_envs, episodes), seed=seed)

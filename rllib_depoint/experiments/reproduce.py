@@ -104,7 +104,7 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
             run = out_runs / f"{row.key}_s{s}"
             if (run / "eval" / "summary.json").is_file():
                 continue
-            done = (run / "checkpoints" / "latest.json").is_file()
+            done = (run / "checkpoints" / "latest").exists()
             jobs.append((row, s, run, row_steps, done and resume))
     # measured (2026-12-13, 2 cores, two trainings at a time): 57-80 env steps/s per training process
     # (2D-1D), plus 15-340 s of evaluation per seed at 200 test episodes (seed 0 adds the baselines);

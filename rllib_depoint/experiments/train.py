@@ -4,19 +4,26 @@ Run folder layout::
 
     runs/<name>/config.json          resolved scenario + policy + run settings (what --resume reads)
     runs/<name>/metrics.csv          one row per Algorithm.train() iteration
-    runs/<name>/checkpoints/latest/  Algorithm.save_to_path (replay buffer and GRU included)
+    runs/<name>/checkpoints/latest   -> ckpt-N/: Algorithm.save_to_path (replay buffer and GRU included)
+                                     with a manifest of hashes (checkpoints.py: atomic swap, recovery)
     runs/<name>/learning_curve.png   reward and de-pointing RMSE against episodes
+
+Stopping: SIGTERM (what a scheduler sends) or Ctrl-C ends the run after the current iteration with a final
+checkpoint, the MLflow run marked KILLED and exit code 143 (130 for Ctrl-C); ``--resume`` continues it.
+A SIGKILL loses at most one checkpoint interval; ``--resume`` finds the newest intact checkpoint.
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import signal
 import time
 from pathlib import Path
 from typing import Any
 
 from ..errors import UserInputError
+from . import checkpoints
 
 METRIC_COLUMNS = ("iteration", "env_steps", "episodes", "wall_s", "episode_return_mean", "depointing_rmse_deg",
                   "gru_rmse_deg", "collisions")
@@ -72,21 +79,65 @@ def _write_metrics(path: Path, rows: list[dict]) -> None:
 DEFAULT_STEPS = 200_000
 
 
+class TrainingStopped(Exception):
+    """A SIGTERM or SIGINT ended the run cleanly after a final checkpoint (CLI exit code 128 + signal)."""
+
+    def __init__(self, signum: int):
+        super().__init__(f"stopped by {signal.Signals(signum).name}")
+        self.signum = signum
+
+
+class _StopRequest:
+    """Turns SIGTERM/SIGINT into a request the training loop honours after the current iteration
+    (a checkpoint taken mid-iteration would not be a consistent state); a second signal stops at once."""
+
+    def __init__(self):
+        self.signum: int | None = None
+        self._previous = {}
+
+    def __enter__(self):
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        if self.signum is not None:
+            raise TrainingStopped(signum)
+        self.signum = signum
+        print(f"depoint: {signal.Signals(signum).name} received; stopping after this iteration "
+              f"(checkpoint, then exit). Send it again to stop now.", flush=True)
+
+    def __exit__(self, *exc):
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        return False
+
+
 def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: int | None, seed: int,
               n_uavs: int | None = None, resume: bool = False, checkpoint_every_s: float = 60.0,
               progress: bool = True, policy_overrides: dict | None = None, torch_threads: int = 1,
               tracking_uri: str | None = None, env_overrides: dict | None = None) -> Path:
-    """Train until ``steps`` env steps; returns the final checkpoint folder."""
+    """Train until ``steps`` env steps; returns the final checkpoint folder.
+
+    Raises ``TrainingStopped`` after a clean stop on SIGTERM/SIGINT (final checkpoint written).
+    """
     from ..env import load_scenario
+    from ..outputs import fresh_run_folder
     from ..policies import load_policy_config, make_algorithm_config
+    from ..tracking import RunTracker, check_tracking_uri
 
     out = Path(out).resolve()  # RLlib's save_to_path reads a relative path as a URI without a scheme
-    ckpt = out / "checkpoints" / "latest"
+    ckpt_root = out / "checkpoints"
+    latest = None
     if resume:
-        if not (out / "config.json").is_file() or not ckpt.is_dir():
+        if not (out / "config.json").is_file():
             raise UserInputError(f"--resume: {str(out)!r} holds no run to resume (needs config.json and "
-                                 f"checkpoints/latest); start it without --resume")
-        saved = json.loads((out / "config.json").read_text())
+                                 f"checkpoints/); start it without --resume")
+        latest = checkpoints.find_checkpoint(ckpt_root)
+        if latest is None:
+            raise UserInputError(f"--resume: {str(out)!r} holds no checkpoint yet (the run stopped before its "
+                                 f"first one); start it again without --resume in a new --out")
+        saved = read_run_config(out / "config.json")
         scen = load_scenario(saved["scenario"])
         pol = load_policy_config(saved["policy"])
         seed, steps = saved["seed"], steps or saved["steps"]
@@ -96,43 +147,63 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
         scen = load_scenario(env_path, n_uavs=n_uavs, **(env_overrides or {}))
         pol = load_policy_config(policy_path, **(policy_overrides or {}))
         steps = steps or DEFAULT_STEPS
-        if ckpt.is_dir():
-            raise UserInputError(f"--out {str(out)!r} already holds a run; pass --resume to continue it "
-                                 f"or choose another --out")
+        fresh_run_folder(out)
+    tracking_uri = check_tracking_uri(tracking_uri)  # before anything is written or Ray does any work
     algo_cfg = make_algorithm_config(scen, pol, seed=seed, torch_num_threads=torch_threads)
     algo = algo_cfg.build_algo()
     try:
         rows: list[dict] = []
         if resume:
-            algo.restore_from_path(str(ckpt))
-            done_iters = int(json.loads((ckpt.parent / "latest.json").read_text())["iteration"])
-            rows = [r for r in read_metrics(out / "metrics.csv") if r["iteration"] <= done_iters]
+            algo.restore_from_path(str(latest.path))
+            rows = [r for r in read_metrics(out / "metrics.csv") if r["iteration"] <= latest.iteration]
             if steps != saved["steps"]:  # a longer (or shorter) target becomes the run's target
                 saved["steps"] = steps
-                (out / "config.json").write_text(json.dumps(saved, indent=2))
+                _write_json(out / "config.json", saved)
         else:
             out.mkdir(parents=True, exist_ok=True)
-            (out / "config.json").write_text(json.dumps(
-                {"scenario": scen.model_dump(), "policy": pol.model_dump(), "seed": seed, "steps": steps}, indent=2))
-        from ..tracking import RunTracker
-
+            _write_json(out / "config.json", {"scenario": scen.model_dump(), "policy": pol.model_dump(),
+                                              "seed": seed, "steps": steps})
         tracker = RunTracker(tracking_uri, out, experiment=f"depoint/{scen.name}",
                              params={"scenario": scen.model_dump(), "policy": pol.model_dump(), "seed": seed,
                                      "steps": steps})
         status = "FAILED"
         try:
-            final = _loop(algo, out, ckpt, rows, steps, checkpoint_every_s, progress, pol.name, tracker)
+            with _StopRequest() as stop:
+                final = _loop(algo, out, ckpt_root, rows, steps, checkpoint_every_s, progress, pol.name,
+                              tracker, stop)
             tracker.log_artifacts(out / "metrics.csv", out / "learning_curve.png", out / "config.json")
             status = "FINISHED"
             return final
+        except TrainingStopped:
+            status = "KILLED"
+            raise
         finally:
             tracker.close(status)
     finally:
         algo.stop()
 
 
-def _loop(algo, out: Path, ckpt: Path, rows: list[dict], steps: int, checkpoint_every_s: float,
-          progress: bool, label: str, tracker) -> Path:
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(data, indent=2))
+    tmp.replace(path)
+
+
+def read_run_config(path: Path) -> dict:
+    try:
+        saved = json.loads(path.read_text())
+        for key in ("scenario", "policy", "seed", "steps"):
+            saved[key]  # noqa: B018 - presence check
+    except (OSError, ValueError) as exc:
+        raise UserInputError(f"{path}: not a readable run config ({exc}); the run folder is damaged") from None
+    except (KeyError, TypeError) as exc:
+        raise UserInputError(f"{path}: not a depoint run config (missing {exc}); the run folder is damaged or "
+                             f"foreign") from None
+    return saved
+
+
+def _loop(algo, out: Path, ckpt_root: Path, rows: list[dict], steps: int, checkpoint_every_s: float,
+          progress: bool, label: str, tracker, stop: _StopRequest) -> Path:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from .plots import plot_learning_curves
@@ -143,9 +214,10 @@ def _loop(algo, out: Path, ckpt: Path, rows: list[dict], steps: int, checkpoint_
     columns = [TextColumn(f"[bold]{label}"), BarColumn(), TextColumn("{task.completed:>8.0f}/{task.total:.0f} steps"),
                TextColumn("{task.fields[rate]:>6.0f} steps/s"), TextColumn("RMSE {task.fields[rmse]:.4f} deg"),
                TimeElapsedColumn(), TimeRemainingColumn()]
+    saved = None
     with Progress(*columns, disable=not progress, transient=False) as bar:
         task = bar.add_task("train", total=steps, completed=env_steps, rate=0.0, rmse=float("nan"))
-        while env_steps < steps:
+        while env_steps < steps and stop.signum is None:
             res = algo.train()
             wall = wall0 + time.monotonic() - t0
             row = result_row(res, len(rows) + 1, wall)
@@ -155,23 +227,10 @@ def _loop(algo, out: Path, ckpt: Path, rows: list[dict], steps: int, checkpoint_
             bar.update(task, completed=env_steps, rate=rate, rmse=row["depointing_rmse_deg"])
             _write_metrics(out / "metrics.csv", rows)
             tracker.log_metrics(row, step=env_steps)
-            if time.monotonic() - last_ckpt >= checkpoint_every_s or env_steps >= steps:
-                _checkpoint(algo, ckpt, row["iteration"])
+            if time.monotonic() - last_ckpt >= checkpoint_every_s or env_steps >= steps or stop.signum:
+                saved = checkpoints.save(ckpt_root, row["iteration"], env_steps, lambda p: algo.save_to_path(str(p)))
                 last_ckpt = time.monotonic()
     plot_learning_curves({label: rows}, out / "learning_curve.png")
-    return ckpt
-
-
-def _checkpoint(algo, ckpt: Path, iteration: int) -> None:
-    """Save beside the previous checkpoint, then swap, so an interruption never leaves a broken one."""
-    import shutil
-
-    tmp = ckpt.parent / "latest.tmp"
-    shutil.rmtree(tmp, ignore_errors=True)
-    algo.save_to_path(str(tmp))
-    old = ckpt.parent / "latest.old"
-    if ckpt.exists():
-        ckpt.rename(old)
-    tmp.rename(ckpt)
-    shutil.rmtree(old, ignore_errors=True)
-    (ckpt.parent / "latest.json").write_text(json.dumps({"iteration": iteration}))
+    if stop.signum is not None:
+        raise TrainingStopped(stop.signum)
+    return saved.path if saved is not None else ckpt_root / checkpoints.LATEST

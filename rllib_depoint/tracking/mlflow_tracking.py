@@ -3,18 +3,29 @@
 Embedded default: a local sqlite file (``sqlite:///mlflow.db`` in the working directory), so nothing needs
 a server; ``MLFLOW_TRACKING_URI`` (or ``--tracking-uri``) points it anywhere else.  ``--no-track`` or
 ``uri="none"`` switches tracking off.  One MLflow experiment per scenario, one MLflow run per training
-run; a resumed training continues its MLflow run (its id is kept in the run folder).
+run; a resumed training continues its MLflow run (its id is kept in the run folder) and does not log
+again the iterations it replays after the checkpoint it resumed from.
+
+A run records the driver's host, PID and process start time as tags, so ``depoint runs tidy`` can tell a
+RUNNING run whose driver was killed (SIGKILL, the OOM killer) from one that is still training, and mark
+it KILLED.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import socket
+import time
 from pathlib import Path
 from typing import Any
 
+from ..errors import UserInputError
+
 DEFAULT_TRACKING_URI = "sqlite:///mlflow.db"
 _RUN_ID_FILE = "mlflow_run_id"
+_SCHEMES = ("sqlite", "http", "https", "file", "databricks", "postgresql", "mysql", "mssql")
+TAG_HOST, TAG_PID, TAG_PID_START = "depoint.host", "depoint.pid", "depoint.pid_start"
 
 
 def _flatten(d: dict, prefix: str = "") -> dict[str, Any]:
@@ -28,13 +39,62 @@ def _flatten(d: dict, prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def resolve_tracking_uri(uri: str | None) -> str:
+    """``--tracking-uri``, else ``$MLFLOW_TRACKING_URI``, else the local sqlite file; "none" means off."""
+    return uri or os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI
+
+
+def check_tracking_uri(uri: str | None, timeout_s: float = 5.0) -> str:
+    """The resolved URI if MLflow can use it; ``UserInputError`` naming it otherwise (called before a run
+    writes anything, so a typo or a server that is down costs nothing)."""
+    uri = resolve_tracking_uri(uri)
+    if uri.lower() == "none":
+        return uri
+    scheme = uri.split(":", 1)[0].split("+", 1)[0].lower() if ":" in uri else ""
+    if scheme not in _SCHEMES:
+        raise UserInputError(f"--tracking-uri / MLFLOW_TRACKING_URI {uri!r}: unsupported scheme {scheme!r}; "
+                             f"allowed: sqlite:///<file>, http(s)://<server>, file:///<folder>, none")
+    if scheme == "sqlite":
+        path = uri.split(":///", 1)[1] if ":///" in uri else ""
+        if not path:
+            raise UserInputError(f"--tracking-uri {uri!r}: expected sqlite:///<path to a .db file>")
+        folder = Path(path).expanduser().resolve().parent
+        if not folder.is_dir():
+            raise UserInputError(f"--tracking-uri {uri!r}: folder {str(folder)!r} does not exist")
+        if not os.access(folder, os.W_OK):
+            raise UserInputError(f"--tracking-uri {uri!r}: folder {str(folder)!r} is not writable")
+        return uri
+    if scheme in ("http", "https"):
+        import urllib.error
+        import urllib.request
+
+        try:
+            with urllib.request.urlopen(uri.rstrip("/") + "/health", timeout=timeout_s) as resp:
+                if resp.status != 200:
+                    raise OSError(f"HTTP {resp.status}")
+        except (OSError, urllib.error.URLError, ValueError) as exc:
+            raise UserInputError(f"--tracking-uri {uri!r}: no MLflow server answers there ({exc}); start it "
+                                 f"(docs/tracking.md) or use --no-track") from None
+    return uri
+
+
+def _process_start(pid: int) -> float | None:
+    try:
+        import psutil
+
+        return psutil.Process(pid).create_time()
+    except Exception:  # no such process, or no psutil
+        return None
+
+
 class RunTracker:
     """Thin MLflow wrapper used by ``depoint train``; every call is a no-op when tracking is off."""
 
     def __init__(self, uri: str | None, run_dir: Path, experiment: str, params: dict[str, Any]):
-        uri = uri or os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI
+        uri = resolve_tracking_uri(uri)
         self.enabled = uri.lower() != "none"
         self.run_dir = Path(run_dir)
+        self._logged_up_to = -1
         if not self.enabled:
             return
         import mlflow
@@ -48,12 +108,23 @@ class RunTracker:
         run_id = id_file.read_text().strip() if id_file.is_file() else None
         self._run = mlflow.start_run(run_id=run_id, run_name=self.run_dir.name)
         id_file.write_text(self._run.info.run_id)
+        pid = os.getpid()
+        mlflow.set_tags({TAG_HOST: socket.gethostname(), TAG_PID: str(pid),
+                         TAG_PID_START: str(_process_start(pid) or time.time())})
         if run_id is None:
             flat = _flatten(params)
             mlflow.log_params({k: str(v)[:500] for k, v in flat.items()})
+        else:
+            # a resumed run replays the iterations after its checkpoint: they were logged already
+            history = mlflow.tracking.MlflowClient().get_metric_history(run_id, "env_steps")
+            self._logged_up_to = max((int(m.step) for m in history), default=-1)
+
+    @property
+    def run_id(self) -> str | None:
+        return self._run.info.run_id if self.enabled else None
 
     def log_metrics(self, row: dict[str, float], step: int) -> None:
-        if self.enabled:
+        if self.enabled and step > self._logged_up_to:
             clean = {k: float(v) for k, v in row.items() if k != "iteration" and v == v}  # drop NaN
             self._mlflow.log_metrics(clean, step=step)
 
@@ -67,3 +138,32 @@ class RunTracker:
         if self.enabled:
             self._mlflow.end_run(status=status)
             self.enabled = False
+
+
+def tidy_runs(uri: str | None) -> list[tuple[str, str]]:
+    """Mark KILLED every RUNNING run whose driver (recorded host, PID and start time) is gone from this
+    host; returns [(run_id, reason)].  Runs of other hosts are left alone: their drivers cannot be seen."""
+    import mlflow
+    from mlflow.tracking import MlflowClient
+
+    uri = check_tracking_uri(uri)
+    if uri.lower() == "none":
+        return []
+    mlflow.set_tracking_uri(uri)
+    client = MlflowClient(uri)
+    host = socket.gethostname()
+    done = []
+    for exp in client.search_experiments():
+        for run in client.search_runs([exp.experiment_id], "attributes.status = 'RUNNING'", max_results=10_000):
+            tags = run.data.tags
+            if tags.get(TAG_HOST) != host or TAG_PID not in tags:
+                continue
+            pid = int(tags[TAG_PID])
+            started = _process_start(pid)
+            recorded = float(tags.get(TAG_PID_START, "nan"))
+            if started is not None and abs(started - recorded) < 1.0:
+                continue  # its driver is still running
+            client.set_terminated(run.info.run_id, status="KILLED")
+            client.set_tag(run.info.run_id, "depoint.tidied", f"driver PID {pid} on {host} is gone")
+            done.append((run.info.run_id, f"{run.info.run_name}: driver PID {pid} is gone"))
+    return done

@@ -1,0 +1,178 @@
+"""Crash-safe checkpoints of a training run, each with a manifest of hashes.
+
+Layout inside ``<run>/checkpoints/``::
+
+    ckpt-000012/                    one ``Algorithm.save_to_path`` plus depoint_manifest.json
+    latest -> ckpt-000012           a symlink: the one pointer to the current checkpoint
+
+Saving writes ``ckpt-N.partial``, hashes and fsyncs every file, renames it to ``ckpt-N``, then points
+``latest`` at it with a single ``rename`` of a new symlink over the old one (atomic on POSIX), and only
+then deletes older checkpoints.  Whatever point a crash interrupts, ``find_checkpoint`` finds a complete
+checkpoint: the one ``latest`` names if it is intact, otherwise the newest ``ckpt-N`` whose manifest
+verifies.  The manifest is also what loading trusts: a checkpoint is a pickle (RLlib's format), so a file
+the manifest does not list, or one whose hash differs, is refused before anything is unpickled.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import shutil
+import signal
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from ..errors import UserInputError
+
+MANIFEST = "depoint_manifest.json"
+LATEST = "latest"
+FORMAT = 1
+_NAME = re.compile(r"^ckpt-(\d{6,})$")
+#: test hook: ``DEPOINT_FAULT_AT=<point>`` kills the process with SIGKILL at that point of ``save``
+FAULT_ENV = "DEPOINT_FAULT_AT"
+FAULT_POINTS = ("written", "manifest", "renamed", "linked", "pruned")
+
+
+class CheckpointError(UserInputError):
+    """A checkpoint is missing, truncated, modified or not one the project wrote."""
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    path: Path
+    iteration: int
+    env_steps: int
+
+
+def _fault(point: str) -> None:
+    if os.environ.get(FAULT_ENV) == point:
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _files(folder: Path) -> list[Path]:
+    return sorted(p for p in folder.rglob("*") if p.is_file() or p.is_symlink())
+
+
+def _fsync_tree(folder: Path) -> None:
+    for p in _files(folder):
+        with p.open("rb") as fh:
+            os.fsync(fh.fileno())
+    for d in sorted({p.parent for p in _files(folder)} | {folder}):
+        _fsync_dir(d)
+
+
+def _fsync_dir(folder: Path) -> None:
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def save(root: Path, iteration: int, env_steps: int, write: Callable[[Path], None]) -> Checkpoint:
+    """Write a new checkpoint with ``write(folder)`` and make it ``latest`` (see module docstring)."""
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    final = root / f"ckpt-{iteration:06d}"
+    try:  # this iteration is saved already (e.g. a stop right after a periodic save): the same state
+        verify(final)
+    except CheckpointError:
+        shutil.rmtree(final, ignore_errors=True)
+        partial = root / f"{final.name}.partial"
+        shutil.rmtree(partial, ignore_errors=True)
+        write(partial)
+        _fault("written")
+        files = {str(p.relative_to(partial)): _sha256(p) for p in _files(partial)}
+        (partial / MANIFEST).write_text(json.dumps({"format": FORMAT, "iteration": int(iteration),
+                                                    "env_steps": int(env_steps), "files": files}, indent=1))
+        _fsync_tree(partial)
+        _fault("manifest")
+        partial.rename(final)
+        _fsync_dir(root)
+        _fault("renamed")
+    link = root / f"{LATEST}.tmp"
+    if link.is_symlink() or link.exists():
+        shutil.rmtree(link) if link.is_dir() and not link.is_symlink() else link.unlink()
+    current = root / LATEST
+    if current.is_dir() and not current.is_symlink():  # the pre-manifest layout: a folder, not a pointer
+        current.rename(root / "latest.old")
+    link.symlink_to(final.name)
+    os.replace(link, root / LATEST)
+    _fsync_dir(root)
+    _fault("linked")
+    for old in root.iterdir():  # older checkpoints, interrupted saves, the pre-manifest layout
+        if old.name in (LATEST, final.name):
+            continue
+        if _NAME.match(old.name) or old.name.endswith(".partial") or old.name in ("latest.old", "latest.tmp"):
+            shutil.rmtree(old, ignore_errors=True) if old.is_dir() else old.unlink()
+        elif old.name == "latest.json":
+            old.unlink()
+    _fault("pruned")
+    return Checkpoint(final, int(iteration), int(env_steps))
+
+
+def verify(path: Path) -> Checkpoint:
+    """The checkpoint at ``path`` if its manifest lists exactly its files with matching hashes."""
+    path = Path(path)
+    manifest = path / MANIFEST
+    if not path.is_dir():
+        raise CheckpointError(f"{str(path)!r} is not a checkpoint folder")
+    if not manifest.is_file():
+        raise CheckpointError(f"{str(path)!r} has no {MANIFEST}: it was not written by this version of depoint "
+                              f"(or its save was interrupted); refusing to unpickle it")
+    try:
+        data = json.loads(manifest.read_text())
+        listed = dict(data["files"])
+        iteration, env_steps = int(data["iteration"]), int(data["env_steps"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CheckpointError(f"{manifest}: unreadable manifest ({exc})") from None
+    present = {str(p.relative_to(path)) for p in _files(path)} - {MANIFEST}
+    extra = sorted(present - set(listed))
+    if extra:
+        raise CheckpointError(f"{str(path)!r}: files not in its manifest: {extra[:5]}; refusing to load it")
+    missing = sorted(set(listed) - present)
+    if missing:
+        raise CheckpointError(f"{str(path)!r} is truncated: {len(missing)} file(s) missing, e.g. {missing[0]}")
+    for rel, digest in listed.items():
+        if _sha256(path / rel) != digest:
+            raise CheckpointError(f"{str(path / rel)!r} differs from the checkpoint's manifest (modified or "
+                                  f"truncated); refusing to load it")
+    return Checkpoint(path, iteration, env_steps)
+
+
+def find_checkpoint(root: Path) -> Checkpoint | None:
+    """The current checkpoint under ``root``, recovering from an interrupted save; None if there is none.
+
+    Raises ``CheckpointError`` if checkpoints exist but none of them verifies.
+    """
+    root = Path(root)
+    if not root.is_dir():
+        return None
+    latest = root / LATEST
+    errors = []
+    if latest.is_symlink() or latest.is_dir():
+        try:
+            return verify(latest.resolve())
+        except CheckpointError as exc:
+            errors.append(str(exc))
+    candidates = sorted((p for p in root.iterdir() if _NAME.match(p.name) and p.is_dir()),
+                        key=lambda p: int(_NAME.match(p.name).group(1)), reverse=True)
+    for cand in candidates:
+        try:
+            return verify(cand)
+        except CheckpointError as exc:
+            errors.append(str(exc))
+    if errors:
+        raise CheckpointError(f"no intact checkpoint in {str(root)!r}: " + "; ".join(errors[:3]))
+    return None

@@ -1,0 +1,149 @@
+"""Output folders the project writes, and the rule that keeps it from deleting anything else.
+
+Every folder a command creates (``baseline --out``, ``evaluate --out``, ``demo --out``, a training run)
+gets a marker file, ``.depoint-output.json``, listing the kind of output and every file the project wrote
+into it.  The rule, for a folder that already exists:
+
+* empty: used as if it were new;
+* not a folder (a regular file in the way): an error before anything runs;
+* holds files but no marker (someone else's folder, the current directory, a mistyped path): refused;
+* holds an earlier output of the project: refused unless ``--overwrite``, and then only the files the
+  marker lists are replaced or removed; anything else in the folder is left where it is.
+
+New output is written into a temporary sibling folder and moved into place only when the command
+succeeded, so a failure leaves nothing half-written.  Folders are created with the user's umask.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Iterator
+
+from .errors import UserInputError
+
+MARKER = ".depoint-output.json"
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _apply_umask(path: Path) -> None:
+    # mkdtemp makes 0700 folders; outputs get the mode a plain mkdir would give them
+    path.chmod(0o777 & ~_umask())
+
+
+def _own_files(folder: Path) -> list[str] | None:
+    """Files the marker of ``folder`` lists (relative paths), or None where the folder has no marker."""
+    marker = folder / MARKER
+    if not marker.is_file():
+        return None
+    try:
+        data = json.loads(marker.read_text())
+        files = data["files"]
+        if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+            raise ValueError("files must be a list of paths")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise UserInputError(f"{folder / MARKER}: unreadable output marker ({exc}); move the folder aside or "
+                             f"choose another --out") from None
+    return files
+
+
+def _listing(folder: Path) -> list[str]:
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*") if p.is_file() or p.is_symlink())
+
+
+def write_marker(folder: Path, kind: str, files: list[str] | None = None) -> None:
+    """Record ``files`` (default: every file now in ``folder``) as the project's own."""
+    files = sorted(f for f in (_listing(folder) if files is None else files) if f != MARKER)
+    (folder / MARKER).write_text(json.dumps({"kind": kind, "files": files}, indent=1))
+
+
+def check_output_target(path: str | Path, overwrite: bool = False, flag: str = "--out") -> Path:
+    """Raise ``UserInputError`` (before any work starts) if ``path`` may not receive new output."""
+    final = Path(path)
+    if final.exists() and not final.is_dir():
+        raise UserInputError(f"{flag} {str(final)!r} is a file, not a folder: choose a folder path")
+    parent = final.parent if not final.exists() else final
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise UserInputError(f"{flag} {str(final)!r}: {str(parent)!r} is a file, so the folder cannot be created")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UserInputError(f"{flag} {str(final)!r}: {str(parent)!r} is not writable")
+    if final.is_dir() and any(final.iterdir()):
+        own = _own_files(final)
+        if own is None:
+            raise UserInputError(
+                f"{flag} {str(final)!r} is not empty and was not written by depoint; nothing was changed. "
+                f"Choose a new or empty folder (e.g. {flag} {final / 'depoint_out'})")
+        if not overwrite:
+            raise UserInputError(f"{flag} {str(final)!r} holds an earlier depoint output; pass --overwrite to "
+                                 f"replace its files, or choose another {flag}")
+    return final
+
+
+@contextlib.contextmanager
+def output_dir(path: str | Path, kind: str, overwrite: bool = False, flag: str = "--out") -> Iterator[Path]:
+    """Yield a fresh temporary folder; on success its files replace the project's own files in ``path``.
+
+    On failure the temporary folder is removed and ``path`` is left exactly as it was.
+    """
+    final = check_output_target(path, overwrite, flag)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
+    _apply_umask(tmp)
+    try:
+        yield tmp
+        write_marker(tmp, kind)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if not final.exists():
+        tmp.rename(final)
+        return
+    if not any(final.iterdir()):
+        final.rmdir()
+        tmp.rename(final)
+        return
+    # an earlier output of ours (checked above): replace our files, keep everyone else's
+    old = set(_own_files(final) or [])
+    new = _listing(tmp)
+    for rel in new:
+        dest = final / rel
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        if dest.is_dir() and not dest.is_symlink():
+            shutil.rmtree(dest)
+        os.replace(tmp / rel, dest)
+    for rel in sorted(old - set(new)):
+        stale = final / rel
+        if stale.is_file() or stale.is_symlink():
+            stale.unlink()
+    _remove_empty_dirs(final)
+    shutil.rmtree(tmp, ignore_errors=True)
+    write_marker(final, kind, new)  # what this run wrote; files of others stay unlisted
+
+
+def _remove_empty_dirs(root: Path) -> None:
+    for d in sorted((p for p in root.rglob("*") if p.is_dir() and not p.is_symlink()), key=lambda p: -len(p.parts)):
+        with contextlib.suppress(OSError):
+            d.rmdir()  # only succeeds where empty
+
+
+def fresh_run_folder(path: str | Path, flag: str = "--out") -> Path:
+    """A training run folder must be new or empty (a run writes into it in place, for ``--resume``)."""
+    final = Path(path)
+    if final.is_dir() and any(final.iterdir()):
+        if (final / "config.json").is_file() or (final / "checkpoints").is_dir():
+            raise UserInputError(f"{flag} {str(final)!r} already holds a run; pass --resume to continue it or "
+                                 f"choose another {flag}")
+        raise UserInputError(f"{flag} {str(final)!r} is not empty and is not a depoint run; nothing was changed. "
+                             f"Choose a new or empty folder")
+    return check_output_target(final, flag=flag)
