@@ -9,7 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..env.batched import BatchedDepointEnv
-from ..env.scenario import crb_formation_deg
+from ..env.scenario import Scenario, crb_formation_deg
+from ..physics.kalman import GATE_PROBABILITY, DepointingKalmanFilter, match_variance_deg2
 
 
 def crb_optimal_formation(env: BatchedDepointEnv, prior_rms_deg: float | None = None) -> np.ndarray:
@@ -105,3 +106,87 @@ class ZeroResidualController:
 
     def act(self, obs, env):
         return np.zeros((env.num_envs, env.n_uavs, env.dims))
+
+
+def _centred_offsets(env: BatchedDepointEnv) -> np.ndarray:
+    """The CRB formation's offsets from the beam (N, d): centred for an unknown level, off-centre for a
+    calibrated one (as FollowController flies it)."""
+    offsets = crb_optimal_formation(env, prior_rms_deg=0.0)
+    if env.cfg.estimator.gain_offset == "unknown":  # symmetric up to the optimiser's tolerance
+        offsets -= offsets.mean(axis=0)
+    return offsets
+
+
+def scenario_match_variance_deg2(scenario: Scenario, positions_deg, depointing_deg) -> np.ndarray:
+    """Per-axis variance (..., d), deg^2, of the scenario's pattern match at a formation (..., N, d) and
+    de-pointing (..., d): the one-step CRB (capped at the window) plus the grid's quantisation."""
+    return match_variance_deg2(scenario.pattern, scenario.noise, scenario.matcher, positions_deg, depointing_deg)
+
+
+class KalmanController:
+    """The CRB formation on the Kalman filter's prediction of the de-pointing for the next step, and the
+    filtered match as this controller's own measurement (``estimate_deg``).
+
+    Each step's match is filtered with its variance from the CRB at the formation that made it and the
+    de-pointing the filter predicted for it (``physics.kalman``).  Timing (``run_episodes``): ``act`` sees the
+    match of the step just taken and places the formation for the next one, around where the filter
+    predicts the beam will be; ``estimate_deg`` is asked after each step for that step's filtered estimate.
+    The filter takes each new match exactly once, the first time either is called after the env has
+    moved on (``env.step_index`` counts the matches), so calling both, or only one, is the same.
+    Needs step actions (it commands displacements, like FollowController).
+    """
+
+    name = "kalman"
+
+    def __init__(self, env: BatchedDepointEnv, gate_probability: float | None = GATE_PROBABILITY):
+        if env.cfg.action.mode != "step":
+            raise ValueError("KalmanController commands displacements: run it on an env with action.mode "
+                             "'step' (config.with_step_actions)")
+        self.offsets = _centred_offsets(env)
+        self.filter = DepointingKalmanFilter(env.scenario.motion, env.num_envs, gate_probability)
+        self._env: BatchedDepointEnv | None = None
+        self._seen = -1
+
+    def initial_positions_deg(self, env):
+        # around the prior mean (0) of the de-pointing, where the filter starts
+        return self.offsets
+
+    def reset(self, env):
+        self._env = env
+        self.filter.reset(env.num_envs)
+        self._seen = -1
+        self._take_match()  # the reset's match
+
+    def _take_match(self) -> None:
+        env = self._env
+        if env is None:
+            raise RuntimeError("KalmanController.reset(env) must be called before act / estimate_deg")
+        if env.step_index == self._seen:
+            return  # this match is in the filter already
+        info = env.last_info
+        var = scenario_match_variance_deg2(env.scenario, info["positions_deg"], self.filter.prior_angle_deg)
+        self.filter.update(info["estimate_deg"], var)
+        self._seen = env.step_index
+
+    def act(self, obs, env):
+        self._take_match()
+        target = self.filter.prior_angle_deg[:, None, :] + self.offsets[None]
+        return np.clip((target - env.positions) / env.cfg.geometry.max_step_deg, -1.0, 1.0)
+
+    def estimate_deg(self, obs):
+        """The filtered de-pointing (E, d), degrees, given every match up to the step just taken."""
+        self._take_match()
+        return self.filter.angle_deg.copy()
+
+
+def kalman_filter_matches(scenario: Scenario | BatchedDepointEnv, matches_deg, positions_deg,
+                          gate_probability: float | None = GATE_PROBABILITY) -> np.ndarray:
+    """Post-hoc Kalman scoring of any controller's recorded episode: the same filter as KalmanController
+    run over its per-step matches (T, E, d) and UAV positions (T, E, N, d), degrees, from the stationary
+    prior.  Returns the filtered de-pointing (T, E, d), degrees.  (``run_episodes`` traces are (E, T, ...):
+    swap the first two axes.)"""
+    sc = scenario.scenario if isinstance(scenario, BatchedDepointEnv) else scenario
+    positions_deg = np.asarray(positions_deg, float)
+    kf = DepointingKalmanFilter(sc.motion, np.shape(matches_deg)[1], gate_probability)
+    return kf.filter_sequence(matches_deg,
+                              lambda t, prior: scenario_match_variance_deg2(sc, positions_deg[t], prior))

@@ -57,6 +57,24 @@ def crb_rmse_deg(pattern: Pattern, noise: ProbeNoise, positions_deg, depointing_
     return np.where(var > 1e8, np.inf, np.sqrt(np.maximum(var, 0.0)))
 
 
+def crb_axis_variance_deg2(pattern: Pattern, noise: ProbeNoise, positions_deg, depointing_deg,
+                           known_offset: bool = False, max_var_deg2: float | None = None) -> np.ndarray:
+    """Cramer-Rao bound on each axis's de-pointing error variance (deg^2), shape (..., d).
+
+    The diagonal of the de-pointing block of J^-1 (the offset is a nuisance, so its coupling is in the
+    block): what a per-axis tracker takes as its measurement variance.  Singular geometries give ``inf``,
+    or ``max_var_deg2`` where given (a windowed matcher errs by at most its window, so e.g. the search
+    half-width squared is a sound cap there).
+    """
+    j = fisher_information(pattern, noise, positions_deg, depointing_deg, known_offset)
+    d = pattern.dims
+    # the same tiny ridge as crb_rmse_deg: keeps singular J invertible, negligible for a well-posed bound
+    cov = np.linalg.inv(j + 1e-12 * np.eye(j.shape[-1]))
+    var = np.diagonal(cov[..., :d, :d], axis1=-2, axis2=-1)
+    var = np.where(var > 1e8, np.inf, np.maximum(var, 0.0))
+    return var if max_var_deg2 is None else np.minimum(var, max_var_deg2)
+
+
 def optimal_static_formation(pattern: Pattern, noise: ProbeNoise, n_sensors: int, prior_rms_deg: float = 0.0,
                              n_prior_samples: int = 64, seed: int = 0, area_halfwidth_deg: float = 5.0,
                              min_separation_deg: float = 0.1, known_offset: bool = False) -> np.ndarray:

@@ -47,6 +47,25 @@ class DepointingMotion:
         self._chol = cholesky(cov + 1e-18 * np.eye(2), lower=True) if self.rms_deg > 0 else np.zeros((2, 2))
 
     @property
+    def transition_matrix(self) -> np.ndarray:
+        """A (2, 2): one step maps the state (angle_deg, rate_deg_s) of an axis to ``A @ state + noise``.
+        The semi-implicit Euler update is itself a linear discrete-time system, so A is its exact
+        discretisation (what a Kalman filter with this motion model uses)."""
+        return self._a.copy()
+
+    @property
+    def process_noise_cov(self) -> np.ndarray:
+        """Q (2, 2) in (deg, deg/s)^2: covariance of the per-step noise ``b w`` on (angle, rate); rank one,
+        since a single acceleration drives both components."""
+        return np.outer(self._b, self._b)
+
+    @property
+    def stationary_cov(self) -> np.ndarray:
+        """P (2, 2) in (deg, deg/s)^2: the stationary covariance of (angle, rate) per axis, the solution of
+        P = A P A^T + Q (P[0, 0] = rms_deg^2); episodes start from N(0, P)."""
+        return self._chol @ self._chol.T
+
+    @property
     def rms_rate_deg_s(self) -> float:
         return float(self._chol[1, 1] ** 2 + self._chol[1, 0] ** 2) ** 0.5
 
