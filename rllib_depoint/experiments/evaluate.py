@@ -70,12 +70,20 @@ def resolve_run(source: str | Path) -> tuple[Path, Path]:
 def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = None, num_envs: int = 100,
                     seed: int = TEST_SEED_BASE, baselines=("static", "follow")) -> list[dict]:
     from ..policies import load_inference_policy
+    from ..policies.export import is_policy_folder, load_policy
     from .train import read_run_config
 
-    ckpt, run = resolve_run(source)
-    saved = read_run_config(run / "config.json")
+    if is_policy_folder(source):  # an exported policy (e.g. a registered model's artifacts): no pickle
+        policy = load_policy(source)
+        saved = {"scenario": policy.meta.get("scenario"), "policy": policy.meta["policy"]}
+        if saved["scenario"] is None:
+            raise UserInputError(f"{str(source)!r}: the exported policy records no scenario to evaluate it on")
+    else:
+        ckpt, run = resolve_run(source)
+        saved = read_run_config(run / "config.json")
+        # the checkpoint's safe export (safetensors + JSON) where it has one; older checkpoints unpickle
+        policy = load_policy(ckpt / "policy") if is_policy_folder(ckpt / "policy") else load_inference_policy(ckpt)
     cfg = load_scenario(saved["scenario"])
-    policy = load_inference_policy(ckpt)
     env = BatchedDepointEnv(cfg, num_envs=min(num_envs, episodes), seed=seed)
     label = f"{cfg.name} {saved['policy'].get('name', 'policy')} ({cfg.geometry.n_uavs} UAVs)"
     controllers = [("policy", PolicyController(policy), label, env)]

@@ -206,6 +206,7 @@ def _loop(algo, out: Path, ckpt_root: Path, rows: list[dict], steps: int, checkp
           progress: bool, label: str, tracker, stop: _StopRequest) -> Path:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
+    from ..policies.export import export_policy
     from .plots import plot_learning_curves
 
     wall0 = rows[-1]["wall_s"] if rows else 0.0
@@ -228,7 +229,8 @@ def _loop(algo, out: Path, ckpt_root: Path, rows: list[dict], steps: int, checkp
             _write_metrics(out / "metrics.csv", rows)
             tracker.log_metrics(row, step=env_steps)
             if time.monotonic() - last_ckpt >= checkpoint_every_s or env_steps >= steps or stop.signum:
-                saved = checkpoints.save(ckpt_root, row["iteration"], env_steps, lambda p: algo.save_to_path(str(p)))
+                saved = checkpoints.save(ckpt_root, row["iteration"], env_steps, lambda p: (
+                    algo.save_to_path(str(p)), export_policy(algo, p / "policy")))  # + safe export (no pickle)
                 last_ckpt = time.monotonic()
     plot_learning_curves({label: rows}, out / "learning_curve.png")
     if stop.signum is not None:
