@@ -42,8 +42,14 @@ def ray_session(num_cpus: int = 2):
     job) is used as it is and left running."""
     import ray
 
+    import os
+
     started = not ray.is_initialized()
-    if started:
+    if started and os.environ.get("RAY_ADDRESS"):
+        # a Ray job's driver (the Jobs API sets RAY_ADDRESS) or a cluster the user named: join it as it is
+        # (ray.init refuses num_cpus and the like when it connects to an existing cluster)
+        ray.init(log_to_driver=False, logging_level="ERROR")
+    elif started:
         ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
     try:
         yield ray
