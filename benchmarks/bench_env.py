@@ -7,12 +7,10 @@ For each scenario (1D parabolic with 2 UAVs, 2D parabolic with 3 UAVs, 1D ULA wi
 * estimator calls/s (one call = one env's de-pointing estimate) of the batched ``PatternMatcher.estimate``
   against ``exhaustive_match`` (one env, one candidate at a time).
 
-Both are computed in the same run on the same inputs, and the results are asserted identical: the
-per-env reference replays, env by env, exactly the random numbers the batched env drew (each replayed call
-also checks that its arguments, e.g. the non-centrality from the true gains, equal the batched call's
-slice for that env), takes the same actions, and every observation, reward and info array must be equal
-bit for bit; the estimator outputs must be equal on identical inputs.  The reference's speed is also
-measured with ordinary per-env generators (no replay), and the ratio uses the faster of the two.
+Both are computed in the same run on the same inputs, and the results are asserted identical: each
+per-env reference instance runs the episode seed of one batched env, so it draws exactly the same random
+numbers (the env's per-episode streams), takes the same actions, and every observation, reward and info
+array must be equal bit for bit; the estimator outputs must be equal on identical inputs.
 
 Run: ``.venv/bin/python benchmarks/bench_env.py`` (``--quick`` for a short smoke run).  Single-threaded
 BLAS (set below) so that figures do not depend on how many cores happen to be free.
@@ -47,91 +45,37 @@ SCENARIOS = [
 ]
 
 
-# ------------------------------------------------------------------------------- random-number replay
-class RecordingRNG:
-    """Wraps a numpy Generator and records every call (method, arguments, output)."""
-
-    def __init__(self, rng: np.random.Generator):
-        self._rng = rng
-        self.calls: list[tuple[str, tuple, dict, np.ndarray]] = []
-
-    def __getattr__(self, name):
-        fn = getattr(self._rng, name)
-
-        def recorded(*args, **kwargs):
-            out = fn(*args, **kwargs)
-            self.calls.append((name, args, kwargs, np.asarray(out)))
-            return out
-
-        return recorded
-
-
-class ReplayRNG:
-    """Serves env ``index``'s slice of a batched env's recorded draws, checking that each call is the same
-    method with the same arguments (array arguments: the env's slice; sizes: batch dimension 1)."""
-
-    def __init__(self, calls, index: int, num_envs: int):
-        self._calls, self._i, self._e, self._k = calls, index, num_envs, 0
-
-    def _check(self, got, want, name):
-        if isinstance(want, np.ndarray) and want.ndim and want.shape[0] == self._e:
-            if not np.array_equal(np.asarray(got), want[self._i:self._i + 1]):
-                raise AssertionError(f"replayed {name}: argument differs from the batched env's")
-        elif isinstance(want, tuple) and want and want[0] == self._e:  # a size
-            if tuple(got) != (1,) + tuple(want[1:]):
-                raise AssertionError(f"replayed {name}: size {got} for batched size {want}")
-        elif not (np.all(np.asarray(got) == np.asarray(want))):
-            raise AssertionError(f"replayed {name}: argument {got!r} differs from {want!r}")
-
-    def __getattr__(self, name):
-        def replay(*args, **kwargs):
-            rec_name, rec_args, rec_kwargs, out = self._calls[self._k]
-            self._k += 1
-            if rec_name != name or len(args) != len(rec_args) or set(kwargs) != set(rec_kwargs):
-                raise AssertionError(f"replay out of step: {name} called where {rec_name} was recorded")
-            for a, b in zip(args, rec_args):
-                self._check(a, b, name)
-            for key in kwargs:
-                self._check(kwargs[key], rec_kwargs[key], name)
-            return out[self._i:self._i + 1].copy()
-
-        return replay
-
-
 # ----------------------------------------------------------------------------------------- env bench
 def bench_env(yaml_name: str, n_uavs: int, num_envs: int, n_steps: int, ref_envs: int, seed: int = 0):
     cfg = load_scenario(REPO / "env" / f"{yaml_name}.yaml", n_uavs=n_uavs)
     d = cfg.geometry.dims
     actions = np.random.default_rng(seed + 1).uniform(-1.0, 1.0, (n_steps, num_envs, n_uavs, d))
 
-    # batched, recording its random numbers
+    # batched: episode i has episode seed i (its own random streams, see BatchedDepointEnv)
     env = BatchedDepointEnv(cfg, num_envs=num_envs)
-    rec = RecordingRNG(np.random.default_rng(seed))
-    env._rng = rec
-    env.reset()
+    env.reset(episode_seeds=seed + np.arange(num_envs))
     batched_steps = []
     t0 = time.perf_counter()
     for t in range(n_steps):
         batched_steps.append(env.step(actions[t]))
     t_batched = time.perf_counter() - t0
-    calls = rec.calls
     # copy the last batch's estimator inputs for the estimator bench
     last = batched_steps[-1][3]
     est_inputs = (last["positions_deg"], last["powers_db"], last["positions_deg"].mean(axis=1))
 
-    # per-env reference replaying the same draws: timed, and every result compared
+    # per-env reference: one single-env instance per episode with the same episode seed draws exactly the
+    # same random numbers; timed, and every result compared
     refs = []
     for i in range(ref_envs):
         r = BatchedDepointEnv(cfg, num_envs=1)
-        r._rng = ReplayRNG(calls, i, num_envs)
-        r.reset()
+        r.reset(episode_seeds=[seed + i])
         refs.append(r)
     ref_out = [[None] * n_steps for _ in range(ref_envs)]
     t0 = time.perf_counter()
     for i, r in enumerate(refs):
         for t in range(n_steps):
             ref_out[i][t] = r.step(actions[t, i:i + 1])
-    t_ref_replay = time.perf_counter() - t0
+    t_ref = time.perf_counter() - t0
     for i in range(ref_envs):
         for t in range(n_steps):
             obs_b, rew_b, tr_b, info_b = batched_steps[t]
@@ -142,18 +86,6 @@ def bench_env(yaml_name: str, n_uavs: int, num_envs: int, n_steps: int, ref_envs
             for key in info_b:
                 assert np.array_equal(info_b[key][i:i + 1], info_r[key]), (yaml_name, i, t, key)
 
-    # the same reference with ordinary generators (no replay overhead)
-    plain = []
-    for i in range(ref_envs):
-        r = BatchedDepointEnv(cfg, num_envs=1, seed=seed + 100 + i)
-        r.reset()
-        plain.append(r)
-    t0 = time.perf_counter()
-    for i, r in enumerate(plain):
-        for t in range(n_steps):
-            r.step(actions[t, i:i + 1])
-    t_ref_plain = time.perf_counter() - t0
-
     # where a batched step's time goes: the estimator on the same inputs, alone
     matcher = env.scenario.matcher
     t0 = time.perf_counter()
@@ -163,13 +95,11 @@ def bench_env(yaml_name: str, n_uavs: int, num_envs: int, n_steps: int, ref_envs
     t_est_share = (time.perf_counter() - t0) / reps / (t_batched / n_steps)
 
     batched_rate = num_envs * n_steps / t_batched
-    ref_rate = ref_envs * n_steps / min(t_ref_replay, t_ref_plain)
+    ref_rate = ref_envs * n_steps / t_ref
     return {
         "num_envs": num_envs, "steps": n_steps, "ref_envs": ref_envs,
         "batched_env_steps_s": batched_rate,
         "ref_env_steps_s": ref_rate,
-        "ref_replay_env_steps_s": ref_envs * n_steps / t_ref_replay,
-        "ref_plain_env_steps_s": ref_envs * n_steps / t_ref_plain,
         "ratio": batched_rate / ref_rate,
         "estimator_share_of_batched_step": t_est_share,
         "n_candidates": matcher.n_candidates,
@@ -236,9 +166,7 @@ def main(argv=None) -> int:
               f"{est['ratio']:>7.0f}x {est['single_env_batched_calls_s']:>13,.0f}")
     print()
     for label, res, est in rows:
-        print(f"{label}: reference with replayed draws {res['ref_replay_env_steps_s']:,.0f} env-steps/s, with its own "
-              f"generators {res['ref_plain_env_steps_s']:,.0f}; {res['checked_env_steps']} env-steps and "
-              f"{est['checked_calls']} estimates checked identical")
+        print(f"{label}: {res['checked_env_steps']} env-steps and {est['checked_calls']} estimates checked identical")
     missed = [label for label, res, _ in rows if res["ratio"] < 20.0]
     print("\ngoal >= 20x per-env reference (env steps):", "met" if not missed else f"MISSED for {', '.join(missed)}")
     return 0

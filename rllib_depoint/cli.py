@@ -29,10 +29,10 @@ def cmd_baseline(args) -> int:
     cfg = _scenario(args)
     if args.out:
         with output_dir(args.out, "baseline", overwrite=args.overwrite) as tmp:
-            evaluate_controllers(cfg, args.controller, args.episodes, tmp)
+            evaluate_controllers(cfg, args.controller, args.episodes, tmp, split=args.split)
         print(f"wrote {args.out}/")
     else:
-        evaluate_controllers(cfg, args.controller, args.episodes, None)
+        evaluate_controllers(cfg, args.controller, args.episodes, None, split=args.split)
     return 0
 
 
@@ -126,7 +126,8 @@ def cmd_evaluate(args) -> int:
     out = Path(args.out) if args.out else run / "eval"
     check_output_target(out, overwrite=args.overwrite)
     with output_dir(out, "evaluate", overwrite=args.overwrite) as tmp:
-        evaluate_policy(args.source, episodes=args.episodes, out=tmp, baselines=tuple(args.baselines))
+        evaluate_policy(args.source, episodes=args.episodes, out=tmp, baselines=tuple(args.baselines),
+                        split=args.split)
     print(f"wrote {out}/")
     return 0
 
@@ -179,6 +180,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--controller", nargs="+", choices=["static", "follow", "random"], default=["static"])
     b.add_argument("--episodes", type=_positive_int, default=500, help="test episodes (default 500)")
     b.add_argument("--n-uavs", type=_positive_int, default=None, help="override geometry.n_uavs")
+    b.add_argument("--split", choices=["test", "validation"], default="test",
+                   help="episode seed range (evaluation/seeds.py): test (default; for reported tables) or "
+                        "validation (for anything tuned or selected)")
     b.add_argument("--out", default=None, help="folder for CSV, markdown and plots (new or empty)")
     b.add_argument("--overwrite", action="store_true", help="replace an earlier baseline output in --out")
     b.set_defaults(func=cmd_baseline)
@@ -209,6 +213,9 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("evaluate", help="evaluate a trained run or checkpoint on test episodes (Table I format)")
     e.add_argument("source", help="run folder (runs/<name>) or a checkpoint inside one")
     e.add_argument("--episodes", type=_positive_int, default=500, help="test episodes (default 500)")
+    e.add_argument("--split", choices=["test", "validation"], default="test",
+                   help="episode seed range (evaluation/seeds.py): test (default; for reported tables) or "
+                        "validation (for anything tuned or selected)")
     e.add_argument("--out", default=None, help="output folder (default <run>/eval)")
     e.add_argument("--overwrite", action="store_true", help="replace an earlier evaluation in --out")
     e.add_argument("--baselines", nargs="*", choices=["static", "follow"], default=["static", "follow"],

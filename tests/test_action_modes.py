@@ -107,13 +107,16 @@ def test_the_window_prior_is_clipped_to_the_plausible_depointing_range():
 
 def test_a_clipped_prior_lets_a_formation_that_starts_far_from_the_beam_acquire_it():
     from rllib_depoint.env.config import SETTINGS
+    from rllib_depoint.evaluation.seeds import VALIDATION
 
     def late_errors(limit):
         cfg = load_scenario("env/parabolic_2d.yaml", **{**SETTINGS["project"], "estimator.prior_limit_deg": limit})
-        env = BatchedDepointEnv(cfg, num_envs=100, seed=0)
-        corners = np.random.default_rng(1).choice([-4.0, 4.0], size=(100, 1, 2))
-        env.reset(positions_deg=corners + crb_optimal_formation(env, 0.0)[None])
-        zero = np.zeros((100, 3, 2))
+        env = BatchedDepointEnv(cfg, num_envs=200)
+        corners = np.random.default_rng(2).choice([-4.0, 4.0], size=(200, 1, 2))
+        # validation episodes (the failures are rare, ~2% of far starts: 200 episodes show several)
+        env.reset(positions_deg=corners + crb_optimal_formation(env, 0.0)[None],
+                  episode_seeds=VALIDATION.seeds(200))
+        zero = np.zeros((200, 3, 2))
         errors = [env.step(zero)[3]["error_deg"] for _ in range(150)]
         return np.array(errors[100:])  # after the 40 steps a UAV needs to fly 4 deg
 

@@ -15,6 +15,12 @@ One step:
 
 Steps are numbered 0 .. length-1 within an episode; episodes end by truncation after ``length`` steps.
 All copies reset together, so a batch never mixes episode phases.
+
+Randomness is per episode and per purpose (``EpisodeStreams``): each env's episode seed gives separate
+streams for the UAV starts, the de-pointing motion, the probe noise, the position error and the level
+error.  So an episode seed fixes the de-pointing trajectory and every noise draw whatever the controller
+does, where it starts and how many envs share the batch: every controller and estimator evaluated on the
+same seeds meets the same episodes (paired comparisons).
 """
 
 from __future__ import annotations
@@ -23,8 +29,58 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..evaluation.seeds import TRAINING
 from .config import ScenarioConfig, load_scenario
 from .scenario import Scenario, build_scenario
+
+#: stream indices of an episode seed (the spawn key of its SeedSequence): fixed, so a stream's draws never
+#: depend on which other streams a scenario uses
+STREAMS = {"starts": 0, "motion": 1, "noise": 2, "position": 3, "level": 4}
+#: pre-drawn values per refill: a refill is one generator call per env and stream, a step none
+_CHUNK_VALUES = 4_000_000
+
+
+class EpisodeStreams:
+    """Random draws of E episodes, one generator per (episode seed, purpose), pre-drawn in chunks of steps.
+
+    Per-step draws come from arrays filled once every ``chunk`` steps (one call per env and stream), so
+    the step itself has no Python loop over envs.
+    """
+
+    def __init__(self, episode_seeds: np.ndarray, n_uavs: int, dims: int, normals_per_probe: int, length: int):
+        self.seeds = np.asarray(episode_seeds, dtype=np.int64)
+        self.n, self.d, self.k = n_uavs, dims, normals_per_probe
+        e = self.seeds.size
+        per_step = e * (dims + n_uavs * (normals_per_probe + dims))
+        self.chunk = int(np.clip(_CHUNK_VALUES // max(per_step, 1), 16, max(16, length)))
+        self._gens = [{name: np.random.default_rng(np.random.SeedSequence(int(s), spawn_key=(key,)))
+                       for name, key in STREAMS.items()} for s in self.seeds]
+        self._t = 0
+
+    def _each(self, stream: str, draw) -> np.ndarray:
+        return np.stack([draw(g[stream]) for g in self._gens])
+
+    def starts(self, area_halfwidth_deg: float) -> np.ndarray:
+        """Uniform UAV starts (E, N, d), degrees."""
+        return self._each("starts", lambda g: g.uniform(-area_halfwidth_deg, area_halfwidth_deg, (self.n, self.d)))
+
+    def motion_initial(self) -> np.ndarray:
+        return self._each("motion", lambda g: g.standard_normal((self.d, 2)))
+
+    def level(self) -> np.ndarray:
+        """One standard normal per episode (E, 1): the calibrated level's error."""
+        return self._each("level", lambda g: g.standard_normal(1))
+
+    def next_step(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(motion innovations (E, d), noise normals (E, N, K), position normals (E, N, d)) of the next step."""
+        i = self._t % self.chunk
+        if i == 0:
+            c = self.chunk
+            self._motion = self._each("motion", lambda g: g.standard_normal((c, self.d)))
+            self._noise = self._each("noise", lambda g: g.standard_normal((c, self.n, self.k)))
+            self._position = self._each("position", lambda g: g.standard_normal((c, self.n, self.d)))
+        self._t += 1
+        return self._motion[:, i], self._noise[:, i], self._position[:, i]
 
 
 @dataclass(frozen=True)
@@ -76,7 +132,8 @@ class BatchedDepointEnv:
         self.n_uavs, self.dims = self.layout.n_uavs, self.layout.dims
         self.obs_shape = (self.layout.history, self.layout.width)
         self.episode_length = self.cfg.episode.length
-        self._rng = np.random.default_rng(seed)
+        # training envs draw their episode seeds from here (the training range); evaluation passes its own
+        self._episode_seed_rng = np.random.default_rng(seed)
         self._t = 0
         self._needs_reset = True
         self._level_error_db: np.ndarray | float = 0.0
@@ -96,29 +153,42 @@ class BatchedDepointEnv:
             self._base_centre = crb_formation_deg(self.cfg, prior_rms_deg=0.0).mean(axis=0)
 
     # ------------------------------------------------------------------ API
-    def reset(self, seed: int | None = None, positions_deg: np.ndarray | None = None) -> np.ndarray:
+    def reset(self, seed: int | None = None, positions_deg: np.ndarray | None = None,
+              episode_seeds: np.ndarray | None = None) -> np.ndarray:
         """Start new episodes; returns observation blocks (E, H, F) float32.
 
+        ``episode_seeds`` (E,) fixes each env's episode (see ``rllib_depoint.evaluation.seeds`` for the
+        validation and test ranges); without it the episode seeds are drawn from the training range by a
+        generator that ``seed`` (re)seeds, as gymnasium's ``reset(seed=...)`` does.
         ``positions_deg`` (N, d) or (E, N, d) places the UAVs (e.g. a static formation); by default they
         start uniformly at random in the test area, as in the paper.
         """
         if seed is not None:
-            self._rng = np.random.default_rng(seed)
+            self._episode_seed_rng = np.random.default_rng(seed)
         e, n, d = self.num_envs, self.n_uavs, self.dims
+        if episode_seeds is None:
+            episode_seeds = self._episode_seed_rng.integers(TRAINING.start, TRAINING.stop, size=e)
+        episode_seeds = np.asarray(episode_seeds, dtype=np.int64).reshape(-1)
+        if episode_seeds.size != e:
+            raise ValueError(f"reset: {episode_seeds.size} episode seeds for {e} envs")
+        self.episode_seeds = episode_seeds
+        self._streams = EpisodeStreams(episode_seeds, n, d, self.scenario.noise.normals_per_measurement,
+                                       self.episode_length)
         area = self.cfg.geometry.area_halfwidth_deg
+        starts = self._streams.starts(area)
         if positions_deg is None:
-            self.positions = self._rng.uniform(-area, area, size=(e, n, d))
+            self.positions = starts
         else:
             self.positions = np.clip(np.broadcast_to(np.asarray(positions_deg, float), (e, n, d)), -area, area).copy()
-        self.motion_state = self.scenario.motion.initial_state(e, self._rng)
+        self.motion_state = self.scenario.motion.initial_state_from_normals(self._streams.motion_initial())
         est = self.cfg.estimator
         # the received level differs from the calibrated one by a fixed error per episode (with an
-        # unknown level the matcher removes any offset, so none is drawn and the random stream is unchanged)
-        self._level_error_db = (self._rng.normal(0.0, est.calibration_error_db, size=(e, 1))
+        # unknown level the matcher removes any offset)
+        self._level_error_db = (est.calibration_error_db * self._streams.level()
                                 if est.gain_offset == "calibrated" else 0.0)
         self._t = 0
         self._needs_reset = False
-        powers = self._measure()
+        powers = self._measure(self._streams.next_step())
         self.estimate = None  # no earlier estimate: a "previous" prior starts from the formation centre
         self.estimate = self.scenario.matcher.estimate(self.positions, powers, self._prior())
         row = self._row(powers)
@@ -141,8 +211,9 @@ class BatchedDepointEnv:
         else:
             move = a * g.max_step_deg
         self.positions = np.clip(self.positions + move, -g.area_halfwidth_deg, g.area_halfwidth_deg)
-        self.motion_state = self.scenario.motion.step(self.motion_state, self._rng)
-        powers = self._measure()
+        draws = self._streams.next_step()
+        self.motion_state = self.scenario.motion.step_with_normals(self.motion_state, draws[0])
+        powers = self._measure(draws)
         self.estimate = self.scenario.matcher.estimate(self.positions, powers, self._prior())
         error = self.error_deg
         collisions = pair_collisions(self.positions, g.collision_distance_deg)
@@ -186,14 +257,16 @@ class BatchedDepointEnv:
             centre = np.clip(centre, -est.prior_limit_deg, est.prior_limit_deg)
         return centre
 
-    def _measure(self) -> np.ndarray:
+    def _measure(self, draws: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
+        """Powers (E, N) in dB from this step's noise and position-error normals."""
         sc = self.scenario
+        _, noise, position = draws
         sigma = self.cfg.noise.position_error_deg
         where = self.positions
         if sigma > 0:  # the probe is not exactly where the UAV believes it is
-            where = where + self._rng.normal(0.0, sigma, size=where.shape)
+            where = where + sigma * position
         gain = sc.pattern.gain_db(where, self.depointing_deg[:, None, :])
-        return sc.noise.measure_db(gain, self._rng) + self._level_error_db
+        return sc.noise.measure_db_from_normals(gain, noise) + self._level_error_db
 
     def _row(self, powers: np.ndarray) -> np.ndarray:
         parts = [self.positions.reshape(self.num_envs, -1), powers]

@@ -7,9 +7,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..env.batched import BatchedDepointEnv
+from .seeds import TEST
 
-#: test episodes use seeds from here on, disjoint from any training seed (< 10^6)
-TEST_SEED_BASE = 10_000_000
+#: test episodes use seeds from here on (``seeds.TEST``), disjoint from training and validation seeds
+TEST_SEED_BASE = TEST.start
 
 
 @dataclass
@@ -51,6 +52,8 @@ def run_episodes(env: BatchedDepointEnv, controller, n_episodes: int, seed: int 
                  with_crb: bool = True, record: bool = False):
     """Run ``n_episodes`` in batches of ``env.num_envs``; returns EpisodeStats (and traces if ``record``).
 
+    Episode i has episode seed ``seed + i`` whatever the batch size, so every controller run with the same
+    ``seed`` meets the same de-pointing trajectories and noise draws (``BatchedDepointEnv``'s streams).
     Traces (for plots and the measurement report) hold, per episode, the true and measured de-pointing
     and the UAV positions over time.
     """
@@ -60,7 +63,8 @@ def run_episodes(env: BatchedDepointEnv, controller, n_episodes: int, seed: int 
     estimates = getattr(controller, "estimate_deg", None)  # a controller's own measurement, if any
     n_batches = -(-n_episodes // env.num_envs)
     for b in range(n_batches):
-        obs = env.reset(seed=seed + b, positions_deg=controller.initial_positions_deg(env))
+        seeds = seed + b * env.num_envs + np.arange(env.num_envs)
+        obs = env.reset(episode_seeds=seeds, positions_deg=controller.initial_positions_deg(env))
         controller.reset(env)
         errs, crbs, steps, cols, rews, own_errs = [], [], [], [], [], []
         true_t, est_t, pos_t = [], [], []

@@ -7,8 +7,9 @@ from pathlib import Path
 
 from ..env import BatchedDepointEnv, ScenarioConfig
 from ..env.config import with_step_actions
+from ..evaluation import seeds
 from ..evaluation.controllers import FollowController, RandomController, StaticController
-from ..evaluation.rollout import TEST_SEED_BASE, run_episodes
+from ..evaluation.rollout import run_episodes
 from .plots import plot_error_cdf, plot_trace
 from .report import write_report
 from .tables import format_rows, markdown_table, write_csv
@@ -17,8 +18,10 @@ CONTROLLERS = {"static": StaticController, "follow": FollowController, "random":
 
 
 def evaluate_controllers(cfg: ScenarioConfig, controllers: list[str], episodes: int, out: Path | None,
-                         num_envs: int = 100, seed: int = TEST_SEED_BASE) -> list[dict]:
-    """Run each controller on the same test episodes; print the Table I rows; write files into ``out``."""
+                         num_envs: int = 100, split: str = "test") -> list[dict]:
+    """Run each controller on the same episodes of ``split``; print the Table I rows; write files into
+    ``out``."""
+    seed = int(seeds.split(split).seeds(episodes)[0])
     # the classical controllers command displacements: the paper's step actions, whatever the YAML says
     cfg = with_step_actions(cfg)
     env = BatchedDepointEnv(cfg, num_envs=min(num_envs, episodes), seed=seed)

@@ -1,7 +1,8 @@
 """``depoint evaluate``: a trained policy on test episodes beside the classical baselines and the CRB.
 
-Test episodes use seeds from ``TEST_SEED_BASE`` on, disjoint from training seeds; the policy acts without
-exploration noise.  Every controller sees the same episodes (same seeds, same de-pointing motion).
+Episodes come from a named seed range (``evaluation/seeds.py``): ``test`` (default) for the reported tables,
+``validation`` for anything that is selected or tuned.  The policy acts without exploration noise.  Every
+controller meets the same episodes: the same de-pointing trajectories and noise draws per episode seed.
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ from ..env import BatchedDepointEnv, load_scenario
 from ..env.config import with_step_actions
 from ..errors import UserInputError
 from ..evaluation.controllers import FollowController, StaticController, ZeroResidualController
-from ..evaluation.rollout import TEST_SEED_BASE, run_episodes
+from ..evaluation import seeds
+from ..evaluation.rollout import run_episodes
 from .plots import plot_formation, plot_trace
 from .report import write_report
 from .tables import format_rows, markdown_table, write_csv
@@ -68,11 +70,12 @@ def resolve_run(source: str | Path) -> tuple[Path, Path]:
 
 
 def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = None, num_envs: int = 100,
-                    seed: int = TEST_SEED_BASE, baselines=("static", "follow")) -> list[dict]:
+                    split: str = "test", baselines=("static", "follow")) -> list[dict]:
     from ..policies import load_inference_policy
     from ..policies.export import is_policy_folder, load_policy
     from .train import read_run_config
 
+    seed = int(seeds.split(split).seeds(episodes)[0])
     if is_policy_folder(source):  # an exported policy (e.g. a registered model's artifacts): no pickle
         policy = load_policy(source)
         saved = {"scenario": policy.meta.get("scenario"), "policy": policy.meta["policy"]}
@@ -119,9 +122,9 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
         (out / "summary.md").write_text(markdown_table(rows) + "\n")
         with (out / "rmse_per_episode.csv").open("w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow(["episode", "seed_batch", *per_episode])
+            w.writerow(["episode", "episode_seed", *per_episode])
             for i in range(episodes):
-                w.writerow([i, i // env.num_envs, *(f"{per_episode[k][i]:.6f}" for k in per_episode)])
+                w.writerow([i, seed + i, *(f"{per_episode[k][i]:.6f}" for k in per_episode)])
         write_report(traces["policy"], cfg.reward.start_step, out, label)
         plot_trace(traces["policy"], out / "trace_policy.png", title=label)
         if cfg.geometry.dims == 2:

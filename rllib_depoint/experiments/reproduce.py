@@ -174,7 +174,7 @@ def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
         cfg = with_step_actions(load_scenario(ROOT / "env" / f"{row.env}.yaml", n_uavs=row.n_uavs))
         env = BatchedDepointEnv(cfg, num_envs=min(100, episodes))
         st = run_episodes(env, StaticController(env), episodes).row()
-        res.update(ours_mean=st["mean_rmse_deg"], ours_std=0.0, ours_min=st["min_rmse_deg"],
+        res.update(ours_mean=st["mean_rmse_deg"], ours_std=float("nan"), ours_min=st["min_rmse_deg"],
                    ours_max=st["max_rmse_deg"], static=st["mean_rmse_deg"], follow=float("nan"),
                    crb=st["crb_rmse_deg"], gru_mean=float("nan"), gru_std=float("nan"), seeds=0)
         return res
@@ -190,15 +190,31 @@ def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
         return res
     means = np.array([p["policy"]["mean_rmse_deg"] for p in per_seed])
     gru = np.array([p["policy_gru"]["mean_rmse_deg"] for p in per_seed if "policy_gru" in p])
-    res.update(gru_mean=float(gru.mean()) if gru.size else float("nan"),
-               gru_std=float(gru.std()) if gru.size else float("nan"))
-    res.update(ours_mean=float(means.mean()), ours_std=float(means.std()),
+    res.update(gru_mean=float(gru.mean()) if gru.size else float("nan"), gru_std=seed_std(gru),
+               gru_ci95=ci95_halfwidth(gru))
+    res.update(ours_mean=float(means.mean()), ours_std=seed_std(means), ours_ci95=ci95_halfwidth(means),
                ours_min=float(min(p["policy"]["min_rmse_deg"] for p in per_seed)),
                ours_max=float(max(p["policy"]["max_rmse_deg"] for p in per_seed)),
                static=_baseline(per_seed, "static"), follow=_baseline(per_seed, "follow"),
                formation=_baseline(per_seed, "formation"),
                crb=float(np.mean([p["policy"]["crb_rmse_deg"] for p in per_seed])), seeds=len(per_seed))
     return res
+
+
+def seed_std(values: np.ndarray) -> float:
+    """Sample standard deviation across seeds (ddof=1: with 3 seeds ddof=0 understates it by ~18%)."""
+    values = np.asarray(values, float)
+    return float(values.std(ddof=1)) if values.size > 1 else float("nan")
+
+
+def ci95_halfwidth(values: np.ndarray) -> float:
+    """Half-width of the 95% confidence interval of the mean over seeds (Student t, n - 1 dof)."""
+    from scipy import stats
+
+    values = np.asarray(values, float)
+    if values.size < 2:
+        return float("nan")
+    return float(stats.t.ppf(0.975, values.size - 1) * values.std(ddof=1) / np.sqrt(values.size))
 
 
 def _archive_summaries(out_runs: Path, archive: Path) -> None:
@@ -244,8 +260,12 @@ def _num(x) -> str:
     return "–" if x is None or x != x else f"{x:.4f}"
 
 
-def _pm(mean, std) -> str:
-    return "–" if mean is None or mean != mean else f"{mean:.4f} ± {std:.4f}"
+def _pm(mean, std, ci=float("nan")) -> str:
+    if mean is None or mean != mean:
+        return "–"
+    if std != std:  # one seed: no spread to report
+        return f"{mean:.4f}"
+    return f"{mean:.4f} ± {std:.4f}" + ("" if ci != ci else f" [±{ci:.4f}]")
 
 
 def _baseline(per_seed: list[dict], name: str) -> float:
@@ -257,10 +277,10 @@ def _write_results(table: list[dict], results: Path, quick: bool, episodes: int)
     import csv
 
     results.mkdir(parents=True, exist_ok=True)
-    cols = ["row", "condition", "paper_mean", "paper_min_max", "ours_mean", "ours_std", "ours_min", "ours_max",
-            "gru_mean", "gru_std", "static", "follow", "formation", "crb", "seeds"]
+    cols = ["row", "condition", "paper_mean", "paper_min_max", "ours_mean", "ours_std", "ours_ci95", "ours_min",
+            "ours_max", "gru_mean", "gru_std", "gru_ci95", "static", "follow", "formation", "crb", "seeds"]
     with (results / "table1.csv").open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=cols)
+        w = csv.DictWriter(fh, fieldnames=cols, restval=float("nan"))
         w.writeheader()
         w.writerows(table)
     lines = [f"# Table I reproduction{' (quick budget)' if quick else ''}", "",
@@ -270,7 +290,8 @@ def _write_results(table: list[dict], results: Path, quick: bool, episodes: int)
              "Setting: the Table I rows use this project's setting (offset actions on the CRB formation, "
              "GRU residual on the match; README.md), the Fig. 4 rows the paper's.", "",
              f"RMSE in degrees over {episodes} test episodes per seed (steps >= 50); 'ours' is the mean over "
-             "training seeds of each seed's average RMSE, ± the spread (std) across seeds; min / max over all "
+             "training seeds of each seed's average RMSE, ± the sample std across seeds (ddof=1) and [± the half-width "
+             "of the 95% confidence interval of the mean, Student t]; min / max over all "
              "seeds' episodes; the measured de-pointing is the pattern match of each step (paper IV-A). "
              "GRU: the same episodes measured by the policy's GRU estimator instead (paper Fig. 3). "
              "static: CRB-optimal fixed sensors; follow: classical formation-following baseline; zero "
@@ -284,8 +305,10 @@ def _write_results(table: list[dict], results: Path, quick: bool, episodes: int)
         paper = "–" if r["paper_mean"] != r["paper_mean"] else f"{r['paper_mean']:.3f}"
         paper_mm = "–" if "nan" in r["paper_min_max"] else r["paper_min_max"]
         lines.append(f"| {r['condition']} | {paper} | {paper_mm} | "
-                     f"{r['ours_mean']:.4f} ± {r['ours_std']:.4f} | {r['ours_min']:.4f} / {r['ours_max']:.4f} | "
-                     f"{_pm(r.get('gru_mean'), r.get('gru_std'))} | {r['static']:.4f} | {r['follow']:.4f} | "
+                     f"{_pm(r['ours_mean'], r['ours_std'], r.get('ours_ci95', float('nan')))} | "
+                     f"{r['ours_min']:.4f} / {r['ours_max']:.4f} | "
+                     f"{_pm(r.get('gru_mean'), r.get('gru_std'), r.get('gru_ci95', float('nan')))} | "
+                     f"{r['static']:.4f} | {r['follow']:.4f} | "
                      f"{_num(r.get('formation'))} | {r['crb']:.4f} | {r['seeds']} |")
     (results / "table1.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

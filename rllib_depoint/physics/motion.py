@@ -71,10 +71,16 @@ class DepointingMotion:
 
     def initial_state(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """Stationary samples, shape ``(n, dims, 2)``: (angle_deg, rate_deg_s) per axis."""
-        z = rng.standard_normal((n, self.dims, 2))
-        return z @ self._chol.T
+        return self.initial_state_from_normals(rng.standard_normal((n, self.dims, 2)))
+
+    def initial_state_from_normals(self, z: np.ndarray) -> np.ndarray:
+        """Stationary samples from standard normals ``z`` (n, dims, 2)."""
+        return np.asarray(z, float) @ self._chol.T
 
     def step(self, state: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Advance ``state`` (n, dims, 2) by one step."""
-        w = rng.standard_normal(state.shape[:-1])
-        return state @ self._a.T + w[..., None] * self._b
+        return self.step_with_normals(state, rng.standard_normal(state.shape[:-1]))
+
+    def step_with_normals(self, state: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Advance ``state`` (n, dims, 2) by one step with the standard normal innovations ``w`` (n, dims)."""
+        return state @ self._a.T + np.asarray(w, float)[..., None] * self._b
