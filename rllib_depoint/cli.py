@@ -40,9 +40,9 @@ def cmd_baseline(args) -> int:
 def ray_session(num_cpus: int = 2):
     """Local Ray on embedded defaults; an instance that is already running (a test session, a cluster
     job) is used as it is and left running."""
-    import ray
-
     import os
+
+    import ray
 
     started = not ray.is_initialized()
     if started and os.environ.get("RAY_ADDRESS"):

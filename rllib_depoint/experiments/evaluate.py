@@ -14,8 +14,8 @@ from pathlib import Path
 from ..env import BatchedDepointEnv, load_scenario
 from ..env.config import with_step_actions
 from ..errors import UserInputError
-from ..evaluation.controllers import FollowController, StaticController, ZeroResidualController
 from ..evaluation import seeds
+from ..evaluation.controllers import FollowController, StaticController, ZeroResidualController
 from ..evaluation.rollout import run_episodes
 from .plots import plot_formation, plot_trace
 from .report import write_report
