@@ -8,14 +8,17 @@ Axes are filtered independently (the motion is independent per axis and the vari
 so every covariance is 2x2 per (env, axis) and the algebra is written in closed form over arrays
 (E, d, ...): no loop over environments.
 
-Robust gate: an update is rejected (the filter keeps its prediction) when the normalised innovation
-squared of an env, sum over axes of nu^2 / S, exceeds the chi-square quantile ``gate_probability`` with d
-degrees of freedom.  Rejection rather than an inflated variance, because a sidelobe match carries no
-information on where the main beam is: its error is a sidelobe offset, not a larger Gaussian error, and
-any weight on it pulls the estimate off.  The probability, 0.999, is fixed a priori (one good match in
-1000 is lost, which costs nothing visible, while a sidelobe match is many sigma out); it is not tuned on
-any episodes.  A run of rejections cannot lock the filter out: each rejected step grows the predicted
-variance towards the motion's stationary one, and the gate widens with it.
+Robust gate: where the normalised innovation squared of an env, NIS = sum over axes of nu^2 / S, exceeds
+the chi-square quantile ``gate_probability`` with d degrees of freedom, the match is down-weighted: its
+innovation variance is inflated to S * NIS / threshold (R_eff = f S - H P H^T, the same f on every axis),
+so that it lies exactly on the gate.  The update then moves the estimate by P_00 * threshold / nu, which
+falls the farther out the match lies: a sidelobe match 2 deg off at the dish's CRB moves it by ~0.004 deg.
+Rejecting such matches outright was tried first and loses lock even on linear-Gaussian data: once a tail
+error has put the rate estimate off, the prediction walks away faster than the growing prediction
+variance widens the gate, and every later match is rejected (1 env in 200 over 2500 synthetic steps); the
+inflated update keeps pulling it back.  The probability, 0.999, is fixed a priori (one Gaussian match in
+1000 is down-weighted, which costs nothing visible, while a sidelobe match is tens of sigma out); it is not
+tuned on any episodes.
 
 ``riccati_floor_deg`` is the steady-state RMS error of the filtered estimate (the algebraic Riccati
 solution): the floor no tracker with this motion model can beat for a given measurement variance.
@@ -52,7 +55,7 @@ class DepointingKalmanFilter:
         self.a = motion.transition_matrix
         self.q = motion.process_noise_cov
         self.stationary_cov = motion.stationary_cov
-        # None: no gate (every match is used)
+        # None: no gate (every match at full weight)
         self.gate_nis = np.inf if gate_probability is None else float(chi2.ppf(gate_probability, self.dims))
         self.reset(num_envs)
 
@@ -62,9 +65,11 @@ class DepointingKalmanFilter:
         self.prior_mean = np.zeros((e, d, 2))
         self.prior_cov = np.broadcast_to(self.stationary_cov, (e, d, 2, 2)).copy()
         self.mean, self.cov = self.prior_mean.copy(), self.prior_cov.copy()
-        self.accepted = np.ones(e, dtype=bool)
+        #: per env: whether the latest match lay inside the gate (taken at full weight), and its NIS
+        self.in_gate = np.ones(e, dtype=bool)
         self.nis = np.zeros(e)
-        self.rejections = np.zeros(e, dtype=np.int64)
+        #: per env: matches down-weighted by the gate since reset
+        self.outliers = np.zeros(e, dtype=np.int64)
 
     @property
     def num_envs(self) -> int:
@@ -96,22 +101,25 @@ class DepointingKalmanFilter:
 
     def update(self, match_deg, var_deg2) -> np.ndarray:
         """Take one step's match (E, d), degrees, with its variance (E, d) or scalar, deg^2 (inf: no
-        information); then predict the next step.  Returns the gate's verdict per env (E,) bool."""
+        information); then predict the next step.  Returns per env (E,) bool whether the match lay inside
+        the gate (False: down-weighted as an outlier)."""
         z = np.asarray(match_deg, float).reshape(self.num_envs, self.dims)
         r = np.broadcast_to(np.asarray(var_deg2, float), z.shape)
         x, p = self.prior_mean, self.prior_cov
         s = p[..., 0, 0] + r  # innovation variance per (env, axis); H = (1, 0)
         nu = z - x[..., 0]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            nis = np.where(np.isinf(s), 0.0, nu * nu / s).sum(axis=-1)
-            gain = np.where(np.isinf(s)[..., None], 0.0, p[..., :, 0] / s[..., None])  # K = P H^T / S, (E, d, 2)
+        informative = np.isfinite(s)
+        s_ok = np.where(informative, s, 1.0)
+        nis = np.where(informative, nu * nu / s_ok, 0.0).sum(axis=-1)
         ok = nis <= self.gate_nis
-        gain = np.where(ok[:, None, None], gain, 0.0)  # rejected: the posterior is the prediction
+        # outside the gate the innovation variance is inflated until the match lies on the gate
+        s_eff = s_ok * np.where(ok, 1.0, nis / self.gate_nis)[:, None]
+        gain = np.where(informative[..., None], p[..., :, 0] / s_eff[..., None], 0.0)  # K = P H^T / S, (E, d, 2)
         mean = x + gain * nu[..., None]
         cov = p - gain[..., :, None] * p[..., None, 0, :]  # P - K H P
         cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))  # keep it exactly symmetric over long runs
-        self.mean, self.cov, self.accepted, self.nis = mean, cov, ok, nis
-        self.rejections += ~ok
+        self.mean, self.cov, self.in_gate, self.nis = mean, cov, ok, nis
+        self.outliers += ~ok
         self.prior_mean = mean @ self.a.T
         self.prior_cov = self.a @ cov @ self.a.T + self.q
         return ok
