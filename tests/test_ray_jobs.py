@@ -30,7 +30,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent  # the venv's bin: ray, depoint, python
 ENV = ROOT / "env" / "parabolic_1d.yaml"
-TINY = ["--set", "td3.warmup_steps=200", "--set", "'td3.hidden=[32, 32]'", "--set", "estimator.hidden=16"]
+TINY = ["--set", "td3.warmup_steps=200", "--set", "td3.hidden=[32, 32]", "--set", "estimator.hidden=16"]
 
 
 def _free_port() -> int:
@@ -73,9 +73,9 @@ def _stop_group(proc: subprocess.Popen, timeout_s: float = 5.0) -> None:
 
 @pytest.fixture
 def ray_head(tmp_path):
-    """A Ray head with the Jobs API on 127.0.0.1 and token authentication, yielding (client, dashboard port,
-    head process)."""
-    from ray.job_submission import JobSubmissionClient
+    """A Ray head with the Jobs API on 127.0.0.1 and token authentication, yielding (Jobs API client,
+    dashboard port, head process, the environment a client process needs: the token's file)."""
+    from ray.job_submission import JobStatus, JobSubmissionClient
 
     token = secrets.token_hex(32)
     token_file = tmp_path / "ray_auth_token"
@@ -112,7 +112,23 @@ def ray_head(tmp_path):
                 client, error = None, exc
                 time.sleep(0.5)
         assert client is not None, f"Jobs API did not answer in 90 s: {error!r}"
-        yield client, dashboard_port, head
+        # the head's Jobs API answers before the node's job agent takes submissions ("No available agent
+        # to submit job"): wait until a trivial job runs
+        probe = None
+        while probe is None and time.monotonic() < deadline:
+            try:
+                probe = client.submit_job(entrypoint="true")
+            except RuntimeError as exc:
+                assert "No available agent" in str(exc), exc
+                time.sleep(0.5)
+        assert probe is not None, "the job agent took no submission in 90 s"
+        while client.get_job_status(probe) not in (JobStatus.SUCCEEDED, JobStatus.FAILED, JobStatus.STOPPED):
+            assert time.monotonic() < deadline, "the probe job did not finish in 90 s"
+            time.sleep(0.2)
+        assert client.get_job_status(probe) == JobStatus.SUCCEEDED, client.get_job_logs(probe)
+        client_env = {**os.environ, "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN_PATH": str(token_file)}
+        client_env.pop("RAY_ADDRESS", None)
+        yield client, dashboard_port, head, client_env
     finally:
         _stop_group(head)
         log.close()
@@ -132,7 +148,7 @@ def test_train_submitted_as_a_ray_job(tmp_path, ray_head):
     from mlflow.tracking import MlflowClient
     from ray.job_submission import JobStatus, JobSubmissionClient
 
-    client, dashboard_port, head = ray_head
+    client, dashboard_port, head, client_env = ray_head
 
     # the Jobs API listens on loopback only, and refuses a request without the token
     listening = {c.laddr for p in [psutil.Process(head.pid), *psutil.Process(head.pid).children(recursive=True)]
@@ -143,25 +159,26 @@ def test_train_submitted_as_a_ray_job(tmp_path, ray_head):
 
     env = _short_env(tmp_path)
     run = tmp_path / "run"
-    db = tmp_path / "mlflow.db"
-    uri = f"sqlite:///{db}"
-    # relative --policy: resolved in the uploaded working dir, as `ray job submit --working-dir .` does it
-    entrypoint = " ".join([
-        "depoint", "train", "--env", str(env), "--policy", "policies/centralized.yaml", "--steps", "400",
-        "--no-progress", *TINY, "--tracking-uri", uri, "--out", str(run)])
-    t0 = time.monotonic()
-    job_id = client.submit_job(
-        entrypoint=entrypoint,
-        runtime_env={"working_dir": str(ROOT), "excludes": [".git", "docs", "runs", "demo_out", "k8s"]})
-    status = None
-    while time.monotonic() - t0 < 240:
-        status = client.get_job_status(job_id)
-        if status in (JobStatus.SUCCEEDED, JobStatus.FAILED, JobStatus.STOPPED):
-            break
-        time.sleep(1)
-    logs = client.get_job_logs(job_id)
-    assert status == JobStatus.SUCCEEDED, f"job {job_id} ended {status}:\n{logs[-4000:]}"
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    # README's command: `ray job submit --address ... --working-dir . -- depoint train ...`, from the
+    # repository root; the relative --policy resolves in the uploaded copy of it (the job's working dir)
+    job_id = f"depoint-train-{secrets.token_hex(4)}"
+    submit = subprocess.run(
+        [str(BIN / "ray"), "job", "submit", "--address", f"http://127.0.0.1:{dashboard_port}",
+         "--working-dir", ".", "--submission-id", job_id,
+         "--runtime-env-json", json.dumps({"excludes": ["docs", "runs", "demo_out", "k8s"]}), "--",
+         "depoint", "train", "--env", str(env), "--policy", "policies/centralized.yaml", "--steps", "400",
+         "--no-progress", *TINY, "--tracking-uri", uri, "--out", str(run)],
+        cwd=ROOT, env=client_env, capture_output=True, text=True, timeout=300)
+    assert job_id in {j.submission_id for j in client.list_jobs()}, (
+        f"ray job submit exit {submit.returncode}:\n{submit.stdout[-3000:]}\n{submit.stderr[-3000:]}")
+    status, logs = client.get_job_status(job_id), client.get_job_logs(job_id)
+    assert submit.returncode == 0 and status == JobStatus.SUCCEEDED, (
+        f"job {job_id} ended {status} (ray job submit exit {submit.returncode}):\n{submit.stderr[-2000:]}\n"
+        f"{logs[-4000:]}")
     assert f"run folder {run}/" in logs
+    info = client.get_job_info(job_id)
+    assert info.runtime_env["working_dir"].startswith("gcs://")  # the repository was uploaded with the job
 
     # the run folder
     config = json.loads((run / "config.json").read_text())
