@@ -69,9 +69,7 @@ class FollowController:
 
     def __init__(self, env: BatchedDepointEnv, alpha: float = 0.3, beta: float = 0.02):
         # the formation's offsets from the beam (no motion prior: the formation moves with the beam)
-        self.offsets = crb_optimal_formation(env, prior_rms_deg=0.0)
-        if env.cfg.estimator.gain_offset == "unknown":  # symmetric up to the optimiser's tolerance
-            self.offsets -= self.offsets.mean(axis=0)
+        self.offsets = _centred_offsets(env)
         self.alpha, self.beta = alpha, beta
 
     def initial_positions_deg(self, env):
@@ -109,8 +107,8 @@ class ZeroResidualController:
 
 
 def _centred_offsets(env: BatchedDepointEnv) -> np.ndarray:
-    """The CRB formation's offsets from the beam (N, d): centred for an unknown level, off-centre for a
-    calibrated one (as FollowController flies it)."""
+    """The CRB formation's offsets from the beam (N, d), degrees: centred for an unknown level, off-centre
+    for a calibrated one (what FollowController and KalmanController fly)."""
     offsets = crb_optimal_formation(env, prior_rms_deg=0.0)
     if env.cfg.estimator.gain_offset == "unknown":  # symmetric up to the optimiser's tolerance
         offsets -= offsets.mean(axis=0)
