@@ -26,3 +26,4 @@ estimator:      # GRU de-pointing estimator (paper III-C, Fig. 3)
   data: buffer            # or: episode (only the episode just collected, the paper's wording)
   epochs: 20              # x one episode of rows per training (~80 GRU steps of 256)
   batch_size: 256
+  gate: true              # a trained GRU acts only once it measures a fresh episode better

@@ -8,7 +8,7 @@ from rllib_depoint.env import BatchedDepointEnv, load_scenario, obs_layout
 from rllib_depoint.errors import ConfigError
 from rllib_depoint.evaluation.controllers import FollowController, crb_optimal_formation
 from rllib_depoint.evaluation.rollout import run_episodes
-from rllib_depoint.policies.nets import GRUEstimator, ObsLayout, StateFeaturizer
+from rllib_depoint.policies.nets import GRUEstimator, StateFeaturizer
 
 OFFSET = {"action.mode": "offset", "observation.include_estimate": True}
 
@@ -63,8 +63,7 @@ def test_a_constant_crb_formation_in_offset_mode_measures_like_the_follow_baseli
 
 def test_gru_on_the_matcher_estimate_starts_as_that_estimate():
     cfg = load_scenario("env/parabolic_2d.yaml", **OFFSET)
-    lay = obs_layout(cfg)
-    net_lay = ObsLayout(lay.n_uavs, lay.dims, lay.width, lay.history, lay.estimate.start)
+    net_lay = obs_layout(cfg)
     env = BatchedDepointEnv(cfg, num_envs=16, seed=0)
     obs = env.reset()
     for _ in range(10):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 
 import numpy as np
@@ -21,8 +22,14 @@ def test_baseline_writes_rows_report_and_plots(tmp_path, capsys):
     out = tmp_path / "b"
     assert main(["baseline", "--env", SCEN, "--controller", "static", "follow", "--episodes", "4", "--out", str(out)]) == 0
     rows = list(csv.DictReader((out / "baseline.csv").open()))
-    assert [r["condition"].split()[1] for r in rows] == ["static", "follow"]
+    assert [r["condition"].split()[1] for r in rows] == ["static", "static", "follow", "follow"]
+    assert [r["condition"].endswith("Kalman filter on its match") for r in rows] == [False, True, False, True]
     assert all(0 < float(r["mean_rmse_deg"]) < 0.2 for r in rows)
+    # the filter on a controller's matches improves on the matches themselves (same episodes)
+    assert float(rows[1]["mean_rmse_deg"]) < float(rows[0]["mean_rmse_deg"])
+    assert float(rows[3]["mean_rmse_deg"]) < float(rows[2]["mean_rmse_deg"])
+    limits = json.loads((out / "limits.json").read_text())
+    assert 0 < limits["kalman_floor_deg"] < limits["one_step_crb_deg"]
     for f in ("baseline.md", "error_cdf.png", "trace_static.png", "follow/report.md", "follow/report_trace.png"):
         assert (out / f).stat().st_size > 0
     assert "avg RMSE" in capsys.readouterr().out

@@ -54,7 +54,7 @@ def test_train_evaluate_resume(tmp_path, ray_session, monkeypatch):
 
     assert main(["evaluate", str(run), "--episodes", "4", "--baselines", "static"]) == 0
     summary = json.loads((run / "eval" / "summary.json").read_text())
-    assert [r["controller"] for r in summary] == ["policy", "policy_gru", "static"]
+    assert [r["controller"] for r in summary] == ["policy", "policy_gru", "policy_kalman", "static", "static_kalman"]
     assert all(r["episodes"] == 4 and r["mean_rmse_deg"] > 0 for r in summary)
     for f in ("report.md", "rmse_per_episode.csv", "trace_policy.png", "summary.md"):
         assert (run / "eval" / f).stat().st_size > 0
@@ -94,7 +94,8 @@ def test_train_and_evaluate_in_the_project_setting(tmp_path, ray_session):
     assert scenario["observation"]["include_estimate"] is True
     assert main(["evaluate", str(run), "--episodes", "4", "--baselines", "static"]) == 0
     summary = {r["controller"]: r for r in json.loads((run / "eval" / "summary.json").read_text())}
-    assert list(summary) == ["policy", "policy_gru", "static", "formation"]
-    assert summary["policy_gru"]["mean_rmse_deg"] == summary["policy"]["gru_mean_rmse_deg"]
+    assert list(summary) == ["policy", "policy_gru", "policy_kalman", "static", "static_kalman", "formation",
+                             "formation_kalman"]
+    assert summary["policy_gru"]["mean_rmse_deg"] == summary["policy"]["own_mean_rmse_deg"]
     # the static baseline runs with step actions on the same episodes as in the paper's setting
     assert 0.02 < summary["static"]["mean_rmse_deg"] < 0.2

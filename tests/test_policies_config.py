@@ -43,7 +43,7 @@ def test_centralized_spec_is_one_module_with_critic_and_inference_view():
     cfg = make_algorithm_config("env/parabolic_1d.yaml", "policies/centralized.yaml", seed=0)
     spec = cfg.get_default_rl_module_spec()
     assert spec.module_class is TD3TorchRLModule
-    assert spec.model_config["action_dim"] == 2 and spec.model_config["layout"]["n_features"] == 4
+    assert spec.model_config["action_dim"] == 2 and spec.model_config["layout"]["width"] == 4
     assert cfg.env == "depoint_team" and cfg.actor_module_ids() == ["default_policy"]
     cfg.validate()
 

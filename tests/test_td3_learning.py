@@ -70,6 +70,6 @@ def test_project_setting_gru_measures_better_than_the_per_step_match(ray_session
         algo.stop()
     env = BatchedDepointEnv(scen, num_envs=EVAL_ENVS)
     row = run_episodes(env, PolicyController(policy), EVAL_ENVS, seed=EVAL_SEED, with_crb=False).row()
-    print(f"project setting: match {row['mean_rmse_deg']:.4f} deg, GRU {row['gru_mean_rmse_deg']:.4f} deg")
+    print(f"project setting: match {row['mean_rmse_deg']:.4f} deg, GRU {row['own_mean_rmse_deg']:.4f} deg")
     assert row["mean_rmse_deg"] < 0.15  # the residual formation keeps the match near the static level
-    assert row["gru_mean_rmse_deg"] < 0.85 * row["mean_rmse_deg"]
+    assert row["own_mean_rmse_deg"] < 0.85 * row["mean_rmse_deg"]

@@ -25,13 +25,14 @@ same seeds meets the same episodes (paired comparisons).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from ..evaluation.seeds import TRAINING
 from .config import ScenarioConfig, load_scenario
+from .layout import ObsLayout, obs_layout
 from .scenario import Scenario, build_scenario
+
+__all__ = ["BatchedDepointEnv", "EpisodeStreams", "ObsLayout", "obs_layout", "pair_collisions"]
 
 #: stream indices of an episode seed (the spawn key of its SeedSequence): fixed, so a stream's draws never
 #: depend on which other streams a scenario uses
@@ -83,35 +84,6 @@ class EpisodeStreams:
         return self._motion[:, i], self._noise[:, i], self._position[:, i]
 
 
-@dataclass(frozen=True)
-class ObsLayout:
-    """Column slices of one observation row: [positions_deg (N*d, UAV-major), powers_db (N), eval_deg (d,
-    ESA only), estimate_deg (d, with observation.include_estimate)]."""
-
-    n_uavs: int
-    dims: int
-    positions: slice
-    powers: slice
-    eval_angle: slice | None
-    width: int
-    history: int
-    estimate: slice | None = None
-
-
-def obs_layout(cfg: ScenarioConfig) -> ObsLayout:
-    n, d = cfg.geometry.n_uavs, cfg.geometry.dims
-    esa = cfg.aut.kind in ("ula", "ura")
-    pos = slice(0, n * d)
-    pw = slice(n * d, n * d + n)
-    ev = slice(n * d + n, n * d + n + d) if esa else None
-    width = n * d + n + (d if esa else 0)
-    est = None
-    if cfg.observation.include_estimate:
-        est = slice(width, width + d)
-        width += d
-    return ObsLayout(n, d, pos, pw, ev, width, cfg.episode.history, est)
-
-
 def pair_collisions(positions_deg: np.ndarray, distance_deg: float) -> np.ndarray:
     """Number of UAV pairs closer than ``distance_deg`` (Euclidean, all axes); positions (E, N, d)."""
     diff = positions_deg[:, :, None, :] - positions_deg[:, None, :, :]
@@ -144,6 +116,11 @@ class BatchedDepointEnv:
         # window is centred on the beam it is built around as well)
         from .scenario import crb_formation_deg
 
+        self._kalman = None
+        if self.cfg.observation.include_kalman:
+            from ..physics.kalman import DepointingKalmanFilter
+
+            self._kalman = DepointingKalmanFilter(self.scenario.motion, self.num_envs)
         self._base_offsets = np.zeros((self.n_uavs, self.dims))
         self._base_centre = np.zeros(self.dims)
         if self.cfg.action.mode == "offset" and self.cfg.action.base == "crb":
@@ -191,6 +168,9 @@ class BatchedDepointEnv:
         powers = self._measure(self._streams.next_step())
         self.estimate = None  # no earlier estimate: a "previous" prior starts from the formation centre
         self.estimate = self.scenario.matcher.estimate(self.positions, powers, self._prior())
+        if self._kalman is not None:
+            self._kalman.reset(e)
+            self._filter_match()
         row = self._row(powers)
         self._history = np.repeat(row[:, None, :], self.layout.history, axis=1)
         self.last_info = self._info(powers, np.zeros(e), np.zeros(e, dtype=np.int64))
@@ -206,7 +186,8 @@ class BatchedDepointEnv:
             # the actor shapes the formation; its centre stays on the measurement (a free centre lets
             # the matcher's window, centred on the formation, drag the estimate along: runaway)
             res = a * self.cfg.action.offset_range_deg
-            target = self.estimate[:, None, :] + self._base_offsets + res - res.mean(axis=1, keepdims=True)
+            anchor = self._kalman.prior_angle_deg if self.cfg.action.anchor == "kalman" else self.estimate
+            target = anchor[:, None, :] + self._base_offsets + res - res.mean(axis=1, keepdims=True)
             move = np.clip(target - self.positions, -g.max_step_deg, g.max_step_deg)
         else:
             move = a * g.max_step_deg
@@ -215,6 +196,8 @@ class BatchedDepointEnv:
         self.motion_state = self.scenario.motion.step_with_normals(self.motion_state, draws[0])
         powers = self._measure(draws)
         self.estimate = self.scenario.matcher.estimate(self.positions, powers, self._prior())
+        if self._kalman is not None:
+            self._filter_match()
         error = self.error_deg
         collisions = pair_collisions(self.positions, g.collision_distance_deg)
         r = self.cfg.reward
@@ -268,12 +251,27 @@ class BatchedDepointEnv:
         gain = sc.pattern.gain_db(where, self.depointing_deg[:, None, :])
         return sc.noise.measure_db_from_normals(gain, noise) + self._level_error_db
 
+    def _filter_match(self) -> None:
+        """The Kalman tracker takes this step's match, weighted by its CRB at the formation that made it."""
+        from ..physics.kalman import match_variance_deg2
+
+        sc, kf = self.scenario, self._kalman
+        var = match_variance_deg2(sc.pattern, sc.noise, sc.matcher, self.positions, kf.prior_angle_deg)
+        kf.update(self.estimate, var)
+
+    @property
+    def kalman_deg(self) -> np.ndarray | None:
+        """The Kalman tracker's filtered de-pointing (E, d), degrees (``observation.include_kalman``)."""
+        return None if self._kalman is None else self._kalman.angle_deg
+
     def _row(self, powers: np.ndarray) -> np.ndarray:
         parts = [self.positions.reshape(self.num_envs, -1), powers]
         if self.layout.eval_angle is not None:
             parts.append(np.broadcast_to(self.scenario.evaluation_angle_deg, (self.num_envs, self.dims)))
         if self.layout.estimate is not None:
             parts.append(self.estimate)
+        if self._kalman is not None:
+            parts += [self._kalman.angle_deg, np.sqrt(self._kalman.angle_var_deg2)]
         return np.concatenate(parts, axis=1).astype(np.float32)
 
     def _info(self, powers, error, collisions) -> dict[str, np.ndarray]:

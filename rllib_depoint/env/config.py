@@ -114,6 +114,10 @@ class ObservationConfig(StrictModel):
     #: Off in the paper's setting (positions, powers, evaluation angle); on, the GRU starts from the
     #: measurement the test system makes anyway instead of re-deriving it from raw powers.
     include_estimate: bool = False
+    #: also append a Kalman tracker's filtered de-pointing and its standard deviation (2 d columns,
+    #: degrees; ``physics.kalman``: the exact motion model, each match weighted by its CRB): the classical
+    #: optimum on the matches, which the GRU then refines as a residual (needs ``include_estimate``)
+    include_kalman: bool = False
 
 
 class ActionConfig(StrictModel):
@@ -131,6 +135,10 @@ class ActionConfig(StrictModel):
     #: on the CRB-optimal centred formation (residual policy learning: action 0 is the classical
     #: formation, and the actor learns what improves on it)
     base: Literal["none", "crb"] = "none"
+    #: ``offset`` only: the measurement the formation is built around: ``match`` -- the latest per-step
+    #: match; ``kalman`` -- the Kalman tracker's prediction of the de-pointing at the next step (where the
+    #: beam will be when the UAVs arrive; needs ``observation.include_kalman``)
+    anchor: Literal["match", "kalman"] = "match"
 
 
 class RewardConfig(StrictModel):
@@ -167,6 +175,12 @@ class ScenarioConfig(StrictModel):
             raise ValueError("action.mode 'offset' places UAVs relative to the measured de-pointing: set "
                              "observation.include_estimate: true so the policy observes it (allowed: "
                              "action.mode 'step' with either setting)")
+        if self.observation.include_kalman and not self.observation.include_estimate:
+            raise ValueError("observation.include_kalman filters the matcher's estimate: set "
+                             "observation.include_estimate: true as well")
+        if self.action.anchor == "kalman" and not self.observation.include_kalman:
+            raise ValueError("action.anchor 'kalman' builds the formation around the Kalman tracker's "
+                             "prediction: set observation.include_kalman: true (or action.anchor: match)")
         if self.action.base != "none" and self.action.mode != "offset":
             raise ValueError(f"action.base {self.action.base!r} is a formation for offset actions: set "
                              "action.mode: offset, or action.base: none")

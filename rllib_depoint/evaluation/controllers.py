@@ -135,6 +135,7 @@ class KalmanController:
     """
 
     name = "kalman"
+    own_measurement = ("filtered", "Kalman filter (its own)")
 
     def __init__(self, env: BatchedDepointEnv, gate_probability: float | None = GATE_PROBABILITY):
         if env.cfg.action.mode != "step":

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..env.batched import BatchedDepointEnv
+from ..physics.kalman import DepointingKalmanFilter, match_variance_deg2
 from .seeds import TEST
 
 #: test episodes use seeds from here on (``seeds.TEST``), disjoint from training and validation seeds
@@ -23,6 +24,8 @@ class EpisodeStats:
     mean_reward: np.ndarray
     #: per-episode RMSE of the controller's own de-pointing estimate (the policy's GRU), if it has one
     own_rmse_deg: np.ndarray | None = None
+    #: per-episode RMSE of a Kalman filter run on the controller's own per-step matches (physics.kalman)
+    kalman_rmse_deg: np.ndarray | None = None
 
     def row(self) -> dict[str, float]:
         """Table I columns: average, min and max of the per-episode RMSE, plus the CRB on the same episodes
@@ -36,9 +39,13 @@ class EpisodeStats:
             "collisions_per_episode": float(self.collisions.mean()),
         }
         if self.own_rmse_deg is not None:
-            out.update(gru_mean_rmse_deg=float(self.own_rmse_deg.mean()),
-                       gru_min_rmse_deg=float(self.own_rmse_deg.min()),
-                       gru_max_rmse_deg=float(self.own_rmse_deg.max()))
+            out.update(own_mean_rmse_deg=float(self.own_rmse_deg.mean()),
+                       own_min_rmse_deg=float(self.own_rmse_deg.min()),
+                       own_max_rmse_deg=float(self.own_rmse_deg.max()))
+        if self.kalman_rmse_deg is not None:
+            out.update(kalman_mean_rmse_deg=float(self.kalman_rmse_deg.mean()),
+                       kalman_min_rmse_deg=float(self.kalman_rmse_deg.min()),
+                       kalman_max_rmse_deg=float(self.kalman_rmse_deg.max()))
         return out
 
 
@@ -49,24 +56,36 @@ def episode_rmse(errors_deg: np.ndarray, steps: np.ndarray, start_step: int) -> 
 
 
 def run_episodes(env: BatchedDepointEnv, controller, n_episodes: int, seed: int = TEST_SEED_BASE,
-                 with_crb: bool = True, record: bool = False):
+                 with_crb: bool = True, record: bool = False, with_kalman: bool = True):
     """Run ``n_episodes`` in batches of ``env.num_envs``; returns EpisodeStats (and traces if ``record``).
 
     Episode i has episode seed ``seed + i`` whatever the batch size, so every controller run with the same
     ``seed`` meets the same de-pointing trajectories and noise draws (``BatchedDepointEnv``'s streams).
     Traces (for plots and the measurement report) hold, per episode, the true and measured de-pointing
-    and the UAV positions over time.
+    and the UAV positions over time.  ``with_kalman`` also scores the controller's matches through a
+    Kalman filter (the same one as ``KalmanController``: exact motion model, CRB variance at the positions
+    that made each match), the classical optimum a learned measurement is compared with.
     """
     sc = env.scenario
     start = env.cfg.reward.start_step
-    rmse, crb, coll, rew, traces, own = [], [], [], [], [], []
+    rmse, crb, coll, rew, traces, own, kal = [], [], [], [], [], [], []
+    kf = DepointingKalmanFilter(sc.motion, env.num_envs) if with_kalman else None
+
+    def filter_match(info) -> np.ndarray:
+        var = match_variance_deg2(sc.pattern, sc.noise, sc.matcher, info["positions_deg"], kf.prior_angle_deg)
+        kf.update(info["estimate_deg"], var)
+        return np.linalg.norm(kf.angle_deg - info["depointing_deg"], axis=-1)
+
     estimates = getattr(controller, "estimate_deg", None)  # a controller's own measurement, if any
     n_batches = -(-n_episodes // env.num_envs)
     for b in range(n_batches):
         seeds = seed + b * env.num_envs + np.arange(env.num_envs)
         obs = env.reset(episode_seeds=seeds, positions_deg=controller.initial_positions_deg(env))
         controller.reset(env)
-        errs, crbs, steps, cols, rews, own_errs = [], [], [], [], [], []
+        errs, crbs, steps, cols, rews, own_errs, kal_errs = [], [], [], [], [], [], []
+        if kf is not None:
+            kf.reset(env.num_envs)
+            filter_match(env.last_info)  # the reset's match
         true_t, est_t, pos_t = [], [], []
         for _ in range(env.episode_length):
             obs, reward, truncated, info = env.step(controller.act(obs, env))
@@ -76,6 +95,8 @@ def run_episodes(env: BatchedDepointEnv, controller, n_episodes: int, seed: int 
             rews.append(reward)
             if estimates is not None:
                 own_errs.append(np.linalg.norm(estimates(obs) - info["depointing_deg"], axis=-1))
+            if kf is not None:
+                kal_errs.append(filter_match(info))
             if with_crb:
                 crbs.append(sc.crb_rmse_deg(info["positions_deg"], info["depointing_deg"]))
             if record:
@@ -88,6 +109,8 @@ def run_episodes(env: BatchedDepointEnv, controller, n_episodes: int, seed: int 
         rmse.append(episode_rmse(np.asarray(errs), steps, start))
         if own_errs:
             own.append(episode_rmse(np.asarray(own_errs), steps, start))
+        if kal_errs:
+            kal.append(episode_rmse(np.asarray(kal_errs), steps, start))
         if with_crb:
             # Where the geometry is (nearly) singular the bound is huge; no windowed matcher errs by more
             # than its search window, so the per-step bound is capped there to keep averages meaningful.
@@ -102,7 +125,8 @@ def run_episodes(env: BatchedDepointEnv, controller, n_episodes: int, seed: int 
                            "positions_deg": np.stack(pos_t, 1)})
     cut = slice(0, n_episodes)
     stats = EpisodeStats(np.concatenate(rmse)[cut], np.concatenate(crb)[cut], np.concatenate(coll)[cut],
-                         np.concatenate(rew)[cut], np.concatenate(own)[cut] if own else None)
+                         np.concatenate(rew)[cut], np.concatenate(own)[cut] if own else None,
+                         np.concatenate(kal)[cut] if kal else None)
     if record:
         merged = {k: np.concatenate([t[k] for t in traces])[cut] if k != "steps" else traces[0][k]
                   for k in traces[0]}

@@ -1,4 +1,5 @@
-"""Evaluate the classical controllers (static CRB-optimal formation, random motion) on a scenario."""
+"""Evaluate the classical controllers (static CRB-optimal formation, follow, Kalman, random motion) on a
+scenario, each also scored by a Kalman filter on its matches, beside the scenario's analytic limits."""
 
 from __future__ import annotations
 
@@ -8,13 +9,11 @@ from pathlib import Path
 from ..env import BatchedDepointEnv, ScenarioConfig
 from ..env.config import with_step_actions
 from ..evaluation import seeds
-from ..evaluation.controllers import FollowController, RandomController, StaticController
-from ..evaluation.rollout import run_episodes
+from ..evaluation.compare import compare, limits
+from .evaluate import classical_conditions
 from .plots import plot_error_cdf, plot_trace
 from .report import write_report
 from .tables import format_rows, markdown_table, write_csv
-
-CONTROLLERS = {"static": StaticController, "follow": FollowController, "random": RandomController}
 
 
 def evaluate_controllers(cfg: ScenarioConfig, controllers: list[str], episodes: int, out: Path | None,
@@ -25,21 +24,22 @@ def evaluate_controllers(cfg: ScenarioConfig, controllers: list[str], episodes: 
     # the classical controllers command displacements: the paper's step actions, whatever the YAML says
     cfg = with_step_actions(cfg)
     env = BatchedDepointEnv(cfg, num_envs=min(num_envs, episodes), seed=seed)
-    rows, errors = [], {}
-    for name in controllers:
-        ctl = CONTROLLERS[name](env)
-        stats, trace = run_episodes(env, ctl, episodes, seed=seed, record=True)
-        row = {"condition": f"{cfg.name} {name} ({cfg.geometry.n_uavs} sensors)", **stats.row()}
-        rows.append(row)
-        errors[name] = trace["estimate_deg"] - trace["true_deg"]
-        if out is not None:
-            plot_trace(trace, out / f"trace_{name}.png", title=f"{cfg.name}: {name}, test episode 0")
+    conditions = classical_conditions(env, controllers)
+    rows, _, traces = compare(conditions, episodes, seed, record=tuple(controllers))
+    bounds = limits(env)
+    print(format_rows(rows))
+    print(f"limits: one-step CRB {bounds['one_step_crb_deg']:.4f} deg, Kalman (Riccati) floor "
+          f"{bounds['kalman_floor_deg']:.4f} deg")
+    if out is not None:
+        for name, trace in traces.items():
+            plot_trace(trace, out / f"trace_{name}.png", title=f"{cfg.name}: {name}, {split} episode 0")
             (out / name).mkdir()
             write_report(trace, cfg.reward.start_step, out / name, f"{cfg.name} {name}")
-    print(format_rows(rows))
-    if out is not None:
         write_csv(rows, out / "baseline.csv")
         (out / "baseline.md").write_text(markdown_table(rows) + "\n")
         (out / "scenario.json").write_text(json.dumps(cfg.model_dump(), indent=2))
-        plot_error_cdf({k: v[..., 0] for k, v in errors.items()}, out / "error_cdf.png", title=cfg.name)
+        (out / "limits.json").write_text(json.dumps({**bounds, "split": split, "first_episode_seed": seed,
+                                                     "episodes": episodes}, indent=2))
+        plot_error_cdf({k: (t["estimate_deg"] - t["true_deg"])[..., 0] for k, t in traces.items()},
+                       out / "error_cdf.png", title=cfg.name)
     return rows

@@ -15,17 +15,28 @@ from ..env import BatchedDepointEnv, load_scenario
 from ..env.config import with_step_actions
 from ..errors import UserInputError
 from ..evaluation import seeds
-from ..evaluation.controllers import FollowController, StaticController, ZeroResidualController
-from ..evaluation.rollout import run_episodes
+from ..evaluation.compare import Condition, compare, limits
+from ..evaluation.controllers import (
+    FollowController,
+    KalmanController,
+    RandomController,
+    StaticController,
+    ZeroResidualController,
+)
 from .plots import plot_formation, plot_trace
 from .report import write_report
 from .tables import format_rows, markdown_table, write_csv
+
+#: the classical controllers, by the name the CLI and the tables use
+CLASSICAL = {"static": StaticController, "follow": FollowController, "kalman": KalmanController,
+             "random": RandomController}
 
 
 class PolicyController:
     """Adapter: a trained ``InferencePolicy`` as an evaluation controller (UAVs start at random)."""
 
     name = "policy"
+    own_measurement = ("gru", "GRU measurement")
 
     def __init__(self, policy):
         self.policy = policy
@@ -70,7 +81,7 @@ def resolve_run(source: str | Path) -> tuple[Path, Path]:
 
 
 def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = None, num_envs: int = 100,
-                    split: str = "test", baselines=("static", "follow")) -> list[dict]:
+                    split: str = "test", baselines=("static", "follow", "kalman")) -> list[dict]:
     from ..policies import load_inference_policy
     from ..policies.export import is_policy_folder, load_policy
     from .train import read_run_config
@@ -89,33 +100,22 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
     cfg = load_scenario(saved["scenario"])
     env = BatchedDepointEnv(cfg, num_envs=min(num_envs, episodes), seed=seed)
     label = f"{cfg.name} {saved['policy'].get('name', 'policy')} ({cfg.geometry.n_uavs} UAVs)"
-    controllers = [("policy", PolicyController(policy), label, env)]
+    conditions = [Condition("policy", label, PolicyController(policy), env)]
     # The classical controllers command displacements, so they run on the same physics and episodes
     # with the paper's step actions whatever action parametrisation the policy was trained with.
     base_env = env
     if cfg.action.mode != "step":
         base_env = BatchedDepointEnv(with_step_actions(cfg), num_envs=env.num_envs, seed=seed)
-    makers = {"static": StaticController, "follow": FollowController}
-    for b in baselines:
-        controllers.append((b, makers[b](base_env), f"{cfg.name} {b} ({cfg.geometry.n_uavs} sensors)", base_env))
+    conditions += classical_conditions(base_env, baselines)
     if cfg.action.mode == "offset" and cfg.action.base != "none":
         # the residual policy's own starting point, in its own action space and from random starts
-        controllers.append(("formation", ZeroResidualController(), f"{cfg.name} zero residual "
-                            f"({cfg.geometry.n_uavs} UAVs, {cfg.action.base} formation)", env))
-    rows, per_episode, traces = [], {}, {}
-    for key, ctl, cond, ctl_env in controllers:
-        stats, trace = run_episodes(ctl_env, ctl, episodes, seed=seed, record=True)
-        rows.append({"condition": cond, "controller": key, **stats.row()})
-        per_episode[key] = stats.rmse_deg
-        if stats.own_rmse_deg is not None:
-            # the same episodes measured by the policy's GRU (paper Fig. 3: the 5-step block -> estimate)
-            r = rows[-1]
-            rows.append({**r, "condition": f"{cond}, GRU measurement", "controller": f"{key}_gru",
-                         "mean_rmse_deg": r["gru_mean_rmse_deg"], "min_rmse_deg": r["gru_min_rmse_deg"],
-                         "max_rmse_deg": r["gru_max_rmse_deg"]})
-            per_episode[f"{key}_gru"] = stats.own_rmse_deg
-        traces[key] = trace
+        conditions.append(Condition("formation", f"{cfg.name} zero residual ({cfg.geometry.n_uavs} UAVs, "
+                                                 f"{cfg.action.base} formation)", ZeroResidualController(), env))
+    rows, per_episode, traces = compare(conditions, episodes, seed, record=("policy",))
+    bounds = limits(base_env)
     print(format_rows(rows))
+    print(f"limits: one-step CRB {bounds['one_step_crb_deg']:.4f} deg, Kalman (Riccati) floor "
+          f"{bounds['kalman_floor_deg']:.4f} deg")
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         write_csv(rows, out / "summary.csv")
@@ -130,5 +130,19 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
         if cfg.geometry.dims == 2:
             plot_formation(traces["policy"], out / "formation.png", title=label)
         (out / "summary.json").write_text(json.dumps(rows, indent=2, default=float))
+        (out / "limits.json").write_text(json.dumps({**bounds, "split": split, "first_episode_seed": seed,
+                                                     "episodes": episodes}, indent=2))
     return rows
+
+
+def classical_conditions(env: BatchedDepointEnv, names=("static", "follow", "kalman")) -> list[Condition]:
+    """The classical controllers on an env with step actions, labelled for the tables."""
+    n, name = env.cfg.geometry.n_uavs, env.cfg.name
+    out = []
+    for b in names:
+        if b not in CLASSICAL:
+            raise UserInputError(f"unknown controller {b!r}; allowed: {', '.join(CLASSICAL)}")
+        # the Kalman controller's own measurement is the filter on its match: no second filter
+        out.append(Condition(b, f"{name} {b} ({n} sensors)", CLASSICAL[b](env), env, kalman=b != "kalman"))
+    return out
 

@@ -64,7 +64,7 @@ _OBS_LIMIT = 1e4
 TD3_STATE = "td3"
 
 DEFAULT_ESTIMATOR = {"kind": "gru", "hidden": 64, "num_layers": 1, "lr": 1e-3, "use_rate": True,
-                     "train_every": "episode", "data": "buffer", "epochs": 20, "batch_size": 256}
+                     "train_every": "episode", "data": "buffer", "epochs": 20, "batch_size": 256, "gate": True}
 
 
 def uav_module_id(i: int) -> str:
@@ -111,6 +111,13 @@ class TD3Config(AlgorithmConfig):
         self.clip_actions = True
         self.min_sample_timesteps_per_iteration = 0
         self.min_time_s_per_iteration = 0
+        # --- sweeps (rllib_depoint/tune) ---
+        # dotted policy/scenario YAML fields (and their bases) that `validate()` resolves through
+        # load_policy_config / load_scenario into the fields above: how a Tune sample reaches TD3
+        # (factory.apply_depoint_overrides has the layout); empty: the config is used as it is
+        self.depoint_overrides: Dict[str, Any] = {}
+        # MLflow settings of a sweep trial (tune/tracking.py's RLlib callback reads them); empty: untracked
+        self.depoint_tracking: Dict[str, Any] = {}
 
     @override(AlgorithmConfig)
     def training(
@@ -150,9 +157,7 @@ class TD3Config(AlgorithmConfig):
     def obs_layout(self) -> ObsLayout:
         from ..env import obs_layout
 
-        lay = obs_layout(self.scenario_config())
-        return ObsLayout(lay.n_uavs, lay.dims, lay.width, lay.history,
-                         None if lay.estimate is None else lay.estimate.start)
+        return obs_layout(self.scenario_config())
 
     @property
     def is_team_structure(self) -> bool:
@@ -169,8 +174,7 @@ class TD3Config(AlgorithmConfig):
     def _td3_module_config(self, action_dim: int, input_index=None) -> Dict[str, Any]:
         lay = self.obs_layout()
         return {
-            "layout": {"n_uavs": lay.n_uavs, "dims": lay.dims, "n_features": lay.n_features,
-                       "horizon": lay.horizon, "estimate_at": lay.estimate_at},
+            "layout": lay.to_dict(),
             "hidden": list(self.hidden), "estimator": dict(self.estimator_config), "action_dim": action_dim,
             "input_index": input_index, "exploration_noise": self.exploration_noise,
         }
@@ -240,6 +244,10 @@ class TD3Config(AlgorithmConfig):
 
     @override(AlgorithmConfig)
     def validate(self) -> None:
+        if self.depoint_overrides and not self._is_frozen:  # sweeps: sampled YAML fields -> this config
+            from .factory import apply_depoint_overrides
+
+            apply_depoint_overrides(self)
         self._finalize_structure()
         super().validate()
         if self.structure not in ("centralized", "ctde_joint", "ctde_local"):
@@ -282,6 +290,8 @@ class TD3(Algorithm):
         self._episode_rows = scen.episode.length * max(1, config.num_envs_per_env_runner) * max(
             1, config.num_env_runners)
         self._td3 = {"env_steps": 0, "since_gru": 0, "update_credit": 0.0, "fitted": False, "gru_trainings": 0}
+        # sweeps: the trial's MLflow run id (tune/tracking.py), checkpointed so a restored trial continues it
+        self.tracking_state: Dict[str, Any] = {}
 
     # ---------------------------------------------------------------------------------- training step
     @override(Algorithm)
@@ -313,6 +323,11 @@ class TD3(Algorithm):
             if cfg.estimator_config["kind"] == "gru" and cfg.estimator_config["train_every"] == "episode" \
                     and st["since_gru"] >= self._episode_rows:
                 self._train_estimator(self._episode_rows)
+                synced_needed = True
+            elif cfg.estimator_config["kind"] == "gru" and st["since_gru"] >= self._episode_rows:
+                # per-update GRU training: the gate still decides once per fresh episode
+                self._gate_estimator()
+                st["since_gru"] = 0
                 synced_needed = True
             st["update_credit"] += n * float(cfg.updates_per_env_step)
             n_updates = int(st["update_credit"])
@@ -354,32 +369,60 @@ class TD3(Algorithm):
         self.learner_group.foreach_learner(lambda learner: learner.fit_normalizer(obs, dep, dep_next))
         self._td3["fitted"] = True
         if self.config.estimator_config["kind"] == "gru":
-            # Pre-train on all warm-up data so the first policy actions use a working estimate.
-            self._train_estimator(len(self._buffer))
+            # Pre-train on the warm-up data so the first policy actions use a working estimate; with a
+            # measurement to refine, the newest warm-up episode is held out and decides whether the
+            # pre-trained GRU acts (otherwise the untrained GRU, i.e. that measurement, does).
+            anchored = self._layout.anchor_at is not None
+            held = self._episode_rows if anchored and len(self._buffer) > 2 * self._episode_rows else 0
+            self._train_estimator(len(self._buffer) - held, gate=False, exclude_latest=held)
+            if held:
+                self._gate_estimator()
+            else:
+                self.learner_group.foreach_learner(lambda learner: learner._team.accept())
         self._sync_actors()
 
-    def _train_estimator(self, n_rows: int) -> None:
+    def _gate_estimator(self) -> None:
+        """Accept the candidate GRU if it measures the newest episode (not trained on yet) better than the
+        accepted one; log both, and the measurement they refine, on those held-out rows."""
+        fresh = self._buffer.latest(self._episode_rows)
+        fresh = {k: fresh[k] for k in (NEXT_OBS, DEP_NEXT)}
+        res = _first_result(self.learner_group.foreach_learner(lambda learner: learner.gate_estimator(fresh)))
+        if not res:
+            return
+        self._td3["gru_accepted"] = self._td3.get("gru_accepted", 0) + int(res["accepted_now"])
+        for key, name in (("accepted", "gru_heldout_rmse_deg"), ("candidate", "gru_candidate_heldout_rmse_deg"),
+                          ("anchor", "anchor_heldout_rmse_deg")):
+            if np.isfinite(res[key]):
+                self.metrics.log_value(f"td3/{name}", res[key], window=1)
+        self.metrics.log_value("td3/gru_accepted_lifetime", self._td3["gru_accepted"], window=1)
+
+    def _train_estimator(self, n_rows: int, gate: bool = True, exclude_latest: int = 0) -> None:
         """One GRU training round: ``epochs`` passes over ``n_rows`` rows -- the latest rows (paper:
         the episode just collected) or, with ``data: buffer``, as many rows drawn from the whole
-        replay buffer (more independent de-pointing trajectories: far less overfitting)."""
+        replay buffer (more independent de-pointing trajectories: far less overfitting).
+
+        With ``gate`` the newest episode first decides (unseen) whether the previous round's candidate
+        replaces the acting GRU (``_gate_estimator``).  ``exclude_latest`` keeps the newest rows out of the
+        round (held out for the gate)."""
         ec = self.config.estimator_config
+        if gate:
+            self._gate_estimator()
         if ec.get("data", "buffer") == "episode":
-            rows = self._buffer.latest(n_rows)
+            rows = self._buffer.latest(n_rows + exclude_latest)
+            rows = {k: v[: len(v) - exclude_latest] for k, v in rows.items()}
             epochs = ec["epochs"]
         else:
-            rows = self._buffer.sample(min(n_rows, len(self._buffer)) * int(ec["epochs"]))
+            idx = self._buffer.sample_indices_excluding_latest(min(n_rows, len(self._buffer) - exclude_latest)
+                                                               * int(ec["epochs"]), exclude_latest)
+            rows = self._buffer.gather(idx)
             epochs = 1
         rows = {k: rows[k] for k in (NEXT_OBS, DEP, DEP_NEXT)}
         seed = (self.config.seed or 0) * 100_003 + self._td3["gru_trainings"]
-        out = self.learner_group.foreach_learner(
+        self.learner_group.foreach_learner(
             lambda learner: learner.train_estimator(rows, epochs, ec["batch_size"], seed)
         )
-        rmse = _first_result(out)
         self._td3["since_gru"] = 0
         self._td3["gru_trainings"] += 1
-        if rmse is not None and np.isfinite(rmse):
-            # RMSE on the new episode before fitting it: an honest (held-out) estimate quality.
-            self.metrics.log_value("td3/gru_heldout_rmse_deg", rmse, window=1)
 
     # --------------------------------------------------------------------------------- checkpointing
     @override(Algorithm)
@@ -393,6 +436,7 @@ class TD3(Algorithm):
                 # target-smoothing noise); restoring it makes the next iteration bit-identical.
                 "torch_rng": torch.get_rng_state(),
                 "numpy_rng": np.random.get_state(),
+                "tracking": dict(self.tracking_state),
             }
         return state
 
@@ -405,6 +449,7 @@ class TD3(Algorithm):
             self._buffer.set_state(s["buffer"])
             torch.set_rng_state(s["torch_rng"])
             np.random.set_state(s["numpy_rng"])
+            self.tracking_state = dict(s.get("tracking", {}))
 
 
 def _first_result(out):

@@ -51,6 +51,16 @@ class FlatReplayBuffer:
     def sample_indices(self, n: int) -> np.ndarray:
         return self.rng.integers(0, self._size, size=n)
 
+    def sample_indices_excluding_latest(self, n: int, exclude: int) -> np.ndarray:
+        """Uniform indices over all rows but the ``exclude`` most recently added (held out)."""
+        if exclude <= 0:
+            return self.sample_indices(n)
+        keep = self._size - int(exclude)
+        if keep <= 0:
+            raise ValueError(f"cannot hold out {exclude} of {self._size} rows")
+        oldest = (self._next - self._size) % self.capacity
+        return (oldest + self.rng.integers(0, keep, size=n)) % self.capacity
+
     def gather(self, idx: np.ndarray) -> dict[str, np.ndarray]:
         return {k: arr[idx] for k, arr in self._data.items()}
 

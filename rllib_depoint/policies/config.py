@@ -53,6 +53,10 @@ class EstimatorSettings(StrictModel):
     #: per-episode training = epochs x one episode's worth of rows (batch_size rows per step)
     epochs: int = Field(20, ge=1)
     batch_size: int = Field(256, ge=1)
+    #: the trained GRU replaces the acting one only where it measures the next fresh episode (not trained
+    #: on yet) better, so the acting GRU never gets worse than the measurement it refines (a residual GRU
+    #: starts as exactly that measurement); false: every training round acts at once
+    gate: bool = True
 
 
 class PolicyConfig(StrictModel):

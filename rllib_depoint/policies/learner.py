@@ -64,7 +64,8 @@ class _TeamView:
         self.target_actors = [m._target_actor for m in self.actor_modules]
         self.critic = self.critic_module.critic
         self.target_critic = self.critic_module._target_critic
-        self.estimator = self.critic_module.estimator  # master copy (None: no-GRU ablation)
+        self.estimator = self.critic_module.estimator  # the accepted GRU (None: no-GRU ablation)
+        self.candidate = self.critic_module.candidate_estimator  # the GRU that trains (see accept())
         self.featurizer = self.critic_module.featurizer
         self.actor_params = [p for a in self.actors for p in a.parameters()]
         self.target_actor_params = [p for a in self.target_actors for p in a.parameters()]
@@ -79,8 +80,14 @@ class _TeamView:
         outs = [a(state) for a in self.target_actors]
         return outs[0] if len(outs) == 1 else torch.cat(outs, dim=-1)
 
+    def accept(self) -> None:
+        """The candidate GRU becomes the accepted one (and is broadcast to the actors)."""
+        if self.estimator is not None:
+            self.estimator.load_state_dict(self.candidate.state_dict())
+        self.broadcast_estimator()
+
     def broadcast_estimator(self) -> None:
-        """Copy the master GRU (and the normalizer) into every actor module (CTDE: each UAV runs a copy)."""
+        """Copy the accepted GRU (and the normalizer) into every actor module (CTDE: each UAV runs a copy)."""
         src_est = self.estimator.state_dict() if self.estimator is not None else None
         src_feat = self.featurizer.state_dict()
         for m in self.actor_modules:
@@ -124,7 +131,7 @@ class TD3TorchLearner(TorchLearner):
             self.register_optimizer(module_id=module_id, optimizer_name="critic",
                                     optimizer=make_adam(p, cfg.critic_lr), params=p, lr_or_lr_schedule=cfg.critic_lr)
             if m.estimator is not None:
-                p = list(m.estimator.parameters())
+                p = list(m.candidate_estimator.parameters())
                 self.register_optimizer(module_id=module_id, optimizer_name="estimator",
                                         optimizer=make_adam(p, cfg.estimator_config["lr"]), params=p,
                                         lr_or_lr_schedule=cfg.estimator_config["lr"])
@@ -193,8 +200,8 @@ class TD3TorchLearner(TorchLearner):
                 gl = self._estimator_step(est_opt, next_obs, data[DEP_NEXT][sl], data[DEP][sl], use_rate)
                 gru_losses.append(gl)
 
-        if per_update_gru:
-            team.broadcast_estimator()
+        if per_update_gru and not cfg.estimator_config.get("gate", True):
+            team.accept()  # ungated: every step's result acts at once
         self._log_td3_metrics(critic_losses, actor_losses, q_means, gru_losses, k)
         loss = torch.stack(critic_losses).mean()
         return {}, {team.critic_id: loss}, {}
@@ -207,10 +214,10 @@ class TD3TorchLearner(TorchLearner):
         return False
 
     def _estimator_step(self, opt, obs_block, dep_last, dep_prev, use_rate: bool) -> torch.Tensor:
-        """One supervised GRU step: last output -> true de-pointing now; output H-2 -> the step before
-        (what the rate input differences), so the estimate's change is trained as well."""
-        est = self._team.estimator(obs_block)
-        scale = self._team.estimator.dep_scale
+        """One supervised step of the candidate GRU: last output -> true de-pointing now; output H-2 -> the
+        step before (what the rate input differences), so the estimate's change is trained as well."""
+        est = self._team.candidate(obs_block)
+        scale = self._team.candidate.dep_scale
         loss = torch.nn.functional.mse_loss(est[:, -1] / scale, dep_last / scale)
         if use_rate and est.shape[1] >= 2:
             loss = loss + torch.nn.functional.mse_loss(est[:, -2] / scale, dep_prev / scale)
@@ -219,7 +226,7 @@ class TD3TorchLearner(TorchLearner):
         if self._finite(loss):
             opt.step()
         self._num_estimator_updates += 1
-        return (est[:, -1].detach() - dep_last).pow(2).mean()  # deg^2, for the RMSE metric
+        return (est[:, -1].detach() - dep_last).pow(2).sum(-1).mean()  # deg^2 (Euclidean), for the RMSE metric
 
     def _log_td3_metrics(self, critic_losses, actor_losses, q_means, gru_losses, k) -> None:
         mid = self._team.critic_id
@@ -241,14 +248,42 @@ class TD3TorchLearner(TorchLearner):
         team = self._team
         obs, dep = torch.as_tensor(obs_block), torch.as_tensor(dep)
         if team.estimator is not None:
-            team.estimator.fit_normalizer(obs, dep)
+            team.candidate.fit_normalizer(obs, dep)
+            team.estimator.load_state_dict(team.candidate.state_dict())  # untrained: exactly the anchor
         team.featurizer.fit_normalizer(obs, torch.as_tensor(dep_next) - dep)
         team.broadcast_estimator()
 
-    def train_estimator(self, rows: Dict[str, np.ndarray], epochs: int, batch_size: int, seed: int) -> float:
-        """Per-episode GRU training (paper III-C): ``epochs`` passes over the last episode's rows.
+    @torch.no_grad()
+    def gate_estimator(self, rows: Dict[str, np.ndarray]) -> Dict[str, float]:
+        """Score the candidate and the accepted GRU (and the measurement they refine) on rows neither has
+        trained on, and accept the candidate if it measures them better (a paired comparison on the same
+        rows).  Without ``estimator.gate`` the candidate is accepted whatever it scores.
 
-        Returns the GRU's RMSE (deg) on those rows before training, i.e. on data it had not fitted yet.
+        Returns RMSEs in degrees: ``candidate``, ``accepted`` (before this call), ``anchor`` (nan without
+        a measurement in the block) and ``accepted_now`` (1.0 if the candidate was accepted)."""
+        team = self._team
+        if team.estimator is None:
+            return {}
+        obs = torch.as_tensor(rows[NEXT_OBS])
+        dep = torch.as_tensor(rows[DEP_NEXT])
+
+        def rmse(est) -> float:
+            return float((est[:, -1] - dep).pow(2).sum(-1).mean().sqrt())
+
+        out = {"candidate": rmse(team.candidate(obs)), "accepted": rmse(team.estimator(obs)),
+               "anchor": rmse(team.estimator.anchor(obs)) if team.estimator.layout.anchor_at is not None
+               else float("nan")}
+        take = not self.config.estimator_config.get("gate", True) or out["candidate"] < out["accepted"]
+        if take:
+            team.accept()
+        out["accepted_now"] = float(take)
+        return out
+
+    def train_estimator(self, rows: Dict[str, np.ndarray], epochs: int, batch_size: int, seed: int) -> float:
+        """One GRU training round of the candidate (paper III-C): ``epochs`` passes over ``rows``.
+
+        Returns the candidate's RMSE (deg) on those rows before training.  Without ``estimator.gate`` the
+        result acts at once; with it, ``gate_estimator`` decides on the next fresh episode.
         """
         team = self._team
         if team.estimator is None:
@@ -258,7 +293,7 @@ class TD3TorchLearner(TorchLearner):
         dep_last = torch.as_tensor(rows[DEP_NEXT])
         dep_prev = torch.as_tensor(rows[DEP])
         with torch.no_grad():
-            rmse_before = float((team.estimator(obs)[:, -1] - dep_last).pow(2).mean().sqrt())
+            rmse_before = float((team.candidate(obs)[:, -1] - dep_last).pow(2).sum(-1).mean().sqrt())
         gen = torch.Generator().manual_seed(int(seed))
         use_rate = bool(self.config.estimator_config["use_rate"])
         n = obs.shape[0]
@@ -267,7 +302,8 @@ class TD3TorchLearner(TorchLearner):
             for j in range(0, n, batch_size):
                 ix = perm[j : j + batch_size]
                 self._estimator_step(opt, obs[ix], dep_last[ix], dep_prev[ix], use_rate)
-        team.broadcast_estimator()
+        if not self.config.estimator_config.get("gate", True):
+            team.accept()
         return rmse_before
 
     # --------------------------------------------------------------------------------- checkpointing

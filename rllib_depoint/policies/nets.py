@@ -7,11 +7,14 @@ unit tests share one implementation of the maths.  Angles are degrees throughout
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Sequence
 
 import torch
 from torch import nn
+
+from ..env.layout import ObsLayout
+
+__all__ = ["Actors", "GRUEstimator", "ObsLayout", "StateFeaturizer", "TwinQ", "make_adam", "mlp"]
 
 
 def make_adam(params, lr: float) -> torch.optim.Optimizer:
@@ -53,22 +56,6 @@ class TwinQ(nn.Module):
         return self.q1(torch.cat([state, action], dim=-1)).squeeze(-1)
 
 
-@dataclass(frozen=True)
-class ObsLayout:
-    """Column layout of one observation row (mirrors ``rllib_depoint.env.obs_layout``)."""
-
-    n_uavs: int
-    dims: int
-    n_features: int
-    horizon: int
-    #: first column of the pattern matcher's estimate (observation.include_estimate), None without it
-    estimate_at: int | None = None
-
-    @property
-    def n_pos(self) -> int:
-        return self.n_uavs * self.dims
-
-
 class GRUEstimator(nn.Module):
     """GRU over the H-step observation block -> de-pointing estimate (degrees) for every row.
 
@@ -88,12 +75,13 @@ class GRUEstimator(nn.Module):
     def __init__(self, layout: ObsLayout, hidden: int = 64, num_layers: int = 1):
         super().__init__()
         self.layout = layout
-        n_in = layout.n_features + (layout.dims if layout.estimate_at is not None else 0)
+        n_in = layout.n_features + (layout.dims if layout.anchor_at is not None else 0)
         self.gru = nn.GRU(n_in, hidden, num_layers=num_layers, batch_first=True)
         self.head = nn.Linear(hidden, layout.dims)
-        if layout.estimate_at is not None:
-            # Residual on the matcher's estimate: the GRU starts as exactly the per-step measurement and
-            # only learns what the history adds (smoothing, lock recovery) -- it cannot do worse early on.
+        if layout.anchor_at is not None:
+            # Residual on the anchor measurement (the Kalman tracker's estimate where the row has one, else
+            # the per-step match): the GRU starts as exactly that measurement and only learns what the
+            # history adds (smoothing, lock recovery) -- it cannot do worse early on.
             nn.init.zeros_(self.head.weight)
             nn.init.zeros_(self.head.bias)
         self.register_buffer("feat_mean", torch.zeros(n_in))
@@ -107,33 +95,37 @@ class GRUEstimator(nn.Module):
         f = self._inputs(obs_block).reshape(-1, self.feat_mean.numel())
         self.feat_mean.copy_(f.mean(0))
         self.feat_std.copy_(f.std(0).clamp_min(1e-3))
-        target = dep - self._matcher(obs_block)[:, -1] if self.layout.estimate_at is not None else dep
+        target = dep - self.anchor(obs_block)[:, -1] if self.layout.anchor_at is not None else dep
         self.dep_scale.copy_(target.pow(2).mean().sqrt().clamp_min(1e-3).reshape(1))
 
-    def _matcher(self, obs_block: torch.Tensor) -> torch.Tensor:
-        at = self.layout.estimate_at
+    def _columns(self, obs_block: torch.Tensor, at: int) -> torch.Tensor:
         return obs_block[..., at: at + self.layout.dims]
 
+    def anchor(self, obs_block: torch.Tensor) -> torch.Tensor:
+        """The measurement the GRU refines (B, H, d), degrees (``ObsLayout.anchor_at``)."""
+        return self._columns(obs_block, self.layout.anchor_at)
+
     def _inputs(self, obs_block: torch.Tensor) -> torch.Tensor:
-        """The rows the GRU reads.  With the matcher's estimate in the block, positions and estimates are
-        taken relative to the latest estimate (which is appended on its own): the residual to learn is
+        """The rows the GRU reads.  With a measurement in the block, positions and measured angles are
+        taken relative to the latest anchor (which is appended on its own): the residual to learn is
         ~0.01 deg, far below the spread of absolute positions, so it has to be visible in the inputs."""
         lay = self.layout
-        if lay.estimate_at is None:
+        if lay.anchor_at is None:
             return obs_block
-        anchor = self._matcher(obs_block)[:, -1:, :]  # (B, 1, d)
+        anchor = self.anchor(obs_block)[:, -1:, :]  # (B, 1, d)
         b, h, _ = obs_block.shape
         pos = obs_block[..., : lay.n_pos].reshape(b, h, lay.n_uavs, lay.dims) - anchor[:, :, None, :]
-        rest = obs_block[..., lay.n_pos: lay.estimate_at]
-        est = self._matcher(obs_block) - anchor
-        tail = obs_block[..., lay.estimate_at + lay.dims:]
-        return torch.cat([pos.reshape(b, h, -1), rest, est, tail, anchor.expand(b, h, lay.dims)], dim=-1)
+        parts = [pos.reshape(b, h, -1), obs_block[..., lay.n_pos: lay.estimate_at],
+                 self._columns(obs_block, lay.estimate_at) - anchor]
+        if lay.kalman_at is not None:
+            parts += [self._columns(obs_block, lay.kalman_at) - anchor, obs_block[..., lay.kalman_std]]
+        return torch.cat(parts + [anchor.expand(b, h, lay.dims)], dim=-1)
 
     def forward(self, obs_block: torch.Tensor) -> torch.Tensor:
         """obs_block (B, H, F) -> estimates (B, H, d) in degrees."""
         out, _ = self.gru((self._inputs(obs_block) - self.feat_mean) / self.feat_std)
         delta = self.head(out) * self.dep_scale
-        return delta if self.layout.estimate_at is None else self._matcher(obs_block) + delta
+        return delta if self.layout.anchor_at is None else self.anchor(obs_block) + delta
 
 
 class StateFeaturizer(nn.Module):
@@ -166,8 +158,9 @@ class StateFeaturizer(nn.Module):
 
     @property
     def anchored(self) -> bool:
-        """Positions relative to the matcher's estimate (in the observation), plus the GRU's correction."""
-        return self.layout.estimate_at is not None and self.use_gru
+        """Positions relative to the measurement in the observation (``ObsLayout.anchor_at``: the frame of
+        offset actions), plus the GRU's correction to it."""
+        return self.layout.anchor_at is not None and self.use_gru
 
     def per_uav_slices(self) -> list[list[int]]:
         """Column indices of S-hat that belong to each UAV (for ctde_local actors)."""
@@ -200,9 +193,9 @@ class StateFeaturizer(nn.Module):
         parts = []
         if self.anchored:
             # the frame offset actions are given in: the latest measurement; the GRU says how far off it is
-            matcher = obs_block[:, -1, lay.estimate_at: lay.estimate_at + lay.dims]
-            parts = [(pos - matcher[:, None, :]).reshape(-1, lay.n_pos) / self.pos_scale,
-                     (est - matcher) / self.pos_scale]
+            anchor = obs_block[:, -1, lay.anchor_at: lay.anchor_at + lay.dims]
+            parts = [(pos - anchor[:, None, :]).reshape(-1, lay.n_pos) / self.pos_scale,
+                     (est - anchor) / self.pos_scale]
         else:
             parts = [(pos - est[:, None, :]).reshape(-1, lay.n_pos) / self.pos_scale]
         if self.use_rate:

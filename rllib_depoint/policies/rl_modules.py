@@ -15,6 +15,7 @@ Actions are in [-1, 1] (the env scales them by ``max_step_deg``).
 
 from __future__ import annotations
 
+import copy
 from typing import Any, Dict, List, Tuple
 
 import torch
@@ -33,7 +34,7 @@ GRU_ESTIMATE = "gru_estimate_deg"  # extra model output, scored by callbacks.py
 
 def layout_from(mc: Dict[str, Any]) -> ObsLayout:
     lay = mc["layout"]
-    return ObsLayout(lay["n_uavs"], lay["dims"], lay["n_features"], lay["horizon"], lay.get("estimate_at"))
+    return ObsLayout.from_dict(lay)
 
 
 class _EstimatingMixin:
@@ -45,6 +46,13 @@ class _EstimatingMixin:
         use_gru = est["kind"] == "gru"
         self.estimator = GRUEstimator(self.layout, est["hidden"], est["num_layers"]) if use_gru else None
         self.featurizer = StateFeaturizer(self.layout, use_gru=use_gru, use_rate=est["use_rate"])
+
+    def _build_candidate(self) -> None:
+        """The GRU that trains (learner only).  ``estimator`` is the accepted one: what the actors act on
+        and S-hat is computed with; a training round's result replaces it only where it measures fresh
+        episodes better (the learner's gate), so the acting GRU never gets worse than the measurement
+        it refines."""
+        self.candidate_estimator = copy.deepcopy(self.estimator) if self.estimator is not None else None
 
     def estimate(self, obs: torch.Tensor) -> torch.Tensor | None:
         return None if self.estimator is None else self.estimator(obs)
@@ -99,6 +107,7 @@ class TD3TorchRLModule(_ActingMixin, TorchRLModule, TargetNetworkAPI, InferenceO
         self._build_acting(mc)
         # Built here and deleted again by TorchRLModule.__init__ on inference-only (EnvRunner) copies.
         self.critic = TwinQ(self.featurizer.state_dim, mc["action_dim"], mc["hidden"])
+        self._build_candidate()
 
     def _forward_train(self, batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:
         # The TD3 Learner drives the nets directly (critic and actor steps are sequential within one
@@ -124,7 +133,7 @@ class TD3TorchRLModule(_ActingMixin, TorchRLModule, TargetNetworkAPI, InferenceO
 
     # InferenceOnlyAPI ------------------------------------------------------------------------------
     def get_non_inference_attributes(self) -> List[str]:
-        return ["critic", "_target_actor", "_target_critic"]
+        return ["critic", "_target_actor", "_target_critic", "candidate_estimator"]
 
 
 class TD3ActorRLModule(_ActingMixin, TorchRLModule, TargetNetworkAPI, InferenceOnlyAPI):
@@ -157,6 +166,7 @@ class TeamCriticRLModule(_EstimatingMixin, TorchRLModule, TargetNetworkAPI):
         mc = self.model_config
         self._build_estimation(mc)
         self.critic = TwinQ(self.featurizer.state_dim, mc["action_dim"], mc["hidden"])
+        self._build_candidate()
 
     def _forward(self, batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:
         state, _ = self.featurize(batch[Columns.OBS].float())
