@@ -121,7 +121,10 @@ def cmd_train(args) -> int:
 
 def cmd_evaluate(args) -> int:
     from .experiments.evaluate import evaluate_policy, resolve_run
+    from .tracking.cli_commands import cmd_evaluate_model, is_model_uri
 
+    if is_model_uri(args.source):  # models:/<name>@<alias>: a registered policy
+        return cmd_evaluate_model(args)
     _, run = resolve_run(args.source)
     out = Path(args.out) if args.out else run / "eval"
     check_output_target(out, overwrite=args.overwrite)
@@ -211,7 +214,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.set_defaults(func=cmd_train)
 
     e = sub.add_parser("evaluate", help="evaluate a trained run or checkpoint on test episodes (Table I format)")
-    e.add_argument("source", help="run folder (runs/<name>) or a checkpoint inside one")
+    e.add_argument("source", help="run folder (runs/<name>), a checkpoint inside one, or models:/<name>@<alias>")
     e.add_argument("--episodes", type=_positive_int, default=500, help="test episodes (default 500)")
     e.add_argument("--split", choices=["test", "validation"], default="test",
                    help="episode seed range (evaluation/seeds.py): test (default; for reported tables) or "
@@ -221,6 +224,10 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--baselines", nargs="*", choices=["static", "follow"], default=["static", "follow"],
                    help="classical baselines evaluated on the same episodes (default: static follow)")
     e.set_defaults(func=cmd_evaluate)
+    from .tracking import cli_commands  # register, export, evaluate models:/...
+
+    cli_commands.add_evaluate_options(e)
+    cli_commands.add_parsers(sub)
 
     r = sub.add_parser("reproduce", help="train and evaluate every Table I row; write docs/results/table1.*")
     r.add_argument("--rows", nargs="+", default=None, help="row keys (default: all; see docs/results)")

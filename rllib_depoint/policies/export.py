@@ -33,7 +33,7 @@ import torch
 from torch import nn
 
 from ..errors import UserInputError
-from .nets import Actors, GRUEstimator, ObsLayout, StateFeaturizer
+from .nets import Actors, GRUEstimator, StateFeaturizer
 
 FORMAT = "depoint-policy"
 FORMAT_VERSION = 1
@@ -52,10 +52,10 @@ class ActingModule(nn.Module):
 
     def __init__(self, model_config: dict[str, Any]):
         super().__init__()
+        from .rl_modules import layout_from  # the one reading of a module config's layout
+
         self.model_config = model_config
-        lay = model_config["layout"]
-        self.layout = ObsLayout(int(lay["n_uavs"]), int(lay["dims"]), int(lay["n_features"]), int(lay["horizon"]),
-                                None if lay.get("estimate_at") is None else int(lay["estimate_at"]))
+        self.layout = layout_from(model_config)
         est = model_config["estimator"]
         use_gru = est["kind"] == "gru"
         self.estimator = GRUEstimator(self.layout, int(est["hidden"]), int(est["num_layers"])) if use_gru else None
@@ -92,11 +92,16 @@ def _acting_modules(source) -> tuple[list, str]:
     raise TypeError(f"export_policy: expected a TD3 algorithm or an InferencePolicy, got {type(source).__name__}")
 
 
+def _layout_summary(lay) -> dict[str, Any]:
+    """The block's shape and where the measurement sits: what a consumer of the export needs."""
+    return {"n_uavs": int(lay.n_uavs), "dims": int(lay.dims), "n_features": int(lay.n_features),
+            "horizon": int(lay.horizon), "estimate_at": None if lay.estimate_at is None else int(lay.estimate_at)}
+
+
 def _module_config(m) -> dict[str, Any]:
     mc = m.model_config
-    lay = mc["layout"]
     return {
-        "layout": {k: lay.get(k) for k in ("n_uavs", "dims", "n_features", "horizon", "estimate_at")},
+        "layout": json.loads(json.dumps(dict(mc["layout"]))),  # as the RLModule's config holds it
         "hidden": [int(h) for h in mc["hidden"]],
         "estimator": json.loads(json.dumps(dict(mc["estimator"]))),
         "action_dim": int(mc["action_dim"]),
@@ -160,7 +165,7 @@ def export_policy(source, folder: str | Path, *, scenario: Any = None, policy_na
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
         "structure": structure,
-        "layout": first["layout"],
+        "layout": _layout_summary(modules[0].layout),
         "estimator": first["estimator"],
         "modules": mconfs,
         "action": None if scenario is None else dict(scenario["action"], max_step_deg=scenario["geometry"]["max_step_deg"]),
