@@ -7,7 +7,6 @@ is wrong and exit code 2, and leaves no half-written output folder behind.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import sys
 from pathlib import Path
 
@@ -36,26 +35,8 @@ def cmd_baseline(args) -> int:
     return 0
 
 
-@contextlib.contextmanager
-def ray_session(num_cpus: int = 2):
-    """Local Ray on embedded defaults; an instance that is already running (a test session, a cluster
-    job) is used as it is and left running."""
-    import os
-
-    import ray
-
-    started = not ray.is_initialized()
-    if started and os.environ.get("RAY_ADDRESS"):
-        # a Ray job's driver (the Jobs API sets RAY_ADDRESS) or a cluster the user named: join it as it is
-        # (ray.init refuses num_cpus and the like when it connects to an existing cluster)
-        ray.init(log_to_driver=False, logging_level="ERROR")
-    elif started:
-        ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
-    try:
-        yield ray
-    finally:
-        if started:
-            ray.shutdown()
+# the Ray a command runs on (kept importable from here: the tests and the sweeps use it)
+from .ray_runtime import ray_session  # noqa: E402
 
 
 def cmd_demo(args) -> int:
@@ -141,7 +122,7 @@ def cmd_reproduce(args) -> int:
     seeds = args.seeds or (1 if args.quick else 3)
     reproduce(args.rows, seeds, args.quick, Path(args.runs), Path(args.results), args.parallel,
               args.episodes or (50 if args.quick else 500), args.resume, steps=args.steps,
-              report_only=args.report_only)
+              report_only=args.report_only, address=args.address, tracking_uri=args.tracking_uri)
     return 0
 
 
@@ -180,7 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("baseline", help="evaluate classical controllers (static, follow, random) on a scenario")
     b.add_argument("--env", type=_existing_file, required=True, help="scenario YAML (env/*.yaml)")
-    b.add_argument("--controller", nargs="+", choices=["static", "follow", "random"], default=["static"])
+    b.add_argument("--controller", nargs="+", choices=["static", "follow", "kalman", "random"], default=["static"])
     b.add_argument("--episodes", type=_positive_int, default=500, help="test episodes (default 500)")
     b.add_argument("--n-uavs", type=_positive_int, default=None, help="override geometry.n_uavs")
     b.add_argument("--split", choices=["test", "validation"], default="test",
@@ -221,8 +202,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "validation (for anything tuned or selected)")
     e.add_argument("--out", default=None, help="output folder (default <run>/eval)")
     e.add_argument("--overwrite", action="store_true", help="replace an earlier evaluation in --out")
-    e.add_argument("--baselines", nargs="*", choices=["static", "follow"], default=["static", "follow"],
-                   help="classical baselines evaluated on the same episodes (default: static follow)")
+    e.add_argument("--baselines", nargs="*", choices=["static", "follow", "kalman"],
+                   default=["static", "follow", "kalman"],
+                   help="classical baselines evaluated on the same episodes (default: static follow kalman)")
     e.set_defaults(func=cmd_evaluate)
     from .tracking import cli_commands  # register, export, evaluate models:/...
 
@@ -239,6 +221,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--runs", default="runs/table1", help="folder for the training runs")
     r.add_argument("--results", default="docs/results", help="folder for table1.md/.csv")
     r.add_argument("--resume", action="store_true", help="continue a partial reproduction")
+    r.add_argument("--address", default=None,
+                   help="Ray cluster to run the trainings on (default $RAY_ADDRESS, else a local Ray)")
+    r.add_argument("--tracking-uri", default=None,
+                   help="MLflow tracking URI (default $MLFLOW_TRACKING_URI or sqlite:///mlflow.db)")
     r.add_argument("--report-only", action="store_true",
                    help="only rewrite table1.md/.csv and the plots from the runs that exist")
     r.set_defaults(func=cmd_reproduce)

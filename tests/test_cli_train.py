@@ -70,18 +70,31 @@ def test_train_refuses_to_overwrite_and_resume_needs_a_run(tmp_path, ray_session
     shutil.rmtree(run)
 
 
-def test_reproduce_tiny_writes_table(tmp_path):
+def test_reproduce_tiny_runs_two_seeds_as_concurrent_ray_tasks_and_writes_table(tmp_path):
     runs, results = tmp_path / "runs", tmp_path / "results"
-    assert main(["reproduce", "--rows", "1d_uav_parabolic", "1d_static_parabolic", "--seeds", "1", "--steps", "500",
-                 "--episodes", "2", "--runs", str(runs), "--results", str(results), "--quick"]) == 0
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    assert main(["reproduce", "--rows", "1d_uav_parabolic", "1d_static_parabolic", "--seeds", "2", "--steps", "500",
+                 "--episodes", "2", "--runs", str(runs), "--results", str(results), "--quick", "--parallel", "2",
+                 "--tracking-uri", uri]) == 0
     rows = {r["row"]: r for r in csv.DictReader((results / "table1.csv").open())}
     assert set(rows) == {"1d_uav_parabolic", "1d_static_parabolic"}
-    assert rows["1d_uav_parabolic"]["seeds"] == "1" and float(rows["1d_uav_parabolic"]["ours_mean"]) > 0
+    trained = rows["1d_uav_parabolic"]
+    assert trained["seeds"] == "2" and float(trained["ours_mean"]) > 0 and float(trained["ours_std"]) >= 0
+    assert float(trained["gru_mean"]) > 0 and float(trained["kalman"]) > 0 and float(trained["floor"]) > 0
     assert 0.02 < float(rows["1d_static_parabolic"]["ours_mean"]) < 0.1
     assert "1D UAVs, Parabolic" in (results / "table1.md").read_text()
     assert (results / "curve_1d_uav_parabolic.png").stat().st_size > 0
+    # the two seeds ran at the same time (as Ray tasks), each logged beside its run folder
+    logs = [runs / f"1d_uav_parabolic_s{s}.log" for s in (0, 1)]
+    assert all(log.is_file() for log in logs)
+    spans = []
+    for s in (0, 1):
+        rows_s = list(csv.DictReader((runs / f"1d_uav_parabolic_s{s}" / "metrics.csv").open()))
+        mtime = (runs / f"1d_uav_parabolic_s{s}" / "metrics.csv").stat().st_mtime
+        spans.append((mtime - float(rows_s[-1]["wall_s"]), mtime))
+    assert max(a for a, _ in spans) < min(b for _, b in spans)  # the training periods overlap
     # a second call with --resume trains nothing and rewrites the same table
-    assert main(["reproduce", "--rows", "1d_uav_parabolic", "--seeds", "1", "--runs", str(runs),
+    assert main(["reproduce", "--rows", "1d_uav_parabolic", "--seeds", "2", "--runs", str(runs),
                  "--results", str(results), "--resume", "--report-only"]) == 0
 
 

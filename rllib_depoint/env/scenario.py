@@ -13,7 +13,7 @@ from ..physics.measurement import ProbeNoise
 from ..physics.motion import DepointingMotion
 from ..physics.pattern_file import load_pattern_file
 from ..physics.patterns import ParabolicDish, Pattern, PlanarArray, UniformLinearArray
-from .config import ScenarioConfig, with_step_actions
+from .config import ObservationConfig, ScenarioConfig, with_step_actions
 
 
 def build_pattern(cfg: ScenarioConfig) -> Pattern:
@@ -107,6 +107,6 @@ def crb_formation_deg(cfg: ScenarioConfig, prior_rms_deg: float | None = None) -
     """CRB-optimal formation (N, d), degrees, with the CRB averaged over de-pointings of RMS
     ``prior_rms_deg`` (default: the scenario's motion RMS; 0: the beam exactly at the formation centre).
     Computed once per scenario (a few seconds of Nelder-Mead) and cached."""
-    neutral = with_step_actions(cfg).model_copy(
-        update={"observation": cfg.observation.model_copy(update={"include_estimate": False})})
+    # the formation depends on the physics only: one cache entry whatever the observation and actions
+    neutral = with_step_actions(cfg).model_copy(update={"observation": ObservationConfig()})
     return _formation_cached(neutral.model_dump_json(), prior_rms_deg).copy()

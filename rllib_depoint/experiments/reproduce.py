@@ -1,17 +1,17 @@
 """``depoint reproduce``: train and evaluate every Table I row, write docs/results/table1.{md,csv}.
 
-Each trained row runs ``depoint train`` once per seed (as subprocesses, ``--parallel`` at a time, one
-torch thread each) and ``depoint evaluate`` on the same test episodes; static rows run the static
-baseline.  Finished pieces are kept: ``--resume`` skips evaluated seeds and resumes interrupted trainings.
+Each (row, seed) is one Ray task (``_train_and_evaluate``: a training, then its evaluation on the test
+episodes), at most ``--parallel`` at a time: on one machine they share the local Ray, on a cluster
+(``--address``, ``RAY_ADDRESS``, or the whole command submitted as a Ray job) they fan out over its
+workers, which need the run folder on shared storage (k8s/ mounts one).  Static rows run the static
+baseline in the driver.  The table is rewritten after every finished task; ``--resume`` skips evaluated
+seeds and resumes interrupted trainings from their last checkpoint.
 """
 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -73,22 +73,9 @@ TABLE1 = [
 ROWS = {r.key: r for r in TABLE1}
 
 
-def _train_cmd(row: Row, seed: int, run: Path, steps: int, resume: bool) -> list[str]:
-    cmd = [sys.executable, "-m", "rllib_depoint.cli", "train", "--no-progress", "--seed", str(seed),
-           "--steps", str(steps), "--out", str(run)]
-    if resume:
-        return cmd + ["--resume"]
-    cmd += ["--env", str(ROOT / "env" / f"{row.env}.yaml"), "--policy", str(ROOT / "policies" / f"{row.policy}.yaml"),
-            "--n-uavs", str(row.n_uavs)]
-    for k, v in row.overrides.items():
-        cmd += ["--set", f"{k}={json.dumps(v)}"]
-    for k, v in row.env_overrides.items():
-        cmd += ["--env-set", f"{k}={json.dumps(v)}"]
-    return cmd
-
-
 def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, results: Path, parallel: int,
-              episodes: int, resume: bool, steps: int | None = None, report_only: bool = False) -> list[dict]:
+              episodes: int, resume: bool, steps: int | None = None, report_only: bool = False,
+              address: str | None = None, tracking_uri: str | None = None) -> list[dict]:
     unknown = [k for k in (rows or []) if k not in ROWS]
     if unknown:
         raise UserInputError(f"--rows: unknown row(s) {unknown}; allowed: {', '.join(ROWS)}")
@@ -127,78 +114,132 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
         _archive_summaries(out_runs, results / "runs")
         return table
 
-    if not report_only:
-        _run_parallel(jobs, parallel, episodes, on_done=write_table)
+    if not report_only and jobs:
+        from ..cli import ray_session
+        from ..tracking import check_tracking_uri
+        from ..env import load_scenario
+        from ..tracking.mlflow_tracking import absolute_uri, prepare_store
+
+        uri = absolute_uri(check_tracking_uri(tracking_uri))  # Ray workers may run in another folder
+        names = {load_scenario(ROOT / "env" / f"{j[0].env}.yaml").name for j in jobs}
+        prepare_store(uri, [f"depoint/{n}" for n in sorted(names)])
+        with ray_session(num_cpus=max(parallel, 1), address=address):
+            _run_on_ray(jobs, parallel, episodes, uri, on_done=write_table)
     return write_table()
 
 
-def _run_parallel(jobs, parallel: int, episodes: int, on_done=None) -> None:
-    running: list[tuple[subprocess.Popen, tuple]] = []
-    pending = list(jobs)
+def _train_and_evaluate(row: dict, seed: int, run: str, steps: int, resume: bool, episodes: int,
+                        with_baselines: bool, tracking_uri: str) -> str:
+    """One (row, seed) job: ``depoint train`` then ``depoint evaluate`` in this process (a Ray task),
+    its console output in ``<run>.log`` beside the run folder.  Returns the run folder."""
+    import contextlib
+
+    from ..outputs import output_dir
+    from .evaluate import evaluate_policy
+    from .train import train_run
+
+    run_path = Path(run)
+    run_path.parent.mkdir(parents=True, exist_ok=True)
+    with (run_path.parent / f"{run_path.name}.log").open("a") as log, contextlib.redirect_stdout(log), \
+            contextlib.redirect_stderr(log):
+        r = Row(**row)
+        train_run(str(ROOT / "env" / f"{r.env}.yaml"), str(ROOT / "policies" / f"{r.policy}.yaml"), run_path,
+                  steps, seed, n_uavs=r.n_uavs, resume=resume, progress=False, policy_overrides=dict(r.overrides),
+                  env_overrides=dict(r.env_overrides), tracking_uri=tracking_uri)
+        # baselines do not depend on the training seed: seed 0 evaluates them for the row
+        baselines = ("static", "follow", "kalman") if with_baselines else ()
+        with output_dir(run_path / "eval", "evaluate", overwrite=True) as tmp:
+            evaluate_policy(run_path, episodes=episodes, out=tmp, baselines=baselines)
+    return run
+
+
+def _run_on_ray(jobs, parallel: int, episodes: int, tracking_uri: str, on_done=None) -> None:
+    """Submit the jobs as Ray tasks, ``parallel`` in flight, calling ``on_done`` after each finishes."""
+    import ray
+
+    # one CPU each: the trainings set torch to one thread, and the env runs in the training process
+    task = ray.remote(num_cpus=1, max_retries=0)(_train_and_evaluate)
+    pending, running = list(jobs), {}
     while pending or running:
         while pending and len(running) < parallel:
             row, s, run, steps, resume = pending.pop(0)
-            run.mkdir(parents=True, exist_ok=True)
-            log = (run.parent / f"{run.name}.log").open("a")
-            cmd = _train_cmd(row, s, run, steps, resume)
-            cmd_eval = [sys.executable, "-m", "rllib_depoint.cli", "evaluate", str(run), "--episodes", str(episodes)]
-            if s > 0:  # baselines do not depend on the training seed: evaluate them once per row
-                cmd_eval += ["--baselines"]
-            shell = " ".join(map(_quote, cmd)) + " && " + " ".join(map(_quote, cmd_eval))
+            ref = task.remote(asdict(row), s, str(run), steps, resume, episodes, s == 0, tracking_uri)
+            running[ref] = run
             print(f"start {run.name}", flush=True)
-            running.append((subprocess.Popen(shell, shell=True, stdout=log, stderr=subprocess.STDOUT), (row, s, run)))
-        time.sleep(2)
-        for proc, meta in list(running):
-            if proc.poll() is not None:
-                running.remove((proc, meta))
-                print(f"done  {meta[2].name} (exit {proc.returncode})", flush=True)
-                if on_done is not None:
-                    on_done()
+        done, _ = ray.wait(list(running), num_returns=1)
+        run = running.pop(done[0])
+        try:
+            ray.get(done[0])
+            print(f"done  {run.name}", flush=True)
+        except Exception as exc:  # a failed job leaves its log; the others go on
+            print(f"FAILED {run.name}: {str(exc).splitlines()[-1] if str(exc) else exc!r} (see {run.name}.log)",
+                  flush=True)
+        if on_done is not None:
+            on_done()
 
 
-def _quote(x: str) -> str:
-    import shlex
-
-    return shlex.quote(x)
+#: the table's columns (table1.csv); RMSE in degrees; ``*_std`` the sample std across seeds, ``*_ci95`` the
+#: half-width of the 95% interval of the mean over seeds
+TABLE_COLUMNS = ["row", "condition", "paper_mean", "paper_min_max", "seeds",
+                 "ours_mean", "ours_std", "ours_ci95", "ours_min", "ours_max",
+                 "gru_mean", "gru_std", "gru_ci95", "policy_kalman_mean", "policy_kalman_std",
+                 "kalman", "follow", "follow_kalman", "static", "static_kalman", "formation", "crb", "floor",
+                 "gru_vs_kalman"]
 
 
 def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
-    res = {"row": row.key, "condition": row.condition, "paper_mean": row.paper_mean,
-           "paper_min_max": f"{row.paper_min} / {row.paper_max}"}
+    res = {k: float("nan") for k in TABLE_COLUMNS}
+    res.update(row=row.key, condition=row.condition, paper_mean=row.paper_mean,
+               paper_min_max=f"{row.paper_min} / {row.paper_max}", seeds=0)
     if row.policy is None:
         from ..env import BatchedDepointEnv, load_scenario
         from ..env.config import with_step_actions
-        from ..evaluation.controllers import StaticController
-        from ..evaluation.rollout import run_episodes
+        from ..evaluation import seeds as seed_ranges
+        from ..evaluation.compare import compare, limits
+        from .evaluate import classical_conditions
 
         cfg = with_step_actions(load_scenario(ROOT / "env" / f"{row.env}.yaml", n_uavs=row.n_uavs))
         env = BatchedDepointEnv(cfg, num_envs=min(100, episodes))
-        st = run_episodes(env, StaticController(env), episodes).row()
-        res.update(ours_mean=st["mean_rmse_deg"], ours_std=float("nan"), ours_min=st["min_rmse_deg"],
-                   ours_max=st["max_rmse_deg"], static=st["mean_rmse_deg"], follow=float("nan"),
-                   crb=st["crb_rmse_deg"], gru_mean=float("nan"), gru_std=float("nan"), seeds=0)
+        rows, _, _ = compare(classical_conditions(env, ("static",)), episodes, seed_ranges.TEST.start)
+        by = {r["controller"]: r for r in rows}
+        st = by["static"]
+        res.update(ours_mean=st["mean_rmse_deg"], ours_min=st["min_rmse_deg"], ours_max=st["max_rmse_deg"],
+                   static=st["mean_rmse_deg"], static_kalman=by["static_kalman"]["mean_rmse_deg"],
+                   crb=st["crb_rmse_deg"], floor=limits(env)["kalman_floor_deg"])
         return res
-    per_seed = []
+    per_seed, floors = [], []
     for s in range(seeds):
         f = out_runs / f"{row.key}_s{s}" / "eval" / "summary.json"
         if f.is_file():
             per_seed.append({r["controller"]: r for r in json.loads(f.read_text())})
+            lim = f.with_name("limits.json")
+            if lim.is_file():
+                floors.append(json.loads(lim.read_text())["kalman_floor_deg"])
     if not per_seed:
-        res.update(ours_mean=float("nan"), ours_std=float("nan"), ours_min=float("nan"), ours_max=float("nan"),
-                   static=float("nan"), follow=float("nan"), crb=float("nan"), gru_mean=float("nan"),
-                   gru_std=float("nan"), seeds=0)
         return res
-    means = np.array([p["policy"]["mean_rmse_deg"] for p in per_seed])
-    gru = np.array([p["policy_gru"]["mean_rmse_deg"] for p in per_seed if "policy_gru" in p])
-    res.update(gru_mean=float(gru.mean()) if gru.size else float("nan"), gru_std=seed_std(gru),
-               gru_ci95=ci95_halfwidth(gru))
+
+    def col(key: str) -> np.ndarray:
+        return np.array([p[key]["mean_rmse_deg"] for p in per_seed if key in p])
+
+    means, gru, pk = col("policy"), col("policy_gru"), col("policy_kalman")
     res.update(ours_mean=float(means.mean()), ours_std=seed_std(means), ours_ci95=ci95_halfwidth(means),
                ours_min=float(min(p["policy"]["min_rmse_deg"] for p in per_seed)),
                ours_max=float(max(p["policy"]["max_rmse_deg"] for p in per_seed)),
-               static=_baseline(per_seed, "static"), follow=_baseline(per_seed, "follow"),
-               formation=_baseline(per_seed, "formation"),
-               crb=float(np.mean([p["policy"]["crb_rmse_deg"] for p in per_seed])), seeds=len(per_seed))
+               gru_mean=_mean(gru), gru_std=seed_std(gru), gru_ci95=ci95_halfwidth(gru),
+               policy_kalman_mean=_mean(pk), policy_kalman_std=seed_std(pk),
+               kalman=_baseline(per_seed, "kalman_filtered"), follow=_baseline(per_seed, "follow"),
+               follow_kalman=_baseline(per_seed, "follow_kalman"), static=_baseline(per_seed, "static"),
+               static_kalman=_baseline(per_seed, "static_kalman"), formation=_baseline(per_seed, "formation"),
+               crb=float(np.mean([p["policy"]["crb_rmse_deg"] for p in per_seed])),
+               floor=_mean(np.array(floors)), seeds=len(per_seed))
+    # the learned measurement against the strongest classical one on the same episodes (< 1: it wins)
+    best_classical = np.nanmin([res["kalman"], res["policy_kalman_mean"]])
+    res["gru_vs_kalman"] = res["gru_mean"] / best_classical if best_classical == best_classical else float("nan")
     return res
+
+
+def _mean(values: np.ndarray) -> float:
+    return float(np.mean(values)) if np.size(values) else float("nan")
 
 
 def seed_std(values: np.ndarray) -> float:
@@ -277,38 +318,42 @@ def _write_results(table: list[dict], results: Path, quick: bool, episodes: int)
     import csv
 
     results.mkdir(parents=True, exist_ok=True)
-    cols = ["row", "condition", "paper_mean", "paper_min_max", "ours_mean", "ours_std", "ours_ci95", "ours_min",
-            "ours_max", "gru_mean", "gru_std", "gru_ci95", "static", "follow", "formation", "crb", "seeds"]
     with (results / "table1.csv").open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=cols, restval=float("nan"))
+        w = csv.DictWriter(fh, fieldnames=TABLE_COLUMNS, restval=float("nan"), extrasaction="ignore")
         w.writeheader()
         w.writerows(table)
     lines = [f"# Table I reproduction{' (quick budget)' if quick else ''}", "",
              "Command: `depoint reproduce" + (" --quick" if quick else "") + f" --episodes {episodes}`; "
              "plots beside this file: `curve_<row>.png` (learning curves, all seeds), `formation_<row>.png` "
              "(2D), `fig4_1d_gru_vs_nogru.png`.", "",
-             "Setting: the Table I rows use this project's setting (offset actions on the CRB formation, "
-             "GRU residual on the match; README.md), the Fig. 4 rows the paper's.", "",
-             f"RMSE in degrees over {episodes} test episodes per seed (steps >= 50); 'ours' is the mean over "
-             "training seeds of each seed's average RMSE, ± the sample std across seeds (ddof=1) and [± the half-width "
-             "of the 95% confidence interval of the mean, Student t]; min / max over all "
-             "seeds' episodes; the measured de-pointing is the pattern match of each step (paper IV-A). "
-             "GRU: the same episodes measured by the policy's GRU estimator instead (paper Fig. 3). "
-             "static: CRB-optimal fixed sensors; follow: classical formation-following baseline; zero "
-             "residual: the policy's action space with action 0 (the CRB formation on the match, from random "
-             "starts; what the residual policy starts from); CRB: "
-             "Cramér–Rao bound of one step's match at the policy's positions.", "",
-             "| condition | paper avg | paper min / max | ours (match) avg ± seed std | ours (match) min / max "
-             "| ours (GRU) avg ± seed std | static | follow | zero residual | CRB | seeds |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "Setting: the Table I rows use this project's setting (offset actions on the CRB formation around "
+             "the Kalman tracker's prediction, the GRU a gated residual on the Kalman estimate; "
+             "docs/results/README.md), the Fig. 4 rows the paper's.", "",
+             f"RMSE in degrees over {episodes} test episodes per seed (episode seeds 10,000,000 on, the same "
+             "de-pointing and noise draws for every column; steps >= 50). 'ours' columns: the mean over "
+             "training seeds of each seed's average RMSE ± the sample std across seeds [± the half-width of "
+             "the 95% interval of the mean, Student t]. match: the per-step pattern match with the policy's "
+             "formation (paper IV-A; what the paper's figures most plausibly are); GRU: the policy's GRU "
+             "measurement (paper Fig. 3); Kalman on match: a Kalman filter (exact motion model, CRB "
+             "variance) on the policy's matches. Kalman controller: the CRB formation on the filter's "
+             "prediction, scored by its filter: the strongest classical measurement. follow: the classical "
+             "formation-following baseline (its match; + Kalman: filtered). CRB: one step's bound at the "
+             "policy's positions; floor: the Riccati floor of a tracker fed one-step-CRB matches. GRU / "
+             "classical: the GRU's RMSE over the better of the two Kalman columns (< 1: the learned "
+             "measurement wins).", "",
+             "| condition | paper avg | ours: match | ours: GRU | ours: Kalman on match | Kalman controller "
+             "| follow / + Kalman | static | CRB (1 step) | floor | GRU / classical | seeds |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in table:
         paper = "–" if r["paper_mean"] != r["paper_mean"] else f"{r['paper_mean']:.3f}"
-        paper_mm = "–" if "nan" in r["paper_min_max"] else r["paper_min_max"]
-        lines.append(f"| {r['condition']} | {paper} | {paper_mm} | "
-                     f"{_pm(r['ours_mean'], r['ours_std'], r.get('ours_ci95', float('nan')))} | "
-                     f"{r['ours_min']:.4f} / {r['ours_max']:.4f} | "
-                     f"{_pm(r.get('gru_mean'), r.get('gru_std'), r.get('gru_ci95', float('nan')))} | "
-                     f"{r['static']:.4f} | {r['follow']:.4f} | "
-                     f"{_num(r.get('formation'))} | {r['crb']:.4f} | {r['seeds']} |")
+        lines.append(
+            f"| {r['condition']} | {paper} | {_pm(r['ours_mean'], r['ours_std'], r['ours_ci95'])} | "
+            f"{_pm(r['gru_mean'], r['gru_std'], r['gru_ci95'])} | {_pm(r['policy_kalman_mean'], r['policy_kalman_std'])} | "
+            f"{_num(r['kalman'])} | {_num(r['follow'])} / {_num(r['follow_kalman'])} | {_num(r['static'])} | "
+            f"{_num(r['crb'])} | {_num(r['floor'])} | {_ratio(r['gru_vs_kalman'])} | {r['seeds']} |")
     (results / "table1.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
+
+
+def _ratio(x) -> str:
+    return "–" if x is None or x != x else f"{x:.3f}"

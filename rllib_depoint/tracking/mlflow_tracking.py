@@ -44,6 +44,16 @@ def resolve_tracking_uri(uri: str | None) -> str:
     return uri or os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI
 
 
+def absolute_uri(uri: str) -> str:
+    """A sqlite URI with its path made absolute (processes in other folders, e.g. Ray workers, then find
+    the same file); other URIs unchanged."""
+    if uri.lower().startswith("sqlite:///"):
+        path = uri[len("sqlite:///"):]
+        if not path.startswith("/"):
+            return "sqlite:///" + str(Path(path).expanduser().resolve())
+    return uri
+
+
 def check_tracking_uri(uri: str | None, timeout_s: float = 5.0) -> str:
     """The resolved URI if MLflow can use it; ``UserInputError`` naming it otherwise (called before a run
     writes anything, so a typo or a server that is down costs nothing)."""
@@ -87,6 +97,30 @@ def _process_start(pid: int) -> float | None:
         return None
 
 
+def _set_experiment(mlflow, name: str, tries: int = 5) -> None:
+    """``mlflow.set_experiment`` that survives a concurrent first use: trainings started together (Ray
+    tasks, sweep trials) race to create a new sqlite store's tables or the same experiment."""
+    for attempt in range(tries):
+        try:
+            mlflow.set_experiment(name)
+            return
+        except Exception:  # sqlalchemy IntegrityError/OperationalError, MlflowException: someone else won
+            if attempt == tries - 1:
+                raise
+            time.sleep(0.5 * (attempt + 1))
+
+
+def prepare_store(uri: str, experiments: list[str]) -> None:
+    """Create the store's tables and the named experiments once, before concurrent runs start."""
+    if uri.lower() == "none":
+        return
+    import mlflow
+
+    mlflow.set_tracking_uri(uri)
+    for name in experiments:
+        _set_experiment(mlflow, name)
+
+
 class RunTracker:
     """Thin MLflow wrapper used by ``depoint train``; every call is a no-op when tracking is off."""
 
@@ -103,7 +137,7 @@ class RunTracker:
         os.environ.setdefault("MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT", "true")
         self._mlflow = mlflow
         mlflow.set_tracking_uri(uri)
-        mlflow.set_experiment(experiment)
+        _set_experiment(mlflow, experiment)
         id_file = self.run_dir / _RUN_ID_FILE
         run_id = id_file.read_text().strip() if id_file.is_file() else None
         self._run = mlflow.start_run(run_id=run_id, run_name=self.run_dir.name)
