@@ -242,6 +242,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="measurement-system setting (docs/results/README.md): this project's (default) or the paper's")
     d.set_defaults(func=cmd_demo)
 
+    from .tune.cli_commands import add_sweep_parser  # depoint sweep: Ray Tune + Optuna (tune/*.yaml)
+
+    add_sweep_parser(sub)
+
     runs = sub.add_parser("runs", help="housekeeping of tracked runs")
     runs_sub = runs.add_subparsers(dest="runs_command", required=True, metavar="ACTION")
     tidy = runs_sub.add_parser("tidy", help="mark KILLED the RUNNING MLflow runs whose driver is gone")

@@ -34,7 +34,6 @@ def make_algorithm_config(
     scen = load_scenario(scenario_cfg_or_path, n_uavs=n_uavs)
     pol = load_policy_config(policy_cfg_or_path, **policy_overrides)
     register_envs()
-    t = pol.td3
     team = pol.structure != "centralized"
     per_iter = env_steps_per_iteration or scen.episode.length * max(1, num_envs_per_env_runner) * max(1, num_env_runners)
     cfg = (
@@ -45,16 +44,46 @@ def make_algorithm_config(
                      rollout_fragment_length=rollout_fragment_length)
         .learners(num_learners=0)
         .training(
-            structure=pol.structure, gamma=t.gamma, tau=t.tau, actor_lr=t.actor_lr, critic_lr=t.critic_lr,
-            train_batch_size_per_learner=t.batch_size, hidden=list(t.hidden), policy_delay=t.policy_delay,
-            target_noise=t.target_noise, target_noise_clip=t.target_noise_clip,
-            exploration_noise=t.exploration_noise, num_steps_sampled_before_learning_starts=t.warmup_steps,
-            updates_per_env_step=t.updates_per_env_step, replay_buffer_capacity=t.buffer_capacity,
-            estimator_config=pol.estimator.model_dump(), env_steps_per_iteration=per_iter,
+            **_policy_training_fields(pol, scen), env_steps_per_iteration=per_iter,
             minibatches_per_update=minibatches_per_update, torch_num_threads=torch_num_threads,
-            metrics_start_step=scen.reward.start_step,
         )
         .debugging(seed=seed)
     )
     cfg._finalize_structure()
     return cfg
+
+
+def _policy_training_fields(pol: PolicyConfig, scen) -> dict[str, Any]:
+    """The ``TD3Config.training()`` fields that come from the policy YAML (and the scenario's reward start)."""
+    t = pol.td3
+    return dict(
+        structure=pol.structure, gamma=t.gamma, tau=t.tau, actor_lr=t.actor_lr, critic_lr=t.critic_lr,
+        train_batch_size_per_learner=t.batch_size, hidden=list(t.hidden), policy_delay=t.policy_delay,
+        target_noise=t.target_noise, target_noise_clip=t.target_noise_clip,
+        exploration_noise=t.exploration_noise, num_steps_sampled_before_learning_starts=t.warmup_steps,
+        updates_per_env_step=t.updates_per_env_step, replay_buffer_capacity=t.buffer_capacity,
+        estimator_config=pol.estimator.model_dump(), metrics_start_step=scen.reward.start_step,
+    )
+
+
+# --- sweeps (rllib_depoint/tune): dotted YAML fields carried by the TD3Config itself ----------------------
+def apply_depoint_overrides(cfg: TD3Config) -> None:
+    """Resolve ``cfg.depoint_overrides`` into the config, in place (called by ``TD3Config.validate``).
+
+    ``depoint_overrides`` = ``{"scenario_base": <scenario dict or YAML path>, "policy_base": <policy dict or
+    YAML path>, "n_uavs": <int or None>, "scenario": {dotted --env-set fields}, "policy": {dotted --set
+    fields}}`` (other keys, e.g. a sweep's raw samples, are ignored).  The scenario and policy are loaded
+    through ``load_scenario`` / ``load_policy_config``, so pydantic validates every value (a Tune sample
+    included), and the env config and the policy's training fields are set from them.  Idempotent: it
+    always starts from the bases, so validating a copy of the config again gives the same result.
+    """
+    from ..env import MULTI_AGENT_ENV, TEAM_ENV, load_scenario, register_envs
+
+    ov = cfg.depoint_overrides
+    scen = load_scenario(ov["scenario_base"], n_uavs=ov.get("n_uavs"), **dict(ov.get("scenario") or {}))
+    pol = load_policy_config(ov["policy_base"], **dict(ov.get("policy") or {}))
+    register_envs()
+    team = pol.structure != "centralized"
+    seed = (cfg.env_config or {}).get("seed", cfg.seed)
+    cfg.environment(MULTI_AGENT_ENV if team else TEAM_ENV, env_config={"scenario": scen.model_dump(), "seed": seed})
+    cfg.training(**_policy_training_fields(pol, scen))
