@@ -329,3 +329,17 @@ def test_mlflow_models_serve_returns_the_policy_actions(run, store, tmp_path):
             except subprocess.TimeoutExpired:
                 continue
         log.close()
+
+
+def test_model_names_uris_and_bad_register_input(run, tmp_path, capsys):
+    ura = load_scenario("env/ura_2d.yaml", n_uavs=3).model_dump()
+    assert registry.model_name_for(ura) == "depoint-ura-2d-3uav"
+    assert registry.model_name_for(load_scenario("env/parabolic_1d.yaml").model_dump()) == NAME
+    custom = {"name": "Lab dish", "aut": {"kind": "parabolic"}, "geometry": {"dims": 2, "n_uavs": 4}}
+    assert registry.model_name_for(custom) == "depoint-lab-dish-2d-4uav"
+    assert registry.parse_model_uri(CHAMP) == (NAME, "champion", None)
+    assert registry.parse_model_uri(f"models:/{NAME}/7") == (NAME, None, "7")
+    assert main(["register", str(run), "--tracking-uri", "none"]) == 2
+    assert "needs a tracking URI" in capsys.readouterr().err
+    assert main(["register", str(tmp_path / "nowhere"), "--tracking-uri", f"sqlite:///{tmp_path}/m.db"]) == 2
+    assert "does not exist" in capsys.readouterr().err
