@@ -14,9 +14,11 @@ M = TypeVar("M", bound=BaseModel)
 
 
 class StrictModel(BaseModel):
-    """Base of every config section: unknown fields are errors (a typo must not be silently ignored)."""
+    """Base of every config section: unknown fields are errors (a typo must not be silently ignored), and
+    no float field accepts an infinity or NaN (``.inf`` in a YAML would otherwise pass the schema and fail
+    much later, in the physics or in a JSON round-trip)."""
 
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
 
 
 def _format_errors(exc: ValidationError, source: str, model: type[BaseModel] | None) -> str:
@@ -30,7 +32,14 @@ def _format_errors(exc: ValidationError, source: str, model: type[BaseModel] | N
             allowed = _fields_at(model, err["loc"][:-1])
             if allowed:  # an unknown key: say which keys that section does accept
                 hint = f"; allowed fields: {', '.join(allowed)}"
-        lines.append(f"  {where}: {err['msg']}{got_txt}{hint}")
+        msg = err["msg"]
+        if err["type"] == "value_error":
+            # a model validator's message already names its fields and the allowed range
+            msg = msg.removeprefix("Value error, ")
+            if not err["loc"]:
+                lines.append(f"  {msg}")
+                continue
+        lines.append(f"  {where}: {msg}{got_txt}{hint}")
     return "\n".join(lines)
 
 
@@ -102,6 +111,66 @@ def apply_dotted_overrides(data: dict[str, Any], overrides: dict[str, Any]) -> d
         cursor[parts[-1]] = value
         data = deep_update(data, section)
     return data
+
+
+def flatten(data: Any, prefix: str = "") -> dict[str, Any]:
+    """Dotted leaves of nested mappings: ``{"td3": {"tau": 0.005}}`` -> ``{"td3.tau": 0.005}`` (lists,
+    tuples and ``None`` are leaves; dotted keys in ``data`` stay dotted)."""
+    if not isinstance(data, dict) or (prefix and not data):
+        return {prefix: data}
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        out.update(flatten(value, f"{prefix}.{key}" if prefix else str(key)))
+    return out
+
+
+def field_descriptions(model: type[BaseModel], prefix: str = "") -> dict[str, str]:
+    """Dotted field name -> its ``Field(description=...)``, through nested models (a union's members are
+    merged: the first description of a name wins)."""
+    out: dict[str, str] = {}
+    for name, info in model.model_fields.items():
+        key = f"{prefix}.{name}" if prefix else name
+        subs = _models_in(info.annotation)
+        if subs:
+            for sub in subs:
+                for k, v in field_descriptions(sub, key).items():
+                    out.setdefault(k, v)
+        else:
+            out[key] = info.description or ""
+    return out
+
+
+def resolve_with_sources(model: type[M], layers: list[tuple[str, dict[str, Any]]], where: str
+                         ) -> tuple[M, dict[str, tuple[Any, str]]]:
+    """Validate the deep merge of ``layers`` (``[(source label, raw or dotted data), ...]``, lowest
+    first) and say where each resolved field came from: ``{dotted field: (value, source)}``, the source
+    being the last layer that set the field, ``default`` where none did, or ``derived`` where a validator
+    changed the value a layer gave."""
+    data: dict[str, Any] = {}
+    given: dict[str, tuple[Any, str]] = {}
+    for label, layer in layers:
+        data = apply_dotted_overrides(data, layer)
+        for key, value in flatten(layer).items():
+            # a layer that sets a section replaces what lower layers said inside it only key by key
+            given[key] = (value, label)
+    cfg = validate(model, data, where)
+    out: dict[str, tuple[Any, str]] = {}
+    for key, value in flatten(cfg.model_dump(mode="json")).items():
+        if key in given:
+            said, label = given[key]
+            same = said == value or (isinstance(said, (list, tuple)) and list(said) == value)
+            out[key] = (value, label if same or _loosely_equal(said, value) else "derived")
+        else:
+            out[key] = (value, "default")
+    return cfg, out
+
+
+def _loosely_equal(a: Any, b: Any) -> bool:
+    """YAML values against their validated form (``1`` vs ``1.0``, a relative pattern path made absolute)."""
+    try:
+        return float(a) == float(b)
+    except (TypeError, ValueError):
+        return isinstance(a, str) and isinstance(b, str) and Path(b).name == Path(a).name
 
 
 def validate(model: type[M], data: dict[str, Any], source: str) -> M:

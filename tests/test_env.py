@@ -26,6 +26,7 @@ from rllib_depoint.env import (
     pair_collisions,
     register_envs,
 )
+from rllib_depoint.env.config import max_collision_distance_deg
 from rllib_depoint.errors import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -138,8 +139,13 @@ def _actions(kind, rng, shape):
 
 
 def _run_episode(p, record_actions_seed=0):
+    # the schema rejects a collision distance no formation fits into the area, and a search window wider
+    # than the area (tests/test_config_schema.py): draw those within what the area allows
+    base = short_cfg(p["name"], n_uavs=p["n_uavs"])
+    fits = max_collision_distance_deg(base.geometry.dims, p["n_uavs"], p["area"])
     cfg = short_cfg(p["name"], n_uavs=p["n_uavs"], **{
-        "geometry.area_halfwidth_deg": p["area"], "geometry.collision_distance_deg": p["collision"],
+        "geometry.area_halfwidth_deg": p["area"], "geometry.collision_distance_deg": min(p["collision"], fits),
+        "estimator.search_halfwidth_deg": min(base.estimator.search_halfwidth_deg, p["area"]),
         "reward.start_step": p["start_step"]})
     env = BatchedDepointEnv(cfg, num_envs=p["num_envs"], seed=p["seed"])
     obs = env.reset()

@@ -7,7 +7,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, UserInputError
 from ..physics.estimator import PatternMatcher
 from ..physics.measurement import ProbeNoise
 from ..physics.motion import DepointingMotion
@@ -71,7 +71,55 @@ class Scenario:
 
 
 def build_scenario(cfg: ScenarioConfig) -> Scenario:
-    return _build_cached(cfg.model_dump_json())
+    """The physics of ``cfg`` (cached per scenario).  A ``ValueError`` the physics raises while building
+    (motion, patterns, pattern files: a combination the schema let through) becomes a ``ConfigError``
+    naming the scenario's field, like every other bad input (CLI exit 2)."""
+    with _as_config_error(cfg):
+        return _build_cached(cfg.model_dump_json())
+
+
+#: the section of the scenario each physics object is built from, for the error message
+_BUILT_FROM = {"DepointingMotion": "motion", "PatternMatcher": "estimator", "ProbeNoise": "noise"}
+
+
+class _as_config_error:
+    def __init__(self, cfg: ScenarioConfig):
+        self.cfg = cfg
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        if kind is None or not issubclass(kind, ValueError) or isinstance(exc, UserInputError):
+            return False
+        frames = []
+        while tb is not None:
+            frames.append(tb.tb_frame.f_locals.get("self"))
+            tb = tb.tb_next
+        section = next((_BUILT_FROM[type(o).__name__] for o in reversed(frames)
+                        if type(o).__name__ in _BUILT_FROM), "aut")
+        raise ConfigError(f"invalid configuration of scenario {self.cfg.name!r}:\n  {section}: {exc} (the "
+                          f"physics rejected this combination; `depoint config show` lists the resolved "
+                          f"fields)") from None
+
+
+def _check_beam(pattern: Pattern, cfg: ScenarioConfig) -> None:
+    """The beam must drop 3 dB below its peak inside the modelled extent on both sides (a flat measured
+    file, or an array too small to form a beam, cannot be matched); the dish is checked by the schema."""
+    if cfg.aut.kind == "parabolic":
+        return
+    extent = max(30.0, 2.0 * cfg.geometry.area_halfwidth_deg + 1.0)
+    t = np.linspace(-extent, extent, 4001)
+    direction = np.zeros((t.size, pattern.dims))
+    direction[:, 0] = t
+    cut = pattern.gain_db(direction, np.zeros(pattern.dims))
+    peak = cut[t.size // 2]
+    if not (cut[: t.size // 2].min() <= peak - 3.0103 and cut[t.size // 2 + 1:].min() <= peak - 3.0103):
+        what = "pattern file" if cfg.aut.kind == "measured" else f"{cfg.aut.kind.upper()} pattern"
+        raise ConfigError(f"invalid configuration of scenario {cfg.name!r}:\n  aut: the {what} never drops 3 dB "
+                          f"below its peak within +-{extent:g} deg of the beam axis: there is no beam to "
+                          f"measure the de-pointing of (allowed: a pattern whose half-power beamwidth is "
+                          f"below {2 * extent:g} deg)")
 
 
 @lru_cache(maxsize=16)
@@ -79,6 +127,7 @@ def _build_cached(cfg_json: str) -> Scenario:
     # Pattern libraries take ~0.1-1 s to tabulate; envs of the same scenario share them.
     cfg = ScenarioConfig.model_validate_json(cfg_json)
     pattern = build_pattern(cfg)
+    _check_beam(pattern, cfg)
     noise = ProbeNoise(peak_snr_db=cfg.noise.peak_snr_db, n_samples=cfg.noise.n_samples,
                        extra_sigma_db=cfg.noise.extra_sigma_db)
     motion = DepointingMotion(dims=cfg.geometry.dims, step_s=cfg.motion.step_s,
@@ -97,10 +146,11 @@ def _formation_cached(cfg_json: str, prior_rms_deg: float | None) -> np.ndarray:
     cfg = ScenarioConfig.model_validate_json(cfg_json)
     sc = build_scenario(cfg)
     prior = cfg.motion.rms_deg if prior_rms_deg is None else prior_rms_deg
-    return optimal_static_formation(sc.pattern, sc.noise, cfg.geometry.n_uavs, prior_rms_deg=prior,
-                                    area_halfwidth_deg=cfg.geometry.area_halfwidth_deg,
-                                    min_separation_deg=cfg.geometry.collision_distance_deg,
-                                    known_offset=cfg.estimator.gain_offset == "calibrated")
+    with _as_config_error(cfg):
+        return optimal_static_formation(sc.pattern, sc.noise, cfg.geometry.n_uavs, prior_rms_deg=prior,
+                                        area_halfwidth_deg=cfg.geometry.area_halfwidth_deg,
+                                        min_separation_deg=cfg.geometry.collision_distance_deg,
+                                        known_offset=cfg.estimator.gain_offset == "calibrated")
 
 
 def crb_formation_deg(cfg: ScenarioConfig, prior_rms_deg: float | None = None) -> np.ndarray:
