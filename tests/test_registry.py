@@ -252,7 +252,7 @@ def test_evaluate_and_export_a_registered_model(run, store, tmp_path, capsys):
     assert main(["export", str(run), "--onnx", str(tmp_path / "x.txt")]) == 2
 
 
-@pytest.mark.parametrize("uri, message", [
+BAD_URIS = [
     ("models:/", "malformed"),
     ("models:/a/b/c", "malformed"),
     ("models:/x@", "malformed"),
@@ -260,15 +260,19 @@ def test_evaluate_and_export_a_registered_model(run, store, tmp_path, capsys):
     (f"models:/{NAME}-typo@champion", "no registered model"),
     (f"models:/{NAME}@best", "has no alias 'best'"),
     (f"models:/{NAME}/42", "has no version 42"),
-])
-def test_bad_model_uris_exit_2_naming_the_uri(run, store, capsys, uri, message):
-    assert main(["register", str(run)]) == 0
+]
+
+
+def test_bad_model_uris_exit_2_naming_the_uri(run, store, capsys):
+    assert main(["register", str(run)]) == 0  # one registry for all cases: real name, real alias
     capsys.readouterr()
-    assert main(["evaluate", uri, "--episodes", "2"]) == 2
-    err = capsys.readouterr().err
-    assert message in err and repr(uri) in err
-    assert main(["export", uri, "--onnx", "p.onnx"]) == 2
-    assert message in capsys.readouterr().err
+    for uri, message in BAD_URIS:
+        assert main(["evaluate", uri, "--episodes", "2"]) == 2, uri
+        err = capsys.readouterr().err
+        assert message in err and repr(uri) in err, (uri, err)
+        assert main(["export", uri, "--onnx", "p.onnx"]) == 2, uri
+        assert message in capsys.readouterr().err, uri
+    assert not Path("p.onnx").exists()
 
 
 def _free_port() -> int:
