@@ -4,7 +4,7 @@ name: parabolic_2d
 aut:
   kind: parabolic
   diameter_m: 0.6
-  frequency_hz: 14.25e9
+  frequency_hz: 14.25e+9     # Hz (YAML needs the sign in the exponent to read a float)
   taper_p: 1
 geometry:
   dims: 2
@@ -25,7 +25,19 @@ motion:
 estimator:
   search_halfwidth_deg: 1.0
   prior: centre
+  prior_limit_deg: null    # the project setting clips the window centre to 1.5 deg
   refine: false
+  matcher: grid
+  gain_offset: unknown
+  calibration_error_db: 0.2
+observation:               # the paper's observation (the settings in env/settings/ change it)
+  include_estimate: false
+  include_kalman: false
+action:                    # the paper's step actions
+  mode: step
+  offset_range_deg: 2.0
+  base: none
+  anchor: match
 reward:
   start_step: 50
   collision_penalty: 0.1

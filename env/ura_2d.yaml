@@ -7,6 +7,7 @@ aut:
   n_y: 24
   spacing_wl: 0.5
   taper: uniform
+  taylor_sidelobe_db: -30.0  # used with taper: taylor
   element_exponent_q: 1.0
   evaluation_angle_deg: [0.0, 5.0]
 geometry:
@@ -28,7 +29,19 @@ motion:
 estimator:
   search_halfwidth_deg: 1.0
   prior: centre
+  prior_limit_deg: null    # the project setting clips the window centre to 1.5 deg
   refine: false
+  matcher: grid
+  gain_offset: unknown
+  calibration_error_db: 0.2
+observation:               # the paper's observation (the settings in env/settings/ change it)
+  include_estimate: false
+  include_kalman: false
+action:                    # the paper's step actions
+  mode: step
+  offset_range_deg: 2.0
+  base: none
+  anchor: match
 reward:
   start_step: 50
   collision_penalty: 0.1

@@ -41,8 +41,10 @@ from ray.rllib.utils.metrics import (
     TIMERS,
 )
 
+from ..errors import UserInputError
 from .buffer import FlatReplayBuffer
 from .callbacks import DepointMetricsCallback
+from .config import EstimatorSettings, estimator_config_dict, td3_training_fields
 from .env_runners import TD3MultiAgentEnvRunner, TD3SingleAgentEnvRunner
 from .episodes import episodes_to_rows
 from .learner import TEAM_CRITIC_ID, TD3TorchLearner
@@ -63,10 +65,6 @@ from .rl_modules import (
 _OBS_LIMIT = 1e4
 TD3_STATE = "td3"
 
-DEFAULT_ESTIMATOR = {"kind": "gru", "hidden": 64, "num_layers": 1, "lr": 1e-3, "use_rate": True,
-                     "train_every": "episode", "data": "buffer", "epochs": 20, "batch_size": 256, "gate": True}
-
-
 def uav_module_id(i: int) -> str:
     return f"uav_{i}"
 
@@ -81,26 +79,18 @@ class TD3Config(AlgorithmConfig):
 
     def __init__(self, algo_class=None):
         super().__init__(algo_class=algo_class or TD3)
-        # --- TD3 (Fujimoto 2018) ---
-        self.gamma = 0.99
-        self.tau = 0.005
-        self.actor_lr = 3e-4
-        self.critic_lr = 3e-4
-        self.train_batch_size_per_learner = 256  # the TD3 minibatch
-        self.hidden = [256, 256]
-        self.policy_delay = 2
-        self.target_noise = 0.2
-        self.target_noise_clip = 0.5
-        self.exploration_noise = 0.1
-        self.num_steps_sampled_before_learning_starts = 5000
-        self.updates_per_env_step = 1.0
-        self.replay_buffer_capacity = 1_000_000
+        # --- TD3 (Fujimoto 2018) and the GRU estimator (estimator_config): the defaults of the typed
+        # policy schema, TD3Settings() / EstimatorSettings() in policies/config.py, the one source the
+        # policy YAMLs follow too (gamma, tau, actor_lr, critic_lr, train_batch_size_per_learner = the TD3
+        # minibatch, hidden, policy_delay, target_noise(_clip), exploration_noise,
+        # num_steps_sampled_before_learning_starts, updates_per_env_step, replay_buffer_capacity) ---
+        for name, value in td3_training_fields().items():
+            setattr(self, name, value)
         # --- speed ---
         self.minibatches_per_update = 50  # TD3 steps per learner_group.update() call
         self.torch_num_threads = 1
         # --- structure / estimator / task ---
         self.structure = "centralized"
-        self.estimator_config = dict(DEFAULT_ESTIMATOR)
         self.env_steps_per_iteration = 1000
         self.metrics_start_step = 50  # de-pointing RMSE counts steps >= this (the reward's start)
         # --- RLlib settings that suit TD3 on this env ---
@@ -141,9 +131,15 @@ class TD3Config(AlgorithmConfig):
         ).items():
             if value is not NotProvided:
                 setattr(self, name, value)
-        if estimator_config is not NotProvided:
-            self.estimator_config = {**DEFAULT_ESTIMATOR, **self.estimator_config, **estimator_config}
+        if estimator_config is not NotProvided:  # validated through EstimatorSettings, kept a plain dict
+            self.estimator_config = estimator_config_dict({**self.estimator_config, **dict(estimator_config)})
         return self
+
+    @property
+    def estimator_settings(self) -> EstimatorSettings:
+        """The GRU settings, typed.  ``estimator_config`` holds their plain-dict form, because RLlib
+        serialises it into the RLModule model_config."""
+        return EstimatorSettings.model_validate(self.estimator_config)
 
     # ------------------------------------------------------------------------------ derived settings
     def scenario_config(self):
@@ -194,8 +190,8 @@ class TD3Config(AlgorithmConfig):
     def team_multi_rl_module_spec(self, inference_only: bool = False) -> MultiRLModuleSpec:
         """CTDE: one actor module per UAV (+ GRU copy) and the one shared critic (learner_only)."""
         lay, obs_space = self._spaces()
-        feat = StateFeaturizer(lay, use_gru=self.estimator_config["kind"] == "gru",
-                               use_rate=self.estimator_config["use_rate"])
+        est = self.estimator_settings
+        feat = StateFeaturizer(lay, use_gru=est.kind == "gru", use_rate=est.use_rate)
         local = self.structure == "ctde_local"
         act_space = gym.spaces.Box(-1.0, 1.0, shape=(lay.dims,), dtype=np.float32)
         specs = {}
@@ -261,6 +257,10 @@ class TD3Config(AlgorithmConfig):
             self._value_error("TD3 supports num_learners <= 1")
         if self.minibatches_per_update < 1:
             self._value_error("minibatches_per_update must be >= 1")
+        try:
+            estimator_config_dict(self.estimator_config, "TD3Config.estimator_config")
+        except UserInputError as exc:
+            self._value_error(str(exc))
 
 
 class TD3(Algorithm):
@@ -320,11 +320,12 @@ class TD3(Algorithm):
             if random_actions:
                 continue
             synced_needed = False
-            if cfg.estimator_config["kind"] == "gru" and cfg.estimator_config["train_every"] == "episode" \
+            est = cfg.estimator_settings
+            if est.kind == "gru" and est.train_every == "episode" \
                     and st["since_gru"] >= self._episode_rows:
                 self._train_estimator(self._episode_rows)
                 synced_needed = True
-            elif cfg.estimator_config["kind"] == "gru" and st["since_gru"] >= self._episode_rows:
+            elif est.kind == "gru" and st["since_gru"] >= self._episode_rows:
                 # per-update GRU training: the gate still decides once per fresh episode
                 self._gate_estimator()
                 st["since_gru"] = 0
@@ -368,7 +369,7 @@ class TD3(Algorithm):
         obs, dep, dep_next = rows[OBS], rows[DEP], rows[DEP_NEXT]
         self.learner_group.foreach_learner(lambda learner: learner.fit_normalizer(obs, dep, dep_next))
         self._td3["fitted"] = True
-        if self.config.estimator_config["kind"] == "gru":
+        if self.config.estimator_settings.kind == "gru":
             # Pre-train on the warm-up data so the first policy actions use a working estimate; with a
             # measurement to refine, the newest warm-up episode is held out and decides whether the
             # pre-trained GRU acts (otherwise the untrained GRU, i.e. that measurement, does).
@@ -404,22 +405,22 @@ class TD3(Algorithm):
         With ``gate`` the newest episode first decides (unseen) whether the previous round's candidate
         replaces the acting GRU (``_gate_estimator``).  ``exclude_latest`` keeps the newest rows out of the
         round (held out for the gate)."""
-        ec = self.config.estimator_config
+        ec = self.config.estimator_settings
         if gate:
             self._gate_estimator()
-        if ec.get("data", "buffer") == "episode":
+        if ec.data == "episode":
             rows = self._buffer.latest(n_rows + exclude_latest)
             rows = {k: v[: len(v) - exclude_latest] for k, v in rows.items()}
-            epochs = ec["epochs"]
+            epochs = ec.epochs
         else:
             idx = self._buffer.sample_indices_excluding_latest(min(n_rows, len(self._buffer) - exclude_latest)
-                                                               * int(ec["epochs"]), exclude_latest)
+                                                               * ec.epochs, exclude_latest)
             rows = self._buffer.gather(idx)
             epochs = 1
         rows = {k: rows[k] for k in (NEXT_OBS, DEP, DEP_NEXT)}
         seed = (self.config.seed or 0) * 100_003 + self._td3["gru_trainings"]
         self.learner_group.foreach_learner(
-            lambda learner: learner.train_estimator(rows, epochs, ec["batch_size"], seed)
+            lambda learner: learner.train_estimator(rows, epochs, ec.batch_size, seed)
         )
         self._td3["since_gru"] = 0
         self._td3["gru_trainings"] += 1

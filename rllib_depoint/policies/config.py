@@ -1,5 +1,10 @@
 """Typed policy configuration: the schema of ``policies/*.yaml`` (structure, TD3 and GRU settings).
 
+These models are the one source of the TD3 and GRU defaults: ``TD3Config()`` (policies/algorithm.py)
+takes its defaults from ``TD3Settings()`` and ``EstimatorSettings()`` through ``td3_training_fields``, the
+shipped YAMLs spell out the same values (tests/test_config_defaults.py checks both), and
+``TD3Config.training(estimator_config=...)`` validates the GRU settings through ``EstimatorSettings``.
+
 Defaults are Fujimoto et al. 2018 ("the parameters of TD3 follow [17]"); the paper's GRU details are
 not published, so the estimator defaults are ours (documented in docs/algorithm.md).
 """
@@ -7,7 +12,7 @@ not published, so the estimator defaults are ours (documented in docs/algorithm.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import Field, model_validator
 
@@ -15,62 +20,104 @@ from ..config_utils import StrictModel, apply_dotted_overrides, source_data, val
 
 Structure = Literal["centralized", "ctde_joint", "ctde_local"]
 
+#: sane upper limits of the network and batch sizes (a typo such as 25600 must not allocate gigabytes)
+MAX_WIDTH = 4096
+MAX_LAYERS = 8
+MAX_BATCH = 65_536
+MAX_BUFFER = 10_000_000
+
 
 class TD3Settings(StrictModel):
-    gamma: float = Field(0.99, gt=0, le=1)
-    tau: float = Field(0.005, gt=0, le=1)
-    actor_lr: float = Field(3e-4, gt=0)
-    critic_lr: float = Field(3e-4, gt=0)
-    batch_size: int = Field(256, ge=1)
-    hidden: list[int] = Field(default_factory=lambda: [256, 256], min_length=1)
-    policy_delay: int = Field(2, ge=1)
-    target_noise: float = Field(0.2, ge=0)
-    target_noise_clip: float = Field(0.5, ge=0)
-    exploration_noise: float = Field(0.1, ge=0)
-    #: env steps of uniformly random actions before the policy acts and learning starts
-    #: (Fujimoto: 25e3 for MuJoCo; the de-pointing task is small, so 5000 by default)
-    warmup_steps: int = Field(5000, ge=0)
-    #: gradient updates per env step (TD3: 1)
-    updates_per_env_step: float = Field(1.0, gt=0)
-    buffer_capacity: int = Field(1_000_000, ge=1)
+    gamma: float = Field(0.99, gt=0, le=1, description="discount factor, (0, 1]")
+    tau: float = Field(0.005, gt=0, le=1, description="Polyak rate of the target networks per update, (0, 1]")
+    actor_lr: float = Field(3e-4, gt=0, le=1, description="actor Adam learning rate, (0, 1]")
+    critic_lr: float = Field(3e-4, gt=0, le=1, description="critic Adam learning rate, (0, 1]")
+    batch_size: int = Field(256, ge=1, le=MAX_BATCH, description=f"TD3 minibatch, rows, 1..{MAX_BATCH}")
+    hidden: list[Annotated[int, Field(ge=1, le=MAX_WIDTH)]] = Field(
+        default_factory=lambda: [256, 256], min_length=1, max_length=MAX_LAYERS,
+        description=f"hidden layer widths of actor and critics, 1..{MAX_LAYERS} layers of 1..{MAX_WIDTH} units")
+    policy_delay: int = Field(2, ge=1, le=100, description="critic updates per actor and target update, 1..100")
+    target_noise: float = Field(0.2, ge=0, le=1, description="std of the target-policy smoothing noise, in "
+                                                             "action units ([-1, 1] per axis), [0, 1]")
+    target_noise_clip: float = Field(0.5, ge=0, le=1, description="clip of the target-policy smoothing noise, "
+                                                                  "action units, [0, 1]")
+    exploration_noise: float = Field(0.1, ge=0, le=1, description="std of the Gaussian exploration noise, "
+                                                                  "action units, [0, 1]")
+    warmup_steps: int = Field(5000, ge=0, le=10_000_000,
+                              description="env steps of uniformly random actions before the policy acts and "
+                                          "learning starts (Fujimoto: 25e3 for MuJoCo; the de-pointing task is "
+                                          "small, so 5000), 0..1e7")
+    updates_per_env_step: float = Field(1.0, gt=0, le=100, description="gradient updates per env step (TD3: 1), "
+                                                                       "(0, 100]")
+    buffer_capacity: int = Field(1_000_000, ge=1, le=MAX_BUFFER,
+                                 description=f"replay buffer capacity, rows (env steps), 1..{MAX_BUFFER}")
 
 
 class EstimatorSettings(StrictModel):
-    #: "gru": the paper's GRU de-pointing estimator; "none": the no-GRU ablation (S-hat = raw block)
-    kind: Literal["gru", "none"] = "gru"
-    hidden: int = Field(64, ge=1)
-    num_layers: int = Field(1, ge=1, le=4)
-    lr: float = Field(1e-3, gt=0)
-    #: the estimate's change since the previous step as an extra actor/critic input (Table I "delta theta")
-    use_rate: bool = True
-    #: "episode": train once per episode of collected data on that episode (paper III-C);
-    #: "update": one supervised step per TD3 minibatch
-    train_every: Literal["episode", "update"] = "episode"
-    #: per-episode training data: "buffer" = rows drawn from the whole replay buffer (default: many
-    #: independent de-pointing trajectories, less overfitting), "episode" = the episode just collected
-    #: (the paper's wording)
-    data: Literal["buffer", "episode"] = "buffer"
-    #: per-episode training = epochs x one episode's worth of rows (batch_size rows per step)
-    epochs: int = Field(20, ge=1)
-    batch_size: int = Field(256, ge=1)
-    #: the trained GRU replaces the acting one only where it measures the next fresh episode (not trained
-    #: on yet) better, so the acting GRU never gets worse than the measurement it refines (a residual GRU
-    #: starts as exactly that measurement); false: every training round acts at once
-    gate: bool = True
+    kind: Literal["gru", "none"] = Field("gru", description="gru: the paper's GRU de-pointing estimator; none: "
+                                                            "the no-GRU ablation (S-hat = the raw block)")
+    hidden: int = Field(64, ge=1, le=1024, description="GRU hidden size, 1..1024")
+    num_layers: int = Field(1, ge=1, le=4, description="stacked GRU layers, 1..4")
+    lr: float = Field(1e-3, gt=0, le=1, description="GRU Adam learning rate, (0, 1]")
+    use_rate: bool = Field(True, description="the estimate's change since the previous step as an extra "
+                                             "actor/critic input (Table I 'delta theta'); off without a GRU")
+    train_every: Literal["episode", "update"] = Field(
+        "episode", description="episode: train once per episode of collected data on that episode (paper "
+                               "III-C); update: one supervised step per TD3 minibatch")
+    data: Literal["buffer", "episode"] = Field(
+        "buffer", description="per-episode training data: buffer -- rows drawn from the whole replay buffer "
+                              "(many independent de-pointing trajectories, less overfitting); episode -- the "
+                              "episode just collected (the paper's wording)")
+    epochs: int = Field(20, ge=1, le=1000, description="per-episode training = epochs x one episode's worth of "
+                                                       "rows (batch_size rows per step), 1..1000")
+    batch_size: int = Field(256, ge=1, le=MAX_BATCH, description=f"GRU minibatch, rows, 1..{MAX_BATCH}")
+    gate: bool = Field(True, description="the trained GRU replaces the acting one only where it measures the "
+                                         "next fresh episode (not trained on yet) better, so the acting GRU "
+                                         "never gets worse than the measurement it refines; false: every "
+                                         "training round acts at once")
+
+    @model_validator(mode="after")
+    def _no_rate_without_gru(self) -> EstimatorSettings:
+        if self.kind == "none" and self.use_rate:
+            # The rate is the change of the GRU estimate; without a GRU there is nothing to difference.
+            object.__setattr__(self, "use_rate", False)
+        return self
 
 
 class PolicyConfig(StrictModel):
-    name: str = "policy"
-    structure: Structure = "centralized"
-    td3: TD3Settings = Field(default_factory=TD3Settings)
-    estimator: EstimatorSettings = Field(default_factory=EstimatorSettings)
+    name: str = Field("policy", min_length=1, max_length=100, description="policy name (progress bar, "
+                                                                          "MLflow), 1-100 chars")
+    structure: Structure = Field("centralized", description="centralized (one actor moves every UAV), "
+                                                            "ctde_joint (actor i sees every UAV's state) or "
+                                                            "ctde_local (actor i sees its own); one shared "
+                                                            "critic either way")
+    td3: TD3Settings = Field(default_factory=TD3Settings, description="TD3 (Fujimoto et al. 2018)")
+    estimator: EstimatorSettings = Field(default_factory=EstimatorSettings,
+                                         description="GRU de-pointing estimator (paper III-C, Fig. 3)")
 
-    @model_validator(mode="after")
-    def _check(self) -> PolicyConfig:
-        if self.estimator.kind == "none" and self.estimator.use_rate:
-            # The rate is the change of the GRU estimate; without a GRU there is nothing to difference.
-            object.__setattr__(self.estimator, "use_rate", False)
-        return self
+
+#: ``TD3Settings`` field -> the ``TD3Config`` attribute that holds it (the other names are the same)
+TD3_CONFIG_NAMES = {"batch_size": "train_batch_size_per_learner",
+                    "warmup_steps": "num_steps_sampled_before_learning_starts",
+                    "buffer_capacity": "replay_buffer_capacity"}
+
+
+def td3_training_fields(td3: TD3Settings | None = None, estimator: EstimatorSettings | None = None
+                        ) -> dict[str, Any]:
+    """The ``TD3Config`` attributes (``training()`` keywords) of TD3 and GRU settings; the defaults of
+    ``TD3Config()`` are ``td3_training_fields()``."""
+    td3 = td3 if td3 is not None else TD3Settings()
+    estimator = estimator if estimator is not None else EstimatorSettings()
+    out = {TD3_CONFIG_NAMES.get(k, k): v for k, v in td3.model_dump().items()}
+    out["estimator_config"] = estimator.model_dump()
+    return out
+
+
+def estimator_config_dict(data: dict[str, Any], source: str = "TD3Config.training(estimator_config=...)"
+                          ) -> dict[str, Any]:
+    """GRU settings validated through ``EstimatorSettings`` (``ConfigError`` naming the field), as the plain
+    dict that travels in the RLModule model_config (RLlib serialises it)."""
+    return validate(EstimatorSettings, dict(data), source).model_dump()
 
 
 def load_policy_config(source: str | Path | dict[str, Any] | PolicyConfig, **overrides: Any) -> PolicyConfig:

@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from .algorithm import TD3Config
-from .config import PolicyConfig, load_policy_config
+from .config import PolicyConfig, load_policy_config, td3_training_fields
 
 
 def make_algorithm_config(
@@ -55,15 +55,9 @@ def make_algorithm_config(
 
 def _policy_training_fields(pol: PolicyConfig, scen) -> dict[str, Any]:
     """The ``TD3Config.training()`` fields that come from the policy YAML (and the scenario's reward start)."""
-    t = pol.td3
-    return dict(
-        structure=pol.structure, gamma=t.gamma, tau=t.tau, actor_lr=t.actor_lr, critic_lr=t.critic_lr,
-        train_batch_size_per_learner=t.batch_size, hidden=list(t.hidden), policy_delay=t.policy_delay,
-        target_noise=t.target_noise, target_noise_clip=t.target_noise_clip,
-        exploration_noise=t.exploration_noise, num_steps_sampled_before_learning_starts=t.warmup_steps,
-        updates_per_env_step=t.updates_per_env_step, replay_buffer_capacity=t.buffer_capacity,
-        estimator_config=pol.estimator.model_dump(), metrics_start_step=scen.reward.start_step,
-    )
+    # the same field mapping that gives TD3Config() its defaults (policies/config.py)
+    return dict(structure=pol.structure, **td3_training_fields(pol.td3, pol.estimator),
+                metrics_start_step=scen.reward.start_step)
 
 
 # --- sweeps (rllib_depoint/tune): dotted YAML fields carried by the TD3Config itself ----------------------

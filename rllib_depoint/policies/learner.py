@@ -133,8 +133,8 @@ class TD3TorchLearner(TorchLearner):
             if m.estimator is not None:
                 p = list(m.candidate_estimator.parameters())
                 self.register_optimizer(module_id=module_id, optimizer_name="estimator",
-                                        optimizer=make_adam(p, cfg.estimator_config["lr"]), params=p,
-                                        lr_or_lr_schedule=cfg.estimator_config["lr"])
+                                        optimizer=make_adam(p, cfg.estimator_settings.lr), params=p,
+                                        lr_or_lr_schedule=cfg.estimator_settings.lr)
 
     @override(TorchLearner)
     def compute_loss_for_module(self, *, module_id, config, batch, fwd_out):
@@ -154,8 +154,8 @@ class TD3TorchLearner(TorchLearner):
         critic_opt = self.get_optimizer(team.critic_id, "critic")
         actor_opts = [self.get_optimizer(mid, "actor") for mid in team.actor_ids]
         est_opt = self.get_optimizer(team.critic_id, "estimator") if team.estimator is not None else None
-        per_update_gru = est_opt is not None and cfg.estimator_config["train_every"] == "update"
-        use_rate = bool(cfg.estimator_config["use_rate"])
+        per_update_gru = est_opt is not None and cfg.estimator_settings.train_every == "update"
+        use_rate = bool(cfg.estimator_settings.use_rate)
 
         critic_losses, actor_losses, q_means, gru_losses = [], [], [], []
         for i in range(k):
@@ -200,7 +200,7 @@ class TD3TorchLearner(TorchLearner):
                 gl = self._estimator_step(est_opt, next_obs, data[DEP_NEXT][sl], data[DEP][sl], use_rate)
                 gru_losses.append(gl)
 
-        if per_update_gru and not cfg.estimator_config.get("gate", True):
+        if per_update_gru and not cfg.estimator_settings.gate:
             team.accept()  # ungated: every step's result acts at once
         self._log_td3_metrics(critic_losses, actor_losses, q_means, gru_losses, k)
         loss = torch.stack(critic_losses).mean()
@@ -273,7 +273,7 @@ class TD3TorchLearner(TorchLearner):
         out = {"candidate": rmse(team.candidate(obs)), "accepted": rmse(team.estimator(obs)),
                "anchor": rmse(team.estimator.anchor(obs)) if team.estimator.layout.anchor_at is not None
                else float("nan")}
-        take = not self.config.estimator_config.get("gate", True) or out["candidate"] < out["accepted"]
+        take = not self.config.estimator_settings.gate or out["candidate"] < out["accepted"]
         if take:
             team.accept()
         out["accepted_now"] = float(take)
@@ -295,14 +295,14 @@ class TD3TorchLearner(TorchLearner):
         with torch.no_grad():
             rmse_before = float((team.candidate(obs)[:, -1] - dep_last).pow(2).sum(-1).mean().sqrt())
         gen = torch.Generator().manual_seed(int(seed))
-        use_rate = bool(self.config.estimator_config["use_rate"])
+        use_rate = bool(self.config.estimator_settings.use_rate)
         n = obs.shape[0]
         for _ in range(int(epochs)):
             perm = torch.randperm(n, generator=gen)
             for j in range(0, n, batch_size):
                 ix = perm[j : j + batch_size]
                 self._estimator_step(opt, obs[ix], dep_last[ix], dep_prev[ix], use_rate)
-        if not self.config.estimator_config.get("gate", True):
+        if not self.config.estimator_settings.gate:
             team.accept()
         return rmse_before
 

@@ -1,0 +1,170 @@
+"""One set of defaults (issue 9, BenchMARL-style): every shipped YAML spells out every field of its model,
+and equals the model's defaults except where it deliberately overrides them (listed here, per file);
+``make_algorithm_config`` of the default scenario and policy equals ``TD3Config()`` on every TD3/GRU
+setting; every field of the scenario and policy models documents its unit and range."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from rllib_depoint.config_utils import field_descriptions, flatten
+from rllib_depoint.env.config import (
+    SETTINGS,
+    ULAAUT,
+    URAAUT,
+    ParabolicAUT,
+    ScenarioConfig,
+    load_scenario,
+    load_setting,
+)
+from rllib_depoint.errors import ConfigError
+from rllib_depoint.policies import PolicyConfig, load_policy_config, make_algorithm_config
+from rllib_depoint.policies.algorithm import TD3Config
+from rllib_depoint.policies.config import EstimatorSettings, TD3Settings, td3_training_fields
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: the deliberate differences of each shipped scenario from ScenarioConfig() (the aut section against the
+#: defaults of its own kind): dotted field -> the shipped value
+SCENARIO_OVERRIDES = {
+    "parabolic_1d": {"name": "parabolic_1d"},
+    "parabolic_2d": {"name": "parabolic_2d", "geometry.dims": 2, "geometry.n_uavs": 3,
+                     "estimator.search_halfwidth_deg": 1.0},
+    # the paper's 20-element ULA (the ULAAUT default is a 16-element array), a larger motion RMS
+    "ula_1d": {"name": "ula_1d", "aut.n_elements": 20, "motion.rms_deg": 0.8},
+    # a 24 x 24 array (URAAUT default 12 x 12)
+    "ura_2d": {"name": "ura_2d", "aut.n_x": 24, "aut.n_y": 24, "geometry.dims": 2, "geometry.n_uavs": 3,
+               "estimator.search_halfwidth_deg": 1.0},
+}
+POLICY_OVERRIDES = {"centralized": {"name": "centralized"},  # the default structure
+                    **{name: {"name": name, "structure": name} for name in ("ctde_joint", "ctde_local")}}
+AUT_DEFAULTS = {"parabolic": ParabolicAUT, "ula": ULAAUT, "ura": URAAUT}
+
+
+def _scenario_defaults(kind: str) -> dict:
+    return flatten(ScenarioConfig.model_construct(aut=AUT_DEFAULTS[kind]()).model_dump(mode="json"))
+
+
+def _diff(shipped: dict, defaults: dict) -> dict:
+    return {k: v for k, v in shipped.items() if not _same(v, defaults[k])}
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, (list, tuple)) or isinstance(b, (list, tuple)):
+        return list(a) == list(b)
+    return a == b or (isinstance(a, (int, float)) and isinstance(b, (int, float)) and float(a) == float(b))
+
+
+def test_every_shipped_file_is_listed():
+    assert sorted(p.stem for p in (ROOT / "env").glob("*.yaml")) == sorted(SCENARIO_OVERRIDES)
+    assert sorted(p.stem for p in (ROOT / "policies").glob("*.yaml")) == sorted(POLICY_OVERRIDES)
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIO_OVERRIDES))
+def test_shipped_scenario_equals_the_defaults_but_for_its_overrides(name):
+    raw = flatten(yaml.safe_load((ROOT / "env" / f"{name}.yaml").read_text()))
+    # YAML reads 14.25e9 (no sign in the exponent) as a string, which pydantic would coerce: write floats
+    assert not [k for k, v in raw.items() if isinstance(v, str) and k not in ("name",)
+                and isinstance(flatten(ScenarioConfig().model_dump()).get(k, ""), float)]
+    defaults = _scenario_defaults(raw["aut.kind"])
+    # spelled out in full: a reader of the YAML sees every setting, and nothing it names is unknown
+    assert set(raw) == set(defaults), set(raw) ^ set(defaults)
+    assert _diff(raw, defaults) == SCENARIO_OVERRIDES[name]
+    # and it loads to exactly that
+    loaded = flatten(load_scenario(ROOT / "env" / f"{name}.yaml").model_dump(mode="json"))
+    assert _diff(loaded, defaults) == SCENARIO_OVERRIDES[name]
+
+
+@pytest.mark.parametrize("name", sorted(POLICY_OVERRIDES))
+def test_shipped_policy_equals_the_defaults_but_for_its_structure(name):
+    raw = flatten(yaml.safe_load((ROOT / "policies" / f"{name}.yaml").read_text()))
+    defaults = flatten(PolicyConfig().model_dump(mode="json"))
+    assert set(raw) == set(defaults), set(raw) ^ set(defaults)
+    assert _diff(raw, defaults) == POLICY_OVERRIDES[name]
+
+
+#: the TD3Config attributes the policy YAML sets: each TD3/GRU setting
+TD3_ATTRIBUTES = ["gamma", "tau", "actor_lr", "critic_lr", "train_batch_size_per_learner", "hidden", "policy_delay",
+                  "target_noise", "target_noise_clip", "exploration_noise",
+                  "num_steps_sampled_before_learning_starts", "updates_per_env_step", "replay_buffer_capacity",
+                  "estimator_config", "structure", "metrics_start_step"]
+
+
+def test_default_policy_builds_exactly_td3config_defaults():
+    built = make_algorithm_config(ROOT / "env" / "parabolic_1d.yaml", ROOT / "policies" / "centralized.yaml")
+    default = TD3Config()
+    for attr in TD3_ATTRIBUTES:
+        assert getattr(built, attr) == getattr(default, attr), attr
+    # every TD3/GRU field of the schema reaches a TD3Config attribute, none is left out of the comparison
+    assert set(td3_training_fields()) | {"structure", "metrics_start_step"} == set(TD3_ATTRIBUTES)
+    assert default.estimator_config == EstimatorSettings().model_dump()
+    assert default.hidden == TD3Settings().hidden and default.hidden is not TD3Settings().hidden
+
+
+def test_estimator_config_is_validated_and_stays_a_plain_dict():
+    cfg = TD3Config().training(estimator_config={"hidden": 32})
+    assert type(cfg.estimator_config) is dict and cfg.estimator_config["hidden"] == 32
+    assert cfg.estimator_settings == EstimatorSettings(hidden=32)
+    for bad, field in [({"hidden": 0}, "hidden"), ({"hiden": 3}, "hiden"), ({"lr": float("inf")}, "lr"),
+                       ({"kind": "lstm"}, "kind"), ({"num_layers": 9}, "num_layers")]:
+        with pytest.raises(ConfigError, match=field):
+            TD3Config().training(estimator_config=bad)
+    # no GRU, no rate: the same rule through the typed model as through the policy YAML
+    assert TD3Config().training(estimator_config={"kind": "none"}).estimator_config["use_rate"] is False
+    assert load_policy_config({"estimator": {"kind": "none"}}).estimator.use_rate is False
+    # a dict assigned past training() is still checked before anything is built
+    cfg = make_algorithm_config(ROOT / "env" / "parabolic_1d.yaml", ROOT / "policies" / "centralized.yaml")
+    cfg.estimator_config = {**cfg.estimator_config, "epochs": 0}
+    with pytest.raises(ValueError, match="epochs"):
+        cfg.validate()
+
+
+@pytest.mark.parametrize("model", [ScenarioConfig, PolicyConfig], ids=lambda m: m.__name__)
+def test_every_field_documents_unit_and_range(model):
+    docs = field_descriptions(model)
+    missing = [k for k, v in docs.items() if len(v) < 12]
+    assert not missing, f"fields without a description: {missing}"
+    assert len(docs) >= (40 if model is ScenarioConfig else 25)
+    numeric = {k for k, v in flatten(ScenarioConfig.model_construct(aut=URAAUT()).model_dump() if model is ScenarioConfig
+                                     else model().model_dump()).items()
+               if isinstance(v, (int, float, list, tuple)) and not isinstance(v, bool)}
+    for key in numeric:
+        if key in docs and key not in ("geometry.dims",):
+            text = docs[key]
+            # a range: [a, b], (a, b], a..b, or (for a free-form count) a bound in words
+            assert any(tok in text for tok in ("[", "(", "..", "<=", "<")), (key, text)
+
+
+def test_settings_are_yaml_overlays_with_a_mapping_accessor():
+    assert list(SETTINGS) == ["paper", "project"]
+    project = SETTINGS["project"]
+    assert project == load_setting("project").overrides
+    assert project["action.mode"] == "offset" and project["observation.include_kalman"] is True
+    project["action.mode"] = "changed"  # a fresh dict each time: nobody changes the shipped setting
+    assert SETTINGS["project"]["action.mode"] == "offset"
+    assert "best" not in SETTINGS
+    with pytest.raises(KeyError):
+        SETTINGS["best"]
+    assert load_setting("none").overrides == {}
+    with pytest.raises(ConfigError, match="paper, project, none"):
+        load_setting("best")
+    for name in SETTINGS:
+        for scen in SCENARIO_OVERRIDES:
+            cfg = load_scenario(ROOT / "env" / f"{scen}.yaml", setting=name)
+            applied = flatten(cfg.model_dump(mode="json"))
+            assert all(_same(applied[k], v) for k, v in SETTINGS[name].items())
+
+
+def test_a_bad_setting_file_names_the_field(tmp_path):
+    bad = tmp_path / "s.yaml"
+    bad.write_text("name: mine\noverrides:\n  action.mood: offset\n")
+    with pytest.raises(ConfigError, match="overrides.action.mood: not a scenario field"):
+        load_setting(bad)
+    bad.write_text("name: mine\noverrides:\n  action.mode: jump\n")
+    with pytest.raises(ConfigError, match="action.mode"):
+        load_setting(bad)
+    bad.write_text("name: mine\noverrides:\n  action.mode: step\n  geometry.n_uavs: 3\n")
+    assert load_scenario(ROOT / "env" / "parabolic_1d.yaml", setting=str(bad)).geometry.n_uavs == 3
