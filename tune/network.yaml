@@ -14,7 +14,8 @@ budget:
   report_every_steps: 2000       # one Tune iteration: validation + checkpoint
   grace_period_steps: 8000       # warm-up (5000 random steps) + 3 episodes of learning before ASHA may stop it
   reduction_factor: 2
-trials: 24
+  time_budget_s: 3600            # the whole sweep: about an hour on the shared 2-core box
+trials: 24                       # at most; the time budget decides how many run
 concurrency: 2
 seed: 0
 validation:

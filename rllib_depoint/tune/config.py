@@ -13,7 +13,8 @@ dotted policy and scenario fields::
     fixed: {policy: {td3.warmup_steps: 2000}, scenario: {}}
     metric: validation_rmse_deg            # or validation_match_rmse_deg
     mode: min
-    budget: {steps_per_trial: 20000, report_every_steps: 2000, grace_period_steps: 8000, reduction_factor: 2}
+    budget: {steps_per_trial: 20000, report_every_steps: 2000, grace_period_steps: 8000, reduction_factor: 2,
+             time_budget_s: 3600}
     trials: 20
     concurrency: 2
     seed: 0
@@ -169,6 +170,9 @@ class Budget(StrictModel):
     grace_period_steps: int = Field(ge=50)
     #: ASHA: keep the best 1/reduction_factor of the trials at each rung
     reduction_factor: float = Field(2.0, gt=1)
+    #: wall-clock budget of the whole sweep (Tune's time_budget_s): at the deadline the trials still
+    #: running stop where they are and no new trial starts; null: until ``trials`` have run
+    time_budget_s: float | None = Field(None, gt=0)
 
     @model_validator(mode="after")
     def _consistent(self):

@@ -141,14 +141,17 @@ def write_plots(out: Path, dest: Path) -> list[Path]:
     # the trial table
     names = [short_name(k, f) for k, f in searched_fields(sweep)]
     other = METRICS[1] if sweep.metric == METRICS[0] else METRICS[0]
-    fields = ["trial", "defaults", "state", *names, "iterations", "env_steps", sweep.metric, other, "wall_s"]
+    fields = ["trial", "defaults", "state", *names, "iterations", "env_steps", sweep.metric, other, "wall_s",
+              "env_steps_per_s"]
     table = []
     for r in rows:
         last = r["history"][-1] if r["history"] else {}
         table.append({"trial": r["trial_id"], "defaults": r["is_defaults"], "state": r["state"],
                       **{n: _cell(r["values"].get(n)) for n in names}, "iterations": r["iterations"],
                       "env_steps": r["env_steps"] or last.get(ENV_STEPS, 0), sweep.metric: _num(r["metric"]),
-                      other: _num(last.get(METRIC_PREFIX + other, float("nan"))), "wall_s": _num(r["wall_s"], 0)})
+                      other: _num(last.get(METRIC_PREFIX + other, float("nan"))), "wall_s": _num(r["wall_s"], 0),
+                      # the trial's own wall time (training + validation + checkpoints) per env step
+                      "env_steps_per_s": _num((r["env_steps"] or 0) / r["wall_s"], 1) if r["wall_s"] > 0 else ""})
     with (dest / "trials.csv").open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=fields)
         w.writeheader()

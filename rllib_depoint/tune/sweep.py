@@ -123,7 +123,8 @@ def make_tuner(sweep: SweepConfig, out: Path, tracking: dict[str, Any] | None, u
         param_space=build_param_space(sweep, tracking),
         tune_config=tune.TuneConfig(
             search_alg=ConcurrencyLimiter(searcher, max_concurrent=sweep.concurrency), scheduler=scheduler,
-            num_samples=sweep.trials, trial_dirname_creator=_trial_dirname, reuse_actors=False),
+            num_samples=sweep.trials, trial_dirname_creator=_trial_dirname, reuse_actors=False,
+            time_budget_s=b.time_budget_s),
         run_config=tune.RunConfig(
             name=out.name, storage_path=str(out.parent), stop={TRAIN_ITERATION: b.iterations},
             checkpoint_config=tune.CheckpointConfig(checkpoint_frequency=1, num_to_keep=2, checkpoint_at_end=True),
@@ -176,11 +177,15 @@ def _tracking(sweep: SweepConfig, out: Path, uri: str, parent_run_id: str | None
 
 def _finish(sweep: SweepConfig, out: Path, state: dict, grid_ok: bool) -> None:
     uri, parent = state.get("tracking_uri"), state.get("parent_run_id")
+    rows = trial_rows(out)
+    unfinished = [r["trial_id"] for r in rows if r["state"] not in ("TERMINATED", "ERROR")]
+    if unfinished:  # stopped (SIGINT/SIGTERM) before every trial ended: resumable
+        print(f"sweep stopped with {len(unfinished)} unfinished trial(s); continue it with "
+              f"depoint sweep --resume {out}", flush=True)
     if parent:
         from .tracking import close_run, tidy_sweep_runs
 
-        tidy_sweep_runs(uri, parent)
-        rows = trial_rows(out)
+        tidy_sweep_runs(uri, parent)  # the stopped trials' runs: KILLED (a resume continues them)
         best = best_row(rows, sweep)
         if best is not None:
             from mlflow.tracking import MlflowClient
@@ -188,15 +193,15 @@ def _finish(sweep: SweepConfig, out: Path, state: dict, grid_ok: bool) -> None:
             client = MlflowClient(uri)
             client.log_metric(parent, f"best_{sweep.metric}", best["metric"])
             client.set_tag(parent, "depoint.best_trial", best["trial_id"])
-        close_run(uri, parent, "FINISHED" if grid_ok else "FAILED")
+        close_run(uri, parent, "KILLED" if unfinished else "FINISHED" if grid_ok else "FAILED")
 
 
 def _tune_env() -> None:
     # the legacy console output, so the CLIReporter table is used (Tune's new output ignores reporters)
     os.environ["RAY_AIR_NEW_OUTPUT"] = "0"
-    # experiment state (which trials finished) saved every 2 s instead of >= 10 s: a driver killed right
+    # experiment state (which trials finished) saved every 5 s instead of >= 10 s: a driver killed right
     # after a trial finished resumes with that trial finished, instead of restoring it once more
-    os.environ.setdefault("TUNE_GLOBAL_CHECKPOINT_S", "2")
+    os.environ.setdefault("TUNE_GLOBAL_CHECKPOINT_S", "5")
 
 
 def run_sweep(sweep_path: str, out: Path | None = None, trials: int | None = None, concurrent: int | None = None,
