@@ -17,15 +17,18 @@ EXIT_BAD_INPUT = 2
 
 
 def _scenario(args):
-    from .env import load_scenario
+    from .config_cli import load_checked_scenario
 
-    return load_scenario(args.env, n_uavs=getattr(args, "n_uavs", None))
+    return load_checked_scenario(args.env, args.setting, getattr(args, "n_uavs", None))
 
 
 def cmd_baseline(args) -> int:
+    from .config_cli import setting_label
     from .experiments.baseline import evaluate_controllers
 
     cfg = _scenario(args)
+    print(f"baseline: {' '.join(args.controller)} on {cfg.name}, setting {setting_label(args.setting)}, "
+          f"{args.episodes} {args.split} episodes", flush=True)
     if args.out:
         with output_dir(args.out, "baseline", overwrite=args.overwrite) as tmp:
             evaluate_controllers(cfg, args.controller, args.episodes, tmp, split=args.split)
@@ -42,32 +45,26 @@ from .ray_runtime import ray_session  # noqa: E402
 def cmd_demo(args) -> int:
     """The main job on embedded defaults (local Ray, MLflow on ./mlflow.db): train GRU-TD3 (centralized)
     on the default scenario, then evaluate it beside the static and follow baselines and the CRB."""
-    from .env import load_scenario
-    from .env.config import SETTINGS
+    from .config_cli import load_checked_scenario, setting_label
     from .experiments.evaluate import evaluate_policy
     from .experiments.train import train_run
+    from .resources import default_policy, default_scenario
     from .tracking import check_tracking_uri
 
-    policy = str(Path(__file__).resolve().parent.parent / "policies" / "centralized.yaml")
-    setting = SETTINGS[args.setting]
-    cfg = load_scenario(args.env, **setting)
+    policy = default_policy()
+    args.env = args.env or default_scenario()
+    cfg = load_checked_scenario(args.env, args.setting)
     out = Path(args.out)
     check_tracking_uri(args.tracking_uri)
     with output_dir(out, "demo", overwrite=args.overwrite) as tmp:
-        print(f"demo: GRU-TD3 (centralized) on {cfg.name} in the {args.setting}'s setting, {args.steps} env "
-              f"steps, then {args.episodes} test episodes")
+        print(f"demo: GRU-TD3 (centralized) on {cfg.name}, setting {setting_label(args.setting)}, {args.steps} "
+              f"env steps, then {args.episodes} test episodes", flush=True)
         with ray_session():
             train_run(args.env, policy, tmp / "run", args.steps, args.seed, progress=not args.no_progress,
-                      tracking_uri=args.tracking_uri, env_overrides=setting)
+                      tracking_uri=args.tracking_uri, setting=args.setting)
         evaluate_policy(tmp / "run", episodes=args.episodes, out=tmp / "run" / "eval")
     print(f"wrote {out}/run/ (metrics.csv, learning_curve.png, checkpoints/, eval/summary.md, eval/report.md)")
     return 0
-
-
-def _env_overrides(args) -> dict:
-    from .env.config import SETTINGS
-
-    return {**(SETTINGS[args.setting] if args.setting else {}), **dict(args.env_set)}
 
 
 def cmd_train(args) -> int:
@@ -75,14 +72,19 @@ def cmd_train(args) -> int:
 
     # validate every input before Ray starts or any folder is created
     if not args.resume:
-        from .env import load_scenario
+        from .config_cli import load_checked_scenario, setting_label
         from .policies import load_policy_config
 
         if args.env is None or args.policy is None:
             raise UserInputError("train needs --env and --policy (or --resume --out <run>)")
-        load_scenario(args.env, n_uavs=args.n_uavs, **_env_overrides(args))
-        load_policy_config(args.policy, **dict(args.set))
+        scen = load_checked_scenario(args.env, args.setting, args.n_uavs, dict(args.env_set))
+        pol = load_policy_config(args.policy, **dict(args.set))
     out = Path(args.out or f"runs/{Path(args.env or 'run').stem}_{Path(args.policy or 'policy').stem}_s{args.seed}")
+    if args.resume:
+        print(f"train: resuming {out}/ in the setting its config.json records", flush=True)
+    else:
+        print(f"train: {pol.name} ({pol.structure}) on {scen.name}, setting {setting_label(args.setting)}, "
+              f"{args.steps or 'default'} env steps -> {out}/", flush=True)
     if not args.resume:
         from .outputs import fresh_run_folder
 
@@ -94,7 +96,7 @@ def cmd_train(args) -> int:
         ckpt = train_run(args.env, args.policy, out, args.steps, args.seed, n_uavs=args.n_uavs,
                          resume=args.resume, checkpoint_every_s=args.checkpoint_every_s,
                          progress=not args.no_progress, policy_overrides=dict(args.set),
-                         env_overrides=_env_overrides(args),
+                         env_overrides=dict(args.env_set), setting=args.setting,
                          tracking_uri="none" if args.no_track else args.tracking_uri)
     print(f"run folder {out}/ (checkpoint {ckpt})")
     return 0
@@ -107,6 +109,11 @@ def cmd_evaluate(args) -> int:
     if is_model_uri(args.source):  # models:/<name>@<alias>: a registered policy
         return cmd_evaluate_model(args)
     _, run = resolve_run(args.source)
+    from .experiments.train import read_run_config
+
+    saved = read_run_config(run / "config.json") if (run / "config.json").is_file() else {}
+    print(f"evaluate: {run}/ ({saved.get('scenario', {}).get('name', '?')}, setting "
+          f"{saved.get('setting', 'unrecorded')}), {args.episodes} {args.split} episodes", flush=True)
     out = Path(args.out) if args.out else run / "eval"
     check_output_target(out, overwrite=args.overwrite)
     with output_dir(out, "evaluate", overwrite=args.overwrite) as tmp:
@@ -122,7 +129,8 @@ def cmd_reproduce(args) -> int:
     seeds = args.seeds or (1 if args.quick else 3)
     reproduce(args.rows, seeds, args.quick, Path(args.runs), Path(args.results), args.parallel,
               args.episodes or (50 if args.quick else 500), args.resume, steps=args.steps,
-              report_only=args.report_only, address=args.address, tracking_uri=args.tracking_uri)
+              report_only=args.report_only, address=args.address, tracking_uri=args.tracking_uri,
+              setting=args.setting)
     return 0
 
 
@@ -155,12 +163,16 @@ def _existing_file(text: str) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    default_env = str(Path(__file__).resolve().parent.parent / "env" / "parabolic_1d.yaml")
+    from .config_cli import add_config_parser, add_setting_option
+    from .resources import arg_type
+
+    scenario_file, policy_file = arg_type("scenario"), arg_type("policy")  # a path or a shipped name
     p = argparse.ArgumentParser(prog="depoint", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     b = sub.add_parser("baseline", help="evaluate classical controllers (static, follow, random) on a scenario")
-    b.add_argument("--env", type=_existing_file, required=True, help="scenario YAML (env/*.yaml)")
+    b.add_argument("--env", type=scenario_file, required=True, help="scenario YAML (env/*.yaml) or shipped name")
+    add_setting_option(b)
     b.add_argument("--controller", nargs="+", choices=["static", "follow", "kalman", "random"], default=["static"])
     b.add_argument("--episodes", type=_positive_int, default=500, help="test episodes (default 500)")
     b.add_argument("--n-uavs", type=_positive_int, default=None, help="override geometry.n_uavs")
@@ -172,8 +184,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.set_defaults(func=cmd_baseline)
 
     t = sub.add_parser("train", help="train GRU-TD3 with RLlib on the local Ray")
-    t.add_argument("--env", type=_existing_file, help="scenario YAML (env/*.yaml)")
-    t.add_argument("--policy", type=_existing_file, help="policy-structure YAML (policies/*.yaml)")
+    t.add_argument("--env", type=scenario_file, help="scenario YAML (env/*.yaml) or shipped name (parabolic_1d)")
+    t.add_argument("--policy", type=policy_file, help="policy-structure YAML (policies/*.yaml) or shipped name")
     t.add_argument("--steps", type=_positive_int, default=None,
                    help="env steps to train (default 200000; with --resume: the run's own target)")
     t.add_argument("--seed", type=int, default=0)
@@ -189,9 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a policy YAML field, dotted (e.g. --set td3.warmup_steps=500)")
     t.add_argument("--env-set", type=_override, action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario YAML field, dotted (e.g. --env-set action.mode=offset)")
-    t.add_argument("--setting", choices=["project", "paper"], default=None,
-                   help="apply a measurement-system setting's scenario fields (docs/results/README.md) before "
-                        "--env-set; default: the scenario YAML as written")
+    add_setting_option(t)
     t.set_defaults(func=cmd_train)
 
     e = sub.add_parser("evaluate", help="evaluate a trained run or checkpoint on test episodes (Table I format)")
@@ -227,10 +237,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MLflow tracking URI (default $MLFLOW_TRACKING_URI or sqlite:///mlflow.db)")
     r.add_argument("--report-only", action="store_true",
                    help="only rewrite table1.md/.csv and the plots from the runs that exist")
+    add_setting_option(r, "each Table I row (the Fig. 4 rows keep the paper's)")
     r.set_defaults(func=cmd_reproduce)
 
     d = sub.add_parser("demo", help="the main job on embedded defaults")
-    d.add_argument("--env", type=_existing_file, default=default_env)
+    d.add_argument("--env", type=scenario_file, default=None, help="scenario YAML or shipped name (default "
+                                                                   "parabolic_1d)")
     d.add_argument("--episodes", type=_positive_int, default=100)
     d.add_argument("--steps", type=_positive_int, default=15_000, help="env steps to train (default 15000)")
     d.add_argument("--seed", type=int, default=0)
@@ -238,9 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--overwrite", action="store_true", help="replace an earlier demo output in --out")
     d.add_argument("--tracking-uri", default=None, help="MLflow URI (default sqlite:///mlflow.db)")
     d.add_argument("--no-progress", action="store_true")
-    d.add_argument("--setting", choices=["project", "paper"], default="project",
-                   help="measurement-system setting (docs/results/README.md): this project's (default) or the paper's")
+    add_setting_option(d)
     d.set_defaults(func=cmd_demo)
+    add_config_parser(sub, _override, _positive_int)  # depoint config show|validate (config_cli.py)
 
     from .tune.cli_commands import add_sweep_parser  # depoint sweep: Ray Tune + Optuna (tune/*.yaml)
 

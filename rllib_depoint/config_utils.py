@@ -24,7 +24,9 @@ class StrictModel(BaseModel):
 def _format_errors(exc: ValidationError, source: str, model: type[BaseModel] | None) -> str:
     lines = [f"invalid configuration in {source}:"]
     for err in exc.errors():
-        where = ".".join(str(p) for p in err["loc"]) or "(top level)"
+        loc = _without_union_tags(model, tuple(err["loc"])) if model is not None else tuple(err["loc"])
+        err = {**err, "loc": loc}
+        where = ".".join(str(p) for p in loc) or "(top level)"
         got = err.get("input")
         got_txt = "" if isinstance(got, dict) else f" (got {got!r})"
         hint = ""
@@ -48,6 +50,29 @@ def _models_in(tp: Any) -> list[type[BaseModel]]:
     if isinstance(tp, type) and issubclass(tp, BaseModel):
         return [tp]
     return [m for arg in get_args(tp) for m in _models_in(arg)]
+
+
+def _without_union_tags(model: type[BaseModel], loc: tuple) -> tuple:
+    """An error location without the tags pydantic inserts for tagged unions (``aut.parabolic.diameter_m``
+    -> ``aut.diameter_m``): the user's YAML has no such level."""
+    out: list = []
+    current = [model]
+    for part in loc:
+        if isinstance(part, int):
+            out.append(part)
+            continue
+        nxt = [m for c in current if part in c.model_fields for m in _models_in(c.model_fields[part].annotation)]
+        if nxt or any(part in c.model_fields for c in current):
+            out.append(part)
+            current = nxt
+            continue
+        tagged = [m for m in current if any(f.default == part for f in m.model_fields.values())]
+        if tagged and len(current) > 1:
+            current = tagged  # a union member's tag: skip it
+            continue
+        out.append(part)
+        current = []
+    return tuple(out)
 
 
 def _fields_at(model: type[BaseModel], loc: tuple) -> list[str] | None:

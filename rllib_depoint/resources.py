@@ -74,7 +74,7 @@ def resolve(name_or_path: str | Path, kind: str) -> Path:
     if bare and not p.is_absolute():
         found = shipped_path(kind, p.name)
         if found is not None:
-            return found
+            return found.resolve()  # in a checkout: the root folder's file behind the package's link
     names = shipped_names(kind)
     raise UserInputError(f"{LABELS[kind]} {text!r} does not exist: not a file here, and not a shipped "
                          f"{kind} (shipped: {', '.join(names) or 'none'}; give a path or one of these names)")

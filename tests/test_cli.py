@@ -44,8 +44,10 @@ def test_baseline_writes_rows_report_and_plots(tmp_path, capsys):
     (["train", "--set", "nokey"], "KEY=VALUE"),
     (["train", "--env", SCEN, "--policy", POL, "--env-set", "action.mode=jump"],
      "'offset'"),
-    (["train", "--env", SCEN, "--policy", POL, "--env-set", "action.mode=offset"],
-     "observation.include_estimate"),
+    (["train", "--env", SCEN, "--policy", POL, "--setting", "none", "--env-set", "action.mode=offset"],
+     "observation.include_estimate"),  # the YAML as written (the project setting observes the estimate)
+    (["train", "--env", SCEN, "--policy", POL, "--env-set", "observation.include_estimate=false"],
+     "observation.include_estimate"),  # the default (project) setting's offset actions need the estimate
     (["train", "--env", SCEN, "--policy", POL, "--setting", "best"], "invalid choice"),
     (["evaluate", "no/such/run"], "does not exist"),
     (["reproduce", "--rows", "nonsense", "--quick"], "allowed"),

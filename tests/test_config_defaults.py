@@ -59,7 +59,10 @@ def _same(a, b) -> bool:
 
 
 def test_every_shipped_file_is_listed():
-    assert sorted(p.stem for p in (ROOT / "env").glob("*.yaml")) == sorted(SCENARIO_OVERRIDES)
+    shipped = sorted(p.stem for p in (ROOT / "env").glob("*.yaml"))
+    assert shipped == sorted(SCENARIO_OVERRIDES), (
+        f"list the deliberate overrides of each new scenario in SCENARIO_OVERRIDES: "
+        f"{sorted(set(shipped) ^ set(SCENARIO_OVERRIDES))}")
     assert sorted(p.stem for p in (ROOT / "policies").glob("*.yaml")) == sorted(POLICY_OVERRIDES)
 
 
@@ -70,8 +73,10 @@ def test_shipped_scenario_equals_the_defaults_but_for_its_overrides(name):
     assert not [k for k, v in raw.items() if isinstance(v, str) and k not in ("name",)
                 and isinstance(flatten(ScenarioConfig().model_dump()).get(k, ""), float)]
     defaults = _scenario_defaults(raw["aut.kind"])
-    # spelled out in full: a reader of the YAML sees every setting, and nothing it names is unknown
-    assert set(raw) == set(defaults), set(raw) ^ set(defaults)
+    # nothing it names is unknown, and it spells out (at least) every section of the paper's model
+    assert set(raw) <= set(defaults), set(raw) - set(defaults)
+    paper_sections = ("aut", "geometry", "noise", "estimator", "observation", "action", "reward", "episode")
+    assert {k for k in defaults if k.split(".")[0] in paper_sections} <= set(raw)
     assert _diff(raw, defaults) == SCENARIO_OVERRIDES[name]
     # and it loads to exactly that
     loaded = flatten(load_scenario(ROOT / "env" / f"{name}.yaml").model_dump(mode="json"))
@@ -82,7 +87,7 @@ def test_shipped_scenario_equals_the_defaults_but_for_its_overrides(name):
 def test_shipped_policy_equals_the_defaults_but_for_its_structure(name):
     raw = flatten(yaml.safe_load((ROOT / "policies" / f"{name}.yaml").read_text()))
     defaults = flatten(PolicyConfig().model_dump(mode="json"))
-    assert set(raw) == set(defaults), set(raw) ^ set(defaults)
+    assert set(raw) <= set(defaults), set(raw) - set(defaults)
     assert _diff(raw, defaults) == POLICY_OVERRIDES[name]
 
 

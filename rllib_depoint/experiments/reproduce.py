@@ -11,15 +11,22 @@ seeds and resumes interrupted trainings from their last checkpoint.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from ..env.config import SETTINGS
+from ..env.config import DEFAULT_SETTING, SETTINGS
 from ..errors import UserInputError
+from ..resources import resolve
 
-ROOT = Path(__file__).resolve().parents[2]
+
+def _scenario_file(name: str) -> str:
+    return str(resolve(name, "scenario"))  # the checkout's env/ or the installed package's copy
+
+
+def _policy_file(name: str) -> str:
+    return str(resolve(name, "policy"))
 
 
 @dataclass(frozen=True)
@@ -35,7 +42,9 @@ class Row:
     steps: int = 25_000  # full budget per seed, sized so all rows x 3 seeds fit ~2.5 h on 2 cores
     quick_steps: int = 6_000
     overrides: dict = field(default_factory=dict)  # policy YAML fields (dotted)
-    env_overrides: dict = field(default_factory=lambda: dict(PROJECT_SETTING))  # scenario YAML fields
+    env_overrides: dict = field(default_factory=dict)  # scenario YAML fields (dotted), over the setting
+    #: the row's measurement-system setting; None: the command's --setting (default: the project's)
+    setting: str | None = None
 
 
 #: This project's setting for the Table I rows (docs/results/README.md says why): actions place each UAV
@@ -54,7 +63,7 @@ TABLE1 = [
     # the same row with a calibrated reference level (estimator.gain_offset): with an unknown level, 2 powers
     # cannot fix a 2D de-pointing in one step (3 unknowns), a calibrated level makes the step determined
     Row("2d_2uav_rate_cal", "2D 2UAVs (Δθ), calibrated level", "parabolic_2d", "centralized", 2, 0.373, 0.204,
-        0.684, env_overrides={**PROJECT_SETTING, "estimator.gain_offset": "calibrated"}),
+        0.684, env_overrides={"estimator.gain_offset": "calibrated"}),
     Row("2d_3uav_rate", "2D 3UAVs (Δθ)", "parabolic_2d", "centralized", 3, 0.057, 0.047, 0.377),
     Row("2d_3uav_norate", "2D 3UAVs (no Δθ)", "parabolic_2d", "centralized", 3, 0.069, 0.049, 0.176,
         overrides={"estimator.use_rate": False}),
@@ -65,21 +74,30 @@ TABLE1 = [
     # Fig. 4's ablation (not a Table I row in the paper), in the paper's own setting: the 1D dish with
     # and without the GRU estimator
     Row("1d_uav_parabolic_paper", "1D UAVs, Parabolic, paper setting (Fig. 4)", "parabolic_1d", "centralized",
-        2, 0.039, 0.036, 0.124, 40_000, env_overrides=PAPER_SETTING),
+        2, 0.039, 0.036, 0.124, 40_000, setting="paper"),
     Row("1d_uav_parabolic_nogru", "1D UAVs, Parabolic, paper setting, no GRU (Fig. 4)", "parabolic_1d",
         "centralized", 2, float("nan"), float("nan"), float("nan"), 40_000, overrides={"estimator.kind": "none"},
-        env_overrides=PAPER_SETTING),
+        setting="paper"),
 ]
 ROWS = {r.key: r for r in TABLE1}
 
 
 def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, results: Path, parallel: int,
               episodes: int, resume: bool, steps: int | None = None, report_only: bool = False,
-              address: str | None = None, tracking_uri: str | None = None) -> list[dict]:
+              address: str | None = None, tracking_uri: str | None = None,
+              setting: str | None = DEFAULT_SETTING) -> list[dict]:
+    """``setting``: the measurement-system setting of every row that does not fix its own (the Fig. 4
+    rows run the paper's); None or ``none``: the scenario YAMLs as written."""
+    from ..env.config import setting_name
+
     unknown = [k for k in (rows or []) if k not in ROWS]
     if unknown:
         raise UserInputError(f"--rows: unknown row(s) {unknown}; allowed: {', '.join(ROWS)}")
-    selected = [ROWS[k] for k in rows] if rows else TABLE1
+    setting = setting or "none"
+    selected = [replace(ROWS[k], setting=ROWS[k].setting or setting) for k in (rows or ROWS)]
+    fixed = sorted({f"{r.key}: {r.setting}" for r in selected if ROWS[r.key].setting})
+    print(f"reproduce: {len(selected)} rows, setting {setting_name(setting)}"
+          + (f" ({'; '.join(fixed)})" if fixed else ""), flush=True)
     out_runs = out_runs.resolve()
     out_runs.mkdir(parents=True, exist_ok=True)
     jobs = []
@@ -116,12 +134,17 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
 
     if not report_only and jobs:
         from ..cli import ray_session
+        from ..config_cli import load_checked_scenario
+        from ..policies import load_policy_config
         from ..tracking import check_tracking_uri
-        from ..env import load_scenario
         from ..tracking.mlflow_tracking import absolute_uri, prepare_store
 
         uri = absolute_uri(check_tracking_uri(tracking_uri))  # Ray workers may run in another folder
-        names = {load_scenario(ROOT / "env" / f"{j[0].env}.yaml").name for j in jobs}
+        names = set()
+        for row in {j[0].key: j[0] for j in jobs}.values():  # every input checked before Ray starts
+            names.add(load_checked_scenario(_scenario_file(row.env), row.setting, row.n_uavs,
+                                            row.env_overrides).name)
+            load_policy_config(_policy_file(row.policy), **row.overrides)
         prepare_store(uri, [f"depoint/{n}" for n in sorted(names)])
         with ray_session(num_cpus=max(parallel, 1), address=address):
             _run_on_ray(jobs, parallel, episodes, uri, on_done=write_table)
@@ -143,9 +166,9 @@ def _train_and_evaluate(row: dict, seed: int, run: str, steps: int, resume: bool
     with (run_path.parent / f"{run_path.name}.log").open("a") as log, contextlib.redirect_stdout(log), \
             contextlib.redirect_stderr(log):
         r = Row(**row)
-        train_run(str(ROOT / "env" / f"{r.env}.yaml"), str(ROOT / "policies" / f"{r.policy}.yaml"), run_path,
+        train_run(_scenario_file(r.env), _policy_file(r.policy), run_path,
                   steps, seed, n_uavs=r.n_uavs, resume=resume, progress=False, policy_overrides=dict(r.overrides),
-                  env_overrides=dict(r.env_overrides), tracking_uri=tracking_uri)
+                  env_overrides=dict(r.env_overrides), tracking_uri=tracking_uri, setting=r.setting)
         # baselines do not depend on the training seed: seed 0 evaluates them for the row
         baselines = ("static", "follow", "kalman") if with_baselines else ()
         with output_dir(run_path / "eval", "evaluate", overwrite=True) as tmp:
@@ -198,7 +221,8 @@ def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
         from ..evaluation.compare import compare, limits
         from .evaluate import classical_conditions
 
-        cfg = with_step_actions(load_scenario(ROOT / "env" / f"{row.env}.yaml", n_uavs=row.n_uavs))
+        cfg = with_step_actions(load_scenario(_scenario_file(row.env), setting=row.setting, n_uavs=row.n_uavs,
+                                              **row.env_overrides))
         env = BatchedDepointEnv(cfg, num_envs=min(100, episodes))
         rows, _, _ = compare(classical_conditions(env, ("static",)), episodes, seed_ranges.TEST.start)
         by = {r["controller"]: r for r in rows}

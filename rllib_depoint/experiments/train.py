@@ -116,12 +116,18 @@ class _StopRequest:
 def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: int | None, seed: int,
               n_uavs: int | None = None, resume: bool = False, checkpoint_every_s: float = 60.0,
               progress: bool = True, policy_overrides: dict | None = None, torch_threads: int = 1,
-              tracking_uri: str | None = None, env_overrides: dict | None = None) -> Path:
+              tracking_uri: str | None = None, env_overrides: dict | None = None,
+              setting: str | None = None) -> Path:
     """Train until ``steps`` env steps; returns the final checkpoint folder.
+
+    ``setting`` (a measurement-system setting: ``project``, ``paper``, a setting YAML; None: the YAML as
+    written) is applied over the scenario before ``env_overrides``, and its name is recorded in
+    ``config.json`` (``"setting"``); a resumed run keeps its own.
 
     Raises ``TrainingStopped`` after a clean stop on SIGTERM/SIGINT (final checkpoint written).
     """
     from ..env import load_scenario
+    from ..env.config import setting_name
     from ..outputs import fresh_run_folder
     from ..policies import load_policy_config, make_algorithm_config
     from ..tracking import RunTracker, check_tracking_uri
@@ -144,7 +150,7 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
     else:
         if env_path is None or policy_path is None:
             raise UserInputError("train needs --env and --policy (or --resume with --out of an earlier run)")
-        scen = load_scenario(env_path, n_uavs=n_uavs, **(env_overrides or {}))
+        scen = load_scenario(env_path, setting=setting, n_uavs=n_uavs, **(env_overrides or {}))
         pol = load_policy_config(policy_path, **(policy_overrides or {}))
         steps = steps or DEFAULT_STEPS
         fresh_run_folder(out)
@@ -162,9 +168,12 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
         else:
             out.mkdir(parents=True, exist_ok=True)
             _write_json(out / "config.json", {"scenario": scen.model_dump(), "policy": pol.model_dump(),
+                                              "setting": setting_name(setting),
                                               "seed": seed, "steps": steps})
         tracker = RunTracker(tracking_uri, out, experiment=f"depoint/{scen.name}",
-                             params={"scenario": scen.model_dump(), "policy": pol.model_dump(), "seed": seed,
+                             params={"scenario": scen.model_dump(), "policy": pol.model_dump(),
+                                     "setting": saved.get("setting", "unrecorded") if resume else setting_name(setting),
+                                     "seed": seed,
                                      "steps": steps})
         status = "FAILED"
         try:

@@ -8,7 +8,7 @@ dotted policy and scenario fields::
     name: network
     scenario: ../env/parabolic_1d.yaml     # relative paths: to this YAML file's folder
     policy: ../policies/centralized.yaml
-    setting: project                       # SETTINGS in rllib_depoint/env/config.py, or null (YAML as written)
+    setting: project                       # env/settings/<name>.yaml (default project), or none (YAML as written)
     n_uavs: 2
     fixed: {policy: {td3.warmup_steps: 2000}, scenario: {}}
     metric: validation_rmse_deg            # or validation_match_rmse_deg
@@ -206,7 +206,9 @@ class SweepConfig(StrictModel):
     description: str = ""
     scenario: str
     policy: str
-    setting: Literal["paper", "project"] | None = None
+    #: the base's measurement-system setting, as every command's --setting: a shipped name (env/settings/),
+    #: ``none`` or null (the scenario YAML as written); default: the project's, as every command
+    setting: str | None = Field("project", description="measurement-system setting of the base scenario")
     n_uavs: int | None = Field(None, ge=2, le=8)
     fixed: Fixed = Field(default_factory=Fixed)
     metric: Literal["validation_rmse_deg", "validation_match_rmse_deg"] = "validation_rmse_deg"
@@ -222,9 +224,9 @@ class SweepConfig(StrictModel):
     # ------------------------------------------------------------------ resolved inputs (after load)
     def scenario_overrides(self) -> dict[str, Any]:
         """The fixed scenario fields in ``depoint train`` order: the setting's, then ``fixed.scenario``."""
-        from ..env.config import SETTINGS
+        from ..env.config import setting_overrides
 
-        return {**(SETTINGS[self.setting] if self.setting else {}), **self.fixed.scenario}
+        return {**setting_overrides(self.setting), **self.fixed.scenario}
 
     def base_scenario(self, **sampled: Any):
         from ..env import load_scenario
@@ -279,6 +281,13 @@ def load_sweep(source: str | Path | dict, **overrides: Any) -> SweepConfig:
         data.setdefault("name", Path(source).stem)
     data.update({k: v for k, v in overrides.items() if v is not None})
     cfg = validate(SweepConfig, data, where)
+    if cfg.setting is not None:
+        from ..env.config import load_setting
+
+        try:
+            load_setting(cfg.setting)
+        except ConfigError as exc:
+            raise ConfigError(f"invalid configuration in {where}:\n  setting: {exc}") from None
     cfg.scenario = _resolve(cfg.scenario, folder, "scenario", where)
     cfg.policy = _resolve(cfg.policy, folder, "policy", where)
     check_fields(cfg, where)

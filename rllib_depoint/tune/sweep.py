@@ -154,7 +154,7 @@ def read_state(out: Path) -> dict:
 def _common_params(sweep: SweepConfig) -> dict[str, Any]:
     scen, pol = sweep.base_scenario(), sweep.base_policy()
     return {"sweep": sweep.name, "scenario": scen.name, "policy": pol.name, "structure": pol.structure,
-            "setting": sweep.setting or "yaml", "n_uavs": scen.geometry.n_uavs, "dims": scen.geometry.dims,
+            "setting": sweep.setting or "none", "n_uavs": scen.geometry.n_uavs, "dims": scen.geometry.dims,
             "seed": sweep.seed, "steps_per_trial": sweep.budget.steps_per_trial,
             "validation_episodes": sweep.validation.episodes}
 
@@ -356,8 +356,7 @@ def train_command(sweep: SweepConfig, row: dict, out: str | None = None) -> str:
         return p if r.startswith("..") else r
 
     cmd = ["depoint", "train", "--env", rel(sweep.scenario), "--policy", rel(sweep.policy)]
-    if sweep.setting:
-        cmd += ["--setting", sweep.setting]
+    cmd += ["--setting", sweep.setting or "none"]  # always: train's own default is the project's setting
     if sweep.n_uavs:
         cmd += ["--n-uavs", str(sweep.n_uavs)]
     cmd += ["--steps", str(row["env_steps"] or sweep.budget.steps_per_trial), "--seed", str(sweep.seed)]
