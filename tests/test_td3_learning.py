@@ -5,10 +5,11 @@ clearly better than UAVs moving at random on the same evaluation episodes."""
 import numpy as np
 
 from rllib_depoint.env import BatchedDepointEnv, load_scenario
+from rllib_depoint.evaluation.seeds import VALIDATION
 from rllib_depoint.policies import load_inference_policy, make_algorithm_config
 
 SCENARIO = "env/parabolic_1d.yaml"
-EVAL_ENVS, EVAL_SEED = 8, 123_456
+EVAL_ENVS, EVAL_SEED = 8, VALIDATION.start  # validation episodes: nothing here is a reported figure
 # Tiny budget: 2000 random warm-up steps + 6000 learning steps.  Small nets, batch 128 and two updates
 # per env step buy more gradient steps per second of test time than Fujimoto's 256-256 / 256 / 1.
 FAST = {"td3.hidden": [64, 64], "td3.batch_size": 128, "td3.updates_per_env_step": 2.0,
@@ -17,8 +18,8 @@ ITERATIONS = 8  # x 1000 env steps
 
 
 def rmse_over_episode(act, seed=EVAL_SEED):
-    env = BatchedDepointEnv(load_scenario(SCENARIO), num_envs=EVAL_ENVS, seed=seed)
-    obs = env.reset(seed=seed)
+    env = BatchedDepointEnv(load_scenario(SCENARIO), num_envs=EVAL_ENVS)
+    obs = env.reset(episode_seeds=seed + np.arange(EVAL_ENVS))
     errs = []
     for _ in range(env.episode_length):
         obs, _, truncated, info = env.step(act(obs, env))
@@ -52,24 +53,44 @@ def test_centralized_beats_random_motion(ray_session):
     train_and_compare("centralized")
 
 
-def test_project_setting_gru_measures_better_than_the_per_step_match(ray_session):
-    """This project's setting (offset actions on the CRB formation, GRU residual on the matcher's
-    estimate): the GRU starts as exactly the per-step pattern match, so measuring the same test episodes
-    more accurately than the match is what it learned from the history of the block."""
+def _train_and_measure(scen):
     from rllib_depoint.evaluation.rollout import run_episodes
     from rllib_depoint.experiments.evaluate import PolicyController
-    from rllib_depoint.experiments.reproduce import PROJECT_SETTING
 
-    scen = load_scenario("env/ula_1d.yaml", **PROJECT_SETTING)
     algo = make_algorithm_config(scen, "policies/centralized.yaml", seed=0, **FAST).build_algo()
     try:
         for _ in range(ITERATIONS):
-            algo.train()
+            result = algo.train()
         policy = load_inference_policy(algo)
     finally:
         algo.stop()
     env = BatchedDepointEnv(scen, num_envs=EVAL_ENVS)
-    row = run_episodes(env, PolicyController(policy), EVAL_ENVS, seed=EVAL_SEED, with_crb=False).row()
-    print(f"project setting: match {row['mean_rmse_deg']:.4f} deg, GRU {row['own_mean_rmse_deg']:.4f} deg")
+    return result, run_episodes(env, PolicyController(policy), EVAL_ENVS, seed=EVAL_SEED, with_crb=False).row()
+
+
+def test_gru_on_the_per_step_match_learns_to_measure_better_than_the_match(ray_session):
+    """Offset actions on the CRB formation, GRU residual on the matcher's estimate (no Kalman tracker in
+    the observation): the GRU starts as exactly the per-step pattern match, so measuring the same
+    validation episodes more accurately than the match is what it learned from the history of the block."""
+    from rllib_depoint.env.config import SETTINGS
+
+    scen = load_scenario("env/ula_1d.yaml", **{**SETTINGS["project"], "observation.include_kalman": False,
+                                               "action.anchor": "match"})
+    _, row = _train_and_measure(scen)
+    print(f"match-anchored: match {row['mean_rmse_deg']:.4f} deg, GRU {row['own_mean_rmse_deg']:.4f} deg")
     assert row["mean_rmse_deg"] < 0.15  # the residual formation keeps the match near the static level
     assert row["own_mean_rmse_deg"] < 0.85 * row["mean_rmse_deg"]
+
+
+def test_project_setting_gru_never_measures_worse_than_the_kalman_tracker_it_refines(ray_session):
+    """The project setting: the GRU is a residual on the Kalman tracker's estimate and a trained GRU acts
+    only once it measures a fresh episode better (the gate): on validation episodes it measures at least
+    as well as the Kalman filter on the same matches, far better than the matches themselves."""
+    from rllib_depoint.env.config import SETTINGS
+
+    scen = load_scenario("env/ula_1d.yaml", **SETTINGS["project"])
+    result, row = _train_and_measure(scen)
+    print(f"kalman-anchored: match {row['mean_rmse_deg']:.4f}, Kalman on match {row['kalman_mean_rmse_deg']:.4f}, "
+          f"GRU {row['own_mean_rmse_deg']:.4f} deg; candidates accepted {result['td3/gru_accepted_lifetime']}")
+    assert row["own_mean_rmse_deg"] <= 1.01 * row["kalman_mean_rmse_deg"]
+    assert row["own_mean_rmse_deg"] < 0.8 * row["mean_rmse_deg"]

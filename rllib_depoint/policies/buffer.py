@@ -51,15 +51,22 @@ class FlatReplayBuffer:
     def sample_indices(self, n: int) -> np.ndarray:
         return self.rng.integers(0, self._size, size=n)
 
-    def sample_indices_excluding_latest(self, n: int, exclude: int) -> np.ndarray:
-        """Uniform indices over all rows but the ``exclude`` most recently added (held out)."""
-        if exclude <= 0:
-            return self.sample_indices(n)
-        keep = self._size - int(exclude)
-        if keep <= 0:
-            raise ValueError(f"cannot hold out {exclude} of {self._size} rows")
-        oldest = (self._next - self._size) % self.capacity
-        return (oldest + self.rng.integers(0, keep, size=n)) % self.capacity
+    def _filled(self) -> np.ndarray:
+        """Indices of the filled rows, oldest first."""
+        return (self._next - self._size + np.arange(self._size)) % self.capacity
+
+    def sample_indices_where(self, n: int, column: str, value: float) -> np.ndarray:
+        """Uniform indices over the rows whose ``column`` equals ``value``."""
+        pool = self._filled()[self._data[column][self._filled()] == value]
+        if pool.size == 0:
+            raise ValueError(f"no rows with {column} == {value}")
+        return pool[self.rng.integers(0, pool.size, size=n)]
+
+    def latest_where(self, n: int, column: str, value: float) -> dict[str, np.ndarray]:
+        """The ``n`` most recent rows whose ``column`` equals ``value``, oldest first."""
+        idx = self._filled()
+        idx = idx[self._data[column][idx] == value][-int(n):]
+        return self.gather(idx)
 
     def gather(self, idx: np.ndarray) -> dict[str, np.ndarray]:
         return {k: arr[idx] for k, arr in self._data.items()}

@@ -29,6 +29,9 @@ from .nets import Actors, GRUEstimator, ObsLayout, StateFeaturizer, TwinQ
 # Keys of the train batch (the flat replay rows; see buffer.py / episodes.py).
 OBS, ACTIONS, REWARDS, NEXT_OBS, TERMINATEDS = "obs", "actions", "rewards", "new_obs", "terminateds"
 DEP, DEP_NEXT = "depointing_deg", "next_depointing_deg"
+#: step index of the row's next observation within its episode, and whether the row belongs to an episode
+#: held out from GRU training (the gate's validation pool; episodes.py)
+STEP, HOLDOUT = "step", "gru_holdout"
 GRU_ESTIMATE = "gru_estimate_deg"  # extra model output, scored by callbacks.py
 
 
