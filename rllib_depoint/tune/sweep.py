@@ -221,7 +221,7 @@ def run_sweep(sweep_path: str, out: Path | None = None, trials: int | None = Non
     tracking, parent = _tracking(sweep, out, uri, None)
     state["parent_run_id"] = parent
     _write_state(out, state)
-    print(f"sweep {sweep.name}: {sweep.trials} trials, {sweep.concurrency} at a time, up to "
+    print(f"sweep {sweep.name}: setting {sweep.setting or 'none'}, {sweep.trials} trials, {sweep.concurrency} at a time, up to "
           f"{sweep.budget.steps_per_trial} env steps each; metric {sweep.metric} ({sweep.mode}) on "
           f"{sweep.validation.episodes} validation episodes; folder {out}", flush=True)
     _tune_env()
