@@ -54,7 +54,9 @@ def test_train_evaluate_resume(tmp_path, ray_session, monkeypatch):
 
     assert main(["evaluate", str(run), "--episodes", "4", "--baselines", "static"]) == 0
     summary = json.loads((run / "eval" / "summary.json").read_text())
-    assert [r["controller"] for r in summary] == ["policy", "policy_gru", "policy_kalman", "static", "static_kalman"]
+    # train's default is the project setting: the residual policy's starting point is scored too
+    assert [r["controller"] for r in summary] == ["policy", "policy_gru", "policy_kalman", "static", "static_kalman",
+                                                 "formation", "formation_kalman"]
     assert all(r["episodes"] == 4 and r["mean_rmse_deg"] > 0 for r in summary)
     for f in ("report.md", "rmse_per_episode.csv", "trace_policy.png", "summary.md"):
         assert (run / "eval" / f).stat().st_size > 0
@@ -103,8 +105,8 @@ def test_train_and_evaluate_in_the_project_setting(tmp_path, ray_session):
     assert main(["train", "--env", env, "--policy", POLICY, "--setting", "project", "--steps", "400",
                  "--out", str(run), "--no-progress", "--no-track", *TINY]) == 0
     scenario = json.loads((run / "config.json").read_text())["scenario"]
-    assert scenario["action"] == {"mode": "offset", "offset_range_deg": 0.5, "base": "crb"}
-    assert scenario["observation"]["include_estimate"] is True
+    assert scenario["action"] == {"mode": "offset", "offset_range_deg": 0.5, "base": "crb", "anchor": "kalman"}
+    assert scenario["observation"] == {"include_estimate": True, "include_kalman": True}
     assert main(["evaluate", str(run), "--episodes", "4", "--baselines", "static"]) == 0
     summary = {r["controller"]: r for r in json.loads((run / "eval" / "summary.json").read_text())}
     assert list(summary) == ["policy", "policy_gru", "policy_kalman", "static", "static_kalman", "formation",

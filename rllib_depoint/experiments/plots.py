@@ -59,29 +59,43 @@ def plot_error_cdf(errors_by_label: dict[str, np.ndarray], path: str | Path, tit
     return _save(fig, path)
 
 
-def plot_learning_curves(curves: dict, path: str | Path, title: str = "") -> Path:
+def plot_learning_curves(curves: dict, path: str | Path, title: str = "", references: dict | None = None) -> Path:
     """Reward and de-pointing RMSE against episodes (paper Fig. 4 / Fig. 6 style).
 
     ``curves`` maps a label to one run's metric rows or to a list of runs (seeds): each seed is drawn
-    thin, their mean thick.
+    thin, their mean thick.  The RMSE panel shows both measurements the training produces: the per-step
+    match (solid; what the reward scores) and the GRU's (dashed), and, from ``references`` (see
+    ``references.reference_levels``), the static, follow and Kalman levels and the Kalman floor of the same
+    scenario as horizontal lines, so that a curve that stays flat shows what it is level with.
     """
     path = Path(path)
     fig, (ax_r, ax_e) = plt.subplots(1, 2, figsize=(11, 4))
+
+    def draw(ax, runs, key, color, style, label):
+        for runs_rows in runs:
+            ax.plot([r["episodes"] for r in runs_rows], [r.get(key, np.nan) for r in runs_rows], color=color,
+                    ls=style, lw=0.7, alpha=0.4)
+        n = min(len(r) for r in runs) if runs else 0
+        if n:
+            ep = np.mean([[r["episodes"] for r in rr[:n]] for rr in runs], axis=0)
+            values = np.array([[r.get(key, np.nan) for r in rr[:n]] for rr in runs], float)
+            if np.isfinite(values).any():
+                with np.errstate(all="ignore"):
+                    ax.plot(ep, np.nanmean(values, axis=0), color=color, ls=style, lw=2, label=label)
+
     for i, (label, runs) in enumerate(curves.items()):
         if runs and isinstance(runs[0], dict):
             runs = [runs]
         color = f"C{i}"
-        for runs_rows in runs:
-            ep = [r["episodes"] for r in runs_rows]
-            ax_r.plot(ep, [r["episode_return_mean"] for r in runs_rows], color=color, lw=0.7, alpha=0.4)
-            ax_e.plot(ep, [r["depointing_rmse_deg"] for r in runs_rows], color=color, lw=0.7, alpha=0.4)
-        n = min(len(r) for r in runs) if runs else 0
-        if n:
-            ep = np.mean([[r["episodes"] for r in rr[:n]] for rr in runs], axis=0)
-            ax_r.plot(ep, np.nanmean([[r["episode_return_mean"] for r in rr[:n]] for rr in runs], axis=0),
-                      color=color, lw=2, label=f"{label} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
-            ax_e.plot(ep, np.nanmean([[r["depointing_rmse_deg"] for r in rr[:n]] for rr in runs], axis=0),
-                      color=color, lw=2, label=label)
+        seeds = f" ({len(runs)} seed{'s' if len(runs) > 1 else ''})"
+        draw(ax_r, runs, "episode_return_mean", color, "-", label + seeds)
+        draw(ax_e, runs, "depointing_rmse_deg", color, "-", f"{label}: match")
+        draw(ax_e, runs, "gru_rmse_deg", color, "--", f"{label}: GRU")
+    for j, (key, name) in enumerate((("static", "static sensors"), ("follow", "follow (match)"),
+                                     ("kalman", "Kalman tracker"), ("floor", "Kalman floor"))):
+        level = (references or {}).get(key)
+        if level is not None and np.isfinite(level):
+            ax_e.axhline(level, color="0.3", ls=(0, (1, 1 + j)), lw=1.0, label=f"{name} {level:.4f}")
     ax_r.set_xlabel("episodes")
     ax_r.set_ylabel("episode return")
     ax_e.set_xlabel("episodes")
@@ -90,6 +104,7 @@ def plot_learning_curves(curves: dict, path: str | Path, title: str = "") -> Pat
     for ax in (ax_r, ax_e):
         ax.grid(alpha=0.3, which="both")
     ax_r.legend(fontsize=8)
+    ax_e.legend(fontsize=7)
     if title:
         fig.suptitle(title)
     return _save(fig, path)

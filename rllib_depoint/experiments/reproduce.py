@@ -311,7 +311,9 @@ def _write_plots(rows: list[Row], seeds: int, out_runs: Path, results: Path) -> 
     curves = {r.key: runs_of(r.key) for r in rows if r.policy is not None}
     for row in rows:
         if curves.get(row.key):
-            plot_learning_curves({row.condition: curves[row.key]}, results / f"curve_{row.key}.png", title=row.condition)
+            refs = out_runs / f"{row.key}_s0" / "references.json"
+            plot_learning_curves({row.condition: curves[row.key]}, results / f"curve_{row.key}.png", title=row.condition,
+                                 references=json.loads(refs.read_text()) if refs.is_file() else None)
         formation = out_runs / f"{row.key}_s0" / "eval" / "formation.png"
         if formation.is_file():
             shutil.copyfile(formation, results / f"formation_{row.key}.png")

@@ -53,7 +53,8 @@ class DepointMetricsCallback(RLlibCallback):
         # The action of this step was computed from the previous observation block, so the GRU
         # estimate it carries belongs to the previous step's true de-pointing.
         est = _last_estimate(episode)
-        if est is not None and cd.get("last_dep") is not None:
+        # the same steps as the de-pointing RMSE (>= the reward's start): the estimate belongs to step - 1
+        if est is not None and cd.get("last_dep") is not None and int(info["step"]) - 1 >= start:
             cd["gse"] += float(np.sum((np.asarray(est, float) - cd["last_dep"]) ** 2))
             cd["gn"] += 1
         cd["last_dep"] = np.asarray(info["depointing_deg"], float)
