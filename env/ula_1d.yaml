@@ -30,7 +30,7 @@ estimator:
   prior: centre
   prior_limit_deg: null    # the project setting clips the window centre to 1.5 deg
   refine: false
-  matcher: grid
+  matcher: fast
   gain_offset: unknown
   calibration_error_db: 0.2
 observation:               # the paper's observation (the settings in env/settings/ change it)

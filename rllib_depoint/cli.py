@@ -257,6 +257,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .tune.cli_commands import add_sweep_parser  # depoint sweep: Ray Tune + Optuna (tune/*.yaml)
 
     add_sweep_parser(sub)
+    from .experiments.select import add_select_parser  # depoint select: a setting chosen on validation episodes
+
+    add_select_parser(sub)
 
     runs = sub.add_parser("runs", help="housekeeping of tracked runs")
     runs_sub = runs.add_subparsers(dest="runs_command", required=True, metavar="ACTION")

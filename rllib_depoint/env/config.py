@@ -189,11 +189,11 @@ class EstimatorConfig(StrictModel):
                                        "few motion RMS), so a formation that starts far from the beam still "
                                        "searches where the beam can be (acquisition); null: unclipped")
     refine: bool = Field(False, description="parabolic sub-grid refinement of the best candidate, per axis")
-    matcher: Literal["grid", "fast"] = Field(
-        "grid", description="how the best candidate is found: grid -- every candidate of the window; fast -- "
-                            "branch and bound (physics/fast_matcher.py): exactly the grid search's point, "
-                            "evaluating a few percent of the candidates (2D dish and planar array; otherwise "
-                            "the full window)")
+    matcher: Literal["fast", "grid"] = Field(
+        "fast", description="how the best candidate is found: fast -- branch and bound (physics/fast_matcher.py): "
+                            "exactly the grid search's point, evaluating a few percent of the candidates (2D "
+                            "dish and planar array, batches of 8+ envs; otherwise the full window); grid -- "
+                            "the reference: the cost of every candidate of the window")
     gain_offset: Literal["unknown", "calibrated"] = Field(
         "unknown", description="the AUT's received level (EIRP, path loss, probe gain): unknown -- matched as a "
                                "free common offset, so N probes determine N - 1 unknowns (2 probes cannot fix "

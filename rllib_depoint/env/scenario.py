@@ -9,6 +9,7 @@ import numpy as np
 
 from ..errors import ConfigError, UserInputError
 from ..physics.estimator import PatternMatcher
+from ..physics.fast_matcher import FastPatternMatcher
 from ..physics.measurement import ProbeNoise
 from ..physics.motion import DepointingMotion
 from ..physics.pattern_file import load_pattern_file
@@ -133,9 +134,11 @@ def _build_cached(cfg_json: str) -> Scenario:
     motion = DepointingMotion(dims=cfg.geometry.dims, step_s=cfg.motion.step_s,
                               natural_freq_hz=cfg.motion.natural_freq_hz, damping=cfg.motion.damping,
                               rms_deg=cfg.motion.rms_deg)
-    matcher = PatternMatcher(pattern, search_halfwidth_deg=cfg.estimator.search_halfwidth_deg,
-                             search_range_deg=cfg.geometry.area_halfwidth_deg, refine=cfg.estimator.refine,
-                             known_offset=cfg.estimator.gain_offset == "calibrated")
+    # the fast matcher returns the grid search's point (it falls back to it where it has no bounds)
+    matcher_cls = FastPatternMatcher if cfg.estimator.matcher == "fast" else PatternMatcher
+    matcher = matcher_cls(pattern, search_halfwidth_deg=cfg.estimator.search_halfwidth_deg,
+                          search_range_deg=cfg.geometry.area_halfwidth_deg, refine=cfg.estimator.refine,
+                          known_offset=cfg.estimator.gain_offset == "calibrated")
     return Scenario(cfg, pattern, noise, motion, matcher)
 
 

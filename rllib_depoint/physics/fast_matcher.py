@@ -1,0 +1,206 @@
+"""Fast 2D pattern matcher: the full-window grid point, found by branch and bound.
+
+``PatternMatcher`` evaluates the least-squares cost of every candidate in its (2k+1)^2 window (1681 for
+the 2D dish) for every probe. ``FastPatternMatcher`` returns exactly the same grid point while
+evaluating a few percent of them:
+
+1. the window is cut into square blocks of candidates (``block_sizes[0]`` per side);
+2. for every block, ``bounds.ReferenceBounds`` gives an interval holding each probe's reference value
+   for any candidate in the block, and ``bounds.cost_lower_bound`` a lower bound of the cost there; the
+   cost of one candidate per block (evaluated exactly, as the grid search does) is an upper bound of the
+   window minimum;
+3. blocks whose lower bound exceeds the best cost found so far cannot hold the minimum and are dropped;
+   the others are split into smaller blocks (``block_sizes``) and step 2 repeats;
+4. every candidate of the blocks left at the end is evaluated exactly and the smallest cost wins, ties
+   to the first candidate in the grid search's order.
+
+Exact evaluations go through ``PatternMatcher.costs`` with the same (E, N, K) array layout, so each
+candidate's cost is bit-identical to the grid search's, and the dropped blocks provably cost more: the
+estimate equals the grid search's exactly (not approximately). Everything is vectorised over (env,
+block) pairs; the only Python loop is over the few block sizes.
+
+Supported: the 2D parabolic dish and the 2D planar array, with an unknown or a calibrated level,
+without sub-grid refinement; anything else falls back to the full window. Very small batches use the
+full window too: there the per-call overhead of the numpy steps exceeds the arithmetic it saves.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .bounds import Grid, LatticeModel, Pairs, cost_lower_bound, cost_range, lattice_model
+from .estimator import PatternMatcher
+
+# a block is dropped only if its bound exceeds the best cost by more than float64 rounding could explain
+_PRUNE_REL, _PRUNE_ABS = 1e-9, 1e-9
+
+
+@dataclass
+class FastPatternMatcher(PatternMatcher):
+    """``PatternMatcher`` whose 2D ``estimate`` returns the same grid point by branch and bound.
+
+    block_sizes: side lengths (candidates) of the blocks at each level, each a multiple of the next.
+    row_width: candidates per row of an exact cost evaluation (>= 2: a (rows, N, 1) layout would round
+        the sensor sum differently from the grid search's).
+    min_envs: batches smaller than this use the full window (per-call overhead, see the module doc).
+    """
+
+    block_sizes: tuple[int, ...] = (8, 4)
+    descent_radius: int = 1
+    level_points: bool = False
+    row_width: int = 2
+    min_envs: int = 8
+    _model: LatticeModel | None = field(init=False, repr=False, default=None)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if any(a % b for a, b in zip(self.block_sizes, self.block_sizes[1:])) or self.row_width < 2:
+            raise ValueError("block_sizes must each divide the previous one, and row_width must be >= 2")
+        if not self.refine:  # refinement reads the costs of the best candidate's neighbours: full window
+            self._model = lattice_model(self.pattern, self.search_range_deg + 1.0)
+        # the square patch around the best block middle whose costs tighten the first upper bound
+        r = np.arange(-self.descent_radius, self.descent_radius + 1)
+        self._patch = np.stack([a.ravel() for a in np.meshgrid(r, r, indexing="ij")])
+        # offsets of the children of a block split r x r, per ratio r
+        self._split = {}
+        for a, b in zip(self.block_sizes, self.block_sizes[1:] + (1,)):
+            di, dj = np.meshgrid(np.arange(a // b), np.arange(a // b), indexing="ij")
+            self._split[a // b] = (di.ravel(), dj.ravel())
+
+    @property
+    def is_fast(self) -> bool:
+        """Whether 2D estimates take the bounded search (else the full window, for any batch)."""
+        return self._model is not None
+
+    def estimate(self, positions_deg, measured_db, prior_deg) -> np.ndarray:
+        positions_deg = np.asarray(positions_deg, float)
+        measured_db = np.asarray(measured_db, float)
+        if self._model is None or positions_deg.shape[0] < self.min_envs:
+            return super().estimate(positions_deg, measured_db, prior_deg)
+        return self._search(positions_deg, measured_db, np.asarray(prior_deg, float))
+
+    # ------------------------------------------------------------------------------------ search
+    def _window_axes(self, prior_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per-axis candidate coordinates (E, L) each; candidate g = i * L + j is (az[i], el[j]).
+
+        The same arithmetic as ``PatternMatcher.candidates``, per axis: the window is a clipped lattice,
+        so the two axes are independent.
+        """
+        step = self.pattern.candidate_step_deg
+        centre = np.rint(prior_deg / step) * step
+        limit = np.floor(self.search_range_deg / step) * step
+        centre = np.clip(centre, -limit, limit)
+        axis = self._offsets[:: self._axis_len, 0]  # the per-axis offsets, as the grid search adds them
+        ax = np.clip(centre[:, :, None] + axis[None, None, :], -limit, limit)  # (E, 2, L)
+        return ax[:, 0], ax[:, 1]
+
+    def _exact_costs(self, pos, meas, az, el, env, i, j) -> np.ndarray:
+        """Grid-search cost of candidates (az[env, i], el[env, j]) (P,), env-sorted, bit for bit."""
+        w = self.row_width
+        e_total = pos.shape[0]
+        counts = np.bincount(env, minlength=e_total)
+        first = np.cumsum(counts) - counts
+        k = np.arange(env.size) - first[env]  # rank of each pair within its env
+        n_rows = -(-counts // w)
+        row = (np.cumsum(n_rows) - n_rows)[env] + k // w
+        col = k % w
+        starts = col == 0
+        # rows padded with their first candidate (a duplicate costs the same and changes nothing)
+        gi = np.repeat(i[starts][:, None], w, axis=1)
+        gj = np.repeat(j[starts][:, None], w, axis=1)
+        gi[row, col], gj[row, col] = i, j
+        row_env = env[starts]
+        cand = np.stack([az[row_env[:, None], gi], el[row_env[:, None], gj]], axis=-1)  # (R, w, 2)
+        return self.costs(pos[row_env], meas[row_env], cand)[row, col]
+
+    def _search(self, pos, meas, prior) -> np.ndarray:
+        e_total, size = pos.shape[0], self._axis_len
+        known = self.known_offset
+        az, el = self._window_axes(prior)
+        model = self._model
+        ctx = model.prepare(pos, az, el)
+        meas_t = meas.T.copy()  # (N, E): probe-major, as the lattice model's arrays
+        rows = np.arange(e_total)
+
+        # level 0: the whole window in blocks, the same in every env (per-axis terms broadcast)
+        s0 = self.block_sizes[0]
+        lo0 = np.arange(0, size, s0)
+        hi0 = np.minimum(lo0 + s0, size) - 1
+        mid0 = (lo0 + hi0) // 2
+        nb = lo0.size
+        grid = Grid(e_total)
+        m_grid = np.tile(meas_t, (1, nb * nb))
+        ref, half = model.point_db(ctx, grid, mid0, mid0)
+        upper_all = cost_range(m_grid, ref, half, known)[1].reshape(nb * nb, e_total)
+        k = np.argmin(upper_all, axis=0)
+        upper = upper_all[k, rows]
+        # a tighter upper bound (fewer blocks survive): the candidates around the best block middle
+        at_i, at_j = mid0[k // nb], mid0[k % nb]
+        if self.descent_radius:
+            ii = np.clip(at_i[:, None] + self._patch[0], 0, size - 1)
+            jj = np.clip(at_j[:, None] + self._patch[1], 0, size - 1)
+            pairs = Pairs(e_total, np.repeat(rows, self._patch.shape[1]))
+            ref, half = model.point_db(ctx, pairs, ii.ravel(), jj.ravel())
+            c = cost_range(pairs.probe(meas_t), ref, half, known)[1].reshape(e_total, -1)
+            upper = np.minimum(upper, c.min(axis=1))
+        r_lo, r_hi = model.interval_db(ctx, grid, lo0, hi0, lo0, hi0, tight=False)
+        bound = cost_lower_bound(m_grid - r_hi, m_grid - r_lo, known).reshape(nb * nb, e_total)
+        env, blk = np.nonzero((bound <= _slack(upper)[None, :]).T)  # env-major
+        env, bi, bj = self._children(env, blk // nb, blk % nb, 0)
+
+        # finer levels: the surviving blocks as (env, row, column) pairs, sorted by env
+        for level in range(1, len(self.block_sizes)):
+            s = self.block_sizes[level]
+            lo_i, lo_j = bi * s, bj * s
+            hi_i, hi_j = np.minimum(lo_i + s, size) - 1, np.minimum(lo_j + s, size) - 1
+            pairs = Pairs(e_total, env)
+            m = pairs.probe(meas_t)
+            if self.level_points:  # the middle candidates of the blocks left: a tighter upper bound
+                ref, half = model.point_db(ctx, pairs, (lo_i + hi_i) // 2, (lo_j + hi_j) // 2)
+                c_hi = cost_range(m, ref, half, known)[1]
+                upper = np.minimum(upper, self._per_env_min(c_hi, env, e_total))
+            r_lo, r_hi = model.interval_db(ctx, pairs, lo_i, hi_i, lo_j, hi_j)
+            bound = cost_lower_bound(m - r_hi, m - r_lo, known)
+            keep = bound <= _slack(upper).take(env)
+            env, bi, bj = self._children(env[keep], bi[keep], bj[keep], level)
+
+        # single candidates left: bounds of their costs, then the exact cost of those that may be minimal
+        pairs = Pairs(e_total, env)
+        ref, half = model.point_db(ctx, pairs, bi, bj)
+        c_lo, c_hi = cost_range(pairs.probe(meas_t), ref, half, known)
+        upper = np.minimum(upper, self._per_env_min(c_hi, env, e_total))
+        maybe = c_lo <= _slack(upper).take(env)
+        env, bi, bj = env[maybe], bi[maybe], bj[maybe]
+        cost = self._exact_costs(pos, meas, az, el, env, bi, bj)
+        best = self._per_env_min(cost, env, e_total)
+        g = bi * size + bj
+        first = self._per_env_min(np.where(cost == best.take(env), g, size * size), env, e_total)
+        # ties: the first candidate in the grid search's order, as np.argmin picks it
+        return np.stack([az[rows, first // size], el[rows, first % size]], axis=-1)
+
+    def _children(self, env, bi, bj, level):
+        """Split blocks of level ``level`` into those of the next level (or single candidates), in
+        env-major order so that the pairs stay sorted by env; blocks outside the window dropped."""
+        sizes = self.block_sizes + (1,)
+        r, child = sizes[level] // sizes[level + 1], sizes[level + 1]
+        di, dj = self._split[r]
+        env = np.repeat(env, r * r)
+        bi = (bi[:, None] * r + di).ravel()
+        bj = (bj[:, None] * r + dj).ravel()
+        valid = (bi * child < self._axis_len) & (bj * child < self._axis_len)
+        return env[valid], bi[valid], bj[valid]
+
+    @staticmethod
+    def _per_env_min(values: np.ndarray, env: np.ndarray, e_total: int) -> np.ndarray:
+        """Minimum of ``values`` per env; ``env`` sorted and holding every env (the search keeps, for
+        each env, at least the block of its minimum)."""
+        starts = np.searchsorted(env, np.arange(e_total))
+        return np.minimum.reduceat(values, starts)
+
+
+def _slack(upper: np.ndarray) -> np.ndarray:
+    """The threshold a lower bound must exceed to rule a block out: the upper bound plus more than
+    float64 rounding of either side could explain."""
+    return upper * (1.0 + _PRUNE_REL) + _PRUNE_ABS
