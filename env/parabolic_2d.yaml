@@ -18,6 +18,7 @@ noise:
   extra_sigma_db: 0.0
   position_error_deg: 0.0
 motion:
+  kind: random_acceleration   # the paper's model (ship, land: env/beyond_config.py)
   step_s: 0.1
   natural_freq_hz: 0.05
   damping: 0.5
@@ -44,3 +45,5 @@ reward:
 episode:
   length: 1000
   history: 5
+track: null                # fixed commanded direction (orbit, tle, scan: env/beyond_config.py)
+uav: null                  # the paper's perfect control (real UAVs: env/beyond_config.py)

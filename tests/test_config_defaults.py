@@ -38,14 +38,46 @@ SCENARIO_OVERRIDES = {
     # a 24 x 24 array (URAAUT default 12 x 12)
     "ura_2d": {"name": "ura_2d", "aut.n_x": 24, "aut.n_y": 24, "geometry.dims": 2, "geometry.n_uavs": 3,
                "estimator.search_halfwidth_deg": 1.0},
+    # beyond the paper (issue 10): the optional sections against the defaults of their own kind
+    "leo_550_dish": {"name": "leo_550_dish", "geometry.dims": 2, "geometry.n_uavs": 3,
+                     "estimator.search_halfwidth_deg": 1.0, "uav.range_m": 200.0, "uav.max_accel_m_s2": 2.0},
+    "esa_scan_2d": {"name": "esa_scan_2d", "aut.n_x": 24, "aut.n_y": 24, "aut.element_exponent_q": 0.65,
+                    "geometry.dims": 2, "geometry.n_uavs": 3, "estimator.search_halfwidth_deg": 1.0,
+                    "uav.range_m": 50.0},
+    "real_uav_1d": {"name": "real_uav_1d", "uav.range_m": 50.0, "uav.position_error_m": 0.02,
+                    "uav.separation_m": 1.0},
+    "ship_2d": {"name": "ship_2d", "geometry.dims": 2, "geometry.n_uavs": 3, "estimator.search_halfwidth_deg": 1.0,
+                "motion.los_azimuth_deg": 45.0, "motion.loop.bandwidth_hz": 0.3, "motion.sea_state": 5,
+                "motion.components": 3},
+    "land_1d": {"name": "land_1d", "motion.axis": "cross_elevation", "motion.loop.order": 1, "motion.loop.bandwidth_hz": 3.0,
+                "motion.bump_amplitude_deg": 0.8},
 }
 POLICY_OVERRIDES = {"centralized": {"name": "centralized"},  # the default structure
                     **{name: {"name": name, "structure": name} for name in ("ctde_joint", "ctde_local")}}
 AUT_DEFAULTS = {"parabolic": ParabolicAUT, "ula": ULAAUT, "ura": URAAUT}
 
 
-def _scenario_defaults(kind: str) -> dict:
-    return flatten(ScenarioConfig.model_construct(aut=AUT_DEFAULTS[kind]()).model_dump(mode="json"))
+def _scenario_defaults(raw: dict) -> dict:
+    """The model's defaults with the shipped file's kinds: its aut, and the optional sections it uses
+    (motion kind, track kind, uav and its gust) at the defaults of their own kind."""
+    from rllib_depoint.env.beyond_config import (
+        GustConfig,
+        LandMotionConfig,
+        OrbitTrackConfig,
+        ScanTrackConfig,
+        ShipMotionConfig,
+        UAVConfig,
+    )
+    from rllib_depoint.env.config import MotionConfig
+
+    motion = {"random_acceleration": MotionConfig, "ship": ShipMotionConfig, "land": LandMotionConfig}
+    track = {"orbit": OrbitTrackConfig, "scan": ScanTrackConfig}
+    parts = {"aut": AUT_DEFAULTS[raw["aut.kind"]](), "motion": motion[raw.get("motion.kind", "random_acceleration")]()}
+    if raw.get("track.kind") is not None:
+        parts["track"] = track[raw["track.kind"]]()
+    if any(k.startswith("uav.") for k in raw):
+        parts["uav"] = UAVConfig(gust=GustConfig() if any(k.startswith("uav.gust.") for k in raw) else None)
+    return flatten(ScenarioConfig.model_construct(**parts).model_dump(mode="json"))
 
 
 def _diff(shipped: dict, defaults: dict) -> dict:
@@ -72,7 +104,7 @@ def test_shipped_scenario_equals_the_defaults_but_for_its_overrides(name):
     # YAML reads 14.25e9 (no sign in the exponent) as a string, which pydantic would coerce: write floats
     assert not [k for k, v in raw.items() if isinstance(v, str) and k not in ("name",)
                 and isinstance(flatten(ScenarioConfig().model_dump()).get(k, ""), float)]
-    defaults = _scenario_defaults(raw["aut.kind"])
+    defaults = _scenario_defaults(raw)
     # nothing it names is unknown, and it spells out (at least) every section of the paper's model
     assert set(raw) <= set(defaults), set(raw) - set(defaults)
     paper_sections = ("aut", "geometry", "noise", "estimator", "observation", "action", "reward", "episode")

@@ -36,7 +36,9 @@ __all__ = ["BatchedDepointEnv", "EpisodeStreams", "ObsLayout", "obs_layout", "pa
 
 #: stream indices of an episode seed (the spawn key of its SeedSequence): fixed, so a stream's draws never
 #: depend on which other streams a scenario uses
-STREAMS = {"starts": 0, "motion": 1, "noise": 2, "position": 3, "level": 4}
+STREAMS = {"starts": 0, "motion": 1, "noise": 2, "position": 3, "level": 4,
+           # issue 10 (env/beyond.py): wind gusts and vehicle-driven de-pointing
+           "gust": 5, "vehicle": 6}
 #: pre-drawn values per refill: a refill is one generator call per env and stream, a step none
 _CHUNK_VALUES = 4_000_000
 
@@ -60,6 +62,10 @@ class EpisodeStreams:
 
     def _each(self, stream: str, draw) -> np.ndarray:
         return np.stack([draw(g[stream]) for g in self._gens])
+
+    def draw(self, stream: str, draw) -> np.ndarray:
+        """``draw(generator)`` for every env's generator of ``stream``, stacked (E, ...)."""
+        return self._each(stream, draw)
 
     def starts(self, area_halfwidth_deg: float) -> np.ndarray:
         """Uniform UAV starts (E, N, d), degrees."""
@@ -128,6 +134,18 @@ class BatchedDepointEnv:
             self._base_centre = self._base_offsets.mean(axis=0)
         elif self.cfg.estimator.gain_offset == "calibrated":
             self._base_centre = crb_formation_deg(self.cfg, prior_rms_deg=0.0).mean(axis=0)
+        # issue 10 (env/beyond.py): a moving commanded direction, real UAVs, vehicle motion; None in the paper's
+        self._beyond = None
+        self._collision_deg = self.cfg.geometry.collision_distance_deg
+        self._position_error_deg = self.cfg.noise.position_error_deg
+        #: the AUT pattern of the current step (a steered array's current steering; else the scenario's)
+        self.pattern = self.scenario.pattern
+        if self.scenario.beyond is not None:
+            from .beyond import BeyondRuntime
+
+            self._beyond = BeyondRuntime(self)
+            self._collision_deg = self._beyond.collision_distance_deg
+            self._position_error_deg = self._beyond.position_error_deg
 
     # ------------------------------------------------------------------ API
     def reset(self, seed: int | None = None, positions_deg: np.ndarray | None = None,
@@ -158,6 +176,9 @@ class BatchedDepointEnv:
         else:
             self.positions = np.clip(np.broadcast_to(np.asarray(positions_deg, float), (e, n, d)), -area, area).copy()
         self.motion_state = self.scenario.motion.initial_state_from_normals(self._streams.motion_initial())
+        if self._beyond is not None:
+            self._beyond.reset(self._streams)
+            self._beyond_boundary()
         est = self.cfg.estimator
         # the received level differs from the calibrated one by a fixed error per episode (with an
         # unknown level the matcher removes any offset)
@@ -167,7 +188,7 @@ class BatchedDepointEnv:
         self._needs_reset = False
         powers = self._measure(self._streams.next_step())
         self.estimate = None  # no earlier estimate: a "previous" prior starts from the formation centre
-        self.estimate = self.scenario.matcher.estimate(self.positions, powers, self._prior())
+        self.estimate = self._matcher().estimate(self.positions, powers, self._prior())
         if self._kalman is not None:
             self._kalman.reset(e)
             self._filter_match()
@@ -191,15 +212,18 @@ class BatchedDepointEnv:
             move = np.clip(target - self.positions, -g.max_step_deg, g.max_step_deg)
         else:
             move = a * g.max_step_deg
-        self.positions = np.clip(self.positions + move, -g.area_halfwidth_deg, g.area_halfwidth_deg)
+        moved = self.positions + move if self._beyond is None else self._beyond.move(self.positions, move)
+        self.positions = np.clip(moved, -g.area_halfwidth_deg, g.area_halfwidth_deg)
         draws = self._streams.next_step()
         self.motion_state = self.scenario.motion.step_with_normals(self.motion_state, draws[0])
+        if self._beyond is not None:
+            self._beyond_boundary()
         powers = self._measure(draws)
-        self.estimate = self.scenario.matcher.estimate(self.positions, powers, self._prior())
+        self.estimate = self._matcher().estimate(self.positions, powers, self._prior())
         if self._kalman is not None:
             self._filter_match()
         error = self.error_deg
-        collisions = pair_collisions(self.positions, g.collision_distance_deg)
+        collisions = pair_collisions(self.positions, self._collision_deg)
         r = self.cfg.reward
         active = self._t >= r.start_step
         reward = np.where(active, -error - r.collision_penalty * collisions, 0.0)
@@ -244,19 +268,35 @@ class BatchedDepointEnv:
         """Powers (E, N) in dB from this step's noise and position-error normals."""
         sc = self.scenario
         _, noise, position = draws
-        sigma = self.cfg.noise.position_error_deg
+        sigma = self._position_error_deg
         where = self.positions
         if sigma > 0:  # the probe is not exactly where the UAV believes it is
             where = where + sigma * position
-        gain = sc.pattern.gain_db(where, self.depointing_deg[:, None, :])
+        gain = self.pattern.gain_db(where, self.depointing_deg[:, None, :])
         return sc.noise.measure_db_from_normals(gain, noise) + self._level_error_db
+
+    def _beyond_boundary(self) -> None:
+        """After reset or a move: the vehicle-driven de-pointing and the pattern of the new step."""
+        state = self._beyond.motion_state()
+        if state is not None:
+            self.motion_state = state
+        self.pattern = self._beyond.pattern()
+
+    def _matcher(self):
+        """The pattern matcher of the current step (a steered array's searches its current steering)."""
+        return self.scenario.matcher if self._beyond is None else self._beyond.matcher()
+
+    def _evaluation_angle_deg(self) -> np.ndarray:
+        """The ESA's evaluation angle (d,), degrees, of the current step: its steering."""
+        current = None if self._beyond is None else self._beyond.evaluation_angle_deg()
+        return self.scenario.evaluation_angle_deg if current is None else current
 
     def _filter_match(self) -> None:
         """The Kalman tracker takes this step's match, weighted by its CRB at the formation that made it."""
         from ..physics.kalman import match_variance_deg2
 
         sc, kf = self.scenario, self._kalman
-        var = match_variance_deg2(sc.pattern, sc.noise, sc.matcher, self.positions, kf.prior_angle_deg)
+        var = match_variance_deg2(self.pattern, sc.noise, sc.matcher, self.positions, kf.prior_angle_deg)
         kf.update(self.estimate, var)
 
     @property
@@ -267,7 +307,7 @@ class BatchedDepointEnv:
     def _row(self, powers: np.ndarray) -> np.ndarray:
         parts = [self.positions.reshape(self.num_envs, -1), powers]
         if self.layout.eval_angle is not None:
-            parts.append(np.broadcast_to(self.scenario.evaluation_angle_deg, (self.num_envs, self.dims)))
+            parts.append(np.broadcast_to(self._evaluation_angle_deg(), (self.num_envs, self.dims)))
         if self.layout.estimate is not None:
             parts.append(self.estimate)
         if self._kalman is not None:

@@ -19,10 +19,11 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import Field, model_validator
+from pydantic import Discriminator, Field, Tag, model_validator
 
 from ..config_utils import StrictModel, apply_dotted_overrides, deep_update, read_yaml, source_data, validate
 from ..errors import ConfigError
+from .beyond_config import LandMotionConfig, ShipMotionConfig, TrackConfig, UAVConfig
 
 SPEED_OF_LIGHT_M_S = 299_792_458.0
 #: u = (pi D / lambda) sin(theta) where the (1 - r^2)^p dish pattern is 3.01 dB below its peak, per taper_p
@@ -147,6 +148,10 @@ class NoiseConfig(StrictModel):
 
 
 class MotionConfig(StrictModel):
+    kind: Literal["random_acceleration"] = Field(
+        "random_acceleration", description="de-pointing model: random_acceleration (the paper's, this section); "
+                                           "ship or land: driven by the vehicle through a tracking loop "
+                                           "(env/beyond_config.py)")
     step_s: float = Field(0.1, gt=0, le=10, description="time step of the simulation, seconds, (0, 10]")
     natural_freq_hz: float = Field(0.05, gt=0, le=10, description="natural frequency of the de-pointing "
                                                                   "oscillator, Hz, (0, 10]; the discretisation "
@@ -171,6 +176,19 @@ class MotionConfig(StrictModel):
                 f"damping {self.damping:g}: allowed natural_freq_hz * step_s < {limit:.4g} "
                 f"(< 1/pi = 0.3183 at zero damping); lower the frequency or the step")
         return self
+
+
+def _motion_kind(value: Any) -> str:
+    """The motion section's kind; a section without one is the paper's random-acceleration model."""
+    if isinstance(value, dict):
+        return value.get("kind", "random_acceleration")
+    return getattr(value, "kind", "random_acceleration")
+
+
+#: ``motion``: the paper's random-acceleration model, or a vehicle-driven one (issue 10)
+MotionUnion = Annotated[Union[Annotated[MotionConfig, Tag("random_acceleration")],
+                              Annotated[ShipMotionConfig, Tag("ship")], Annotated[LandMotionConfig, Tag("land")]],
+                        Discriminator(_motion_kind)]
 
 
 class EstimatorConfig(StrictModel):
@@ -262,12 +280,19 @@ class ScenarioConfig(StrictModel):
                                                                      "ula, ura or measured)")
     geometry: GeometryConfig = Field(default_factory=GeometryConfig, description="test geometry and UAVs")
     noise: NoiseConfig = Field(default_factory=NoiseConfig, description="probe measurement noise")
-    motion: MotionConfig = Field(default_factory=MotionConfig, description="de-pointing motion of the AUT beam")
+    motion: MotionUnion = Field(default_factory=MotionConfig, description="de-pointing motion of the AUT beam "
+                                                                          "(kind: random_acceleration, ship, land)")
     estimator: EstimatorConfig = Field(default_factory=EstimatorConfig, description="the pattern matcher")
     observation: ObservationConfig = Field(default_factory=ObservationConfig, description="observation columns")
     action: ActionConfig = Field(default_factory=ActionConfig, description="what an action means")
     reward: RewardConfig = Field(default_factory=RewardConfig, description="reward, eq. (5)-(7)")
     episode: EpisodeConfig = Field(default_factory=EpisodeConfig, description="episode length and history")
+    track: TrackConfig | None = Field(None, description=(
+        "a moving commanded direction (kind: orbit, tle or scan; env/beyond_config.py); null: fixed, as in "
+        "the paper"))
+    uav: UAVConfig | None = Field(None, description=(
+        "real UAVs: speed/acceleration limits, GNSS error, gusts and separation in metres at a range; "
+        "null: the paper's perfect control"))
 
     @model_validator(mode="after")
     def _dims_match_aut(self) -> ScenarioConfig:
@@ -359,6 +384,29 @@ class ScenarioConfig(StrictModel):
                     f"test area (+-{a:g} deg per axis) the beam is steered up to {off:.3g} deg from the array "
                     f"normal, outside the array's scan range {SCAN_LIMIT_DEG:g} deg: allowed evaluation angles "
                     f"with (|az| + area, |el| + area) within {SCAN_LIMIT_DEG:g} deg of the normal")
+        return self
+
+    @model_validator(mode="after")
+    def _beyond(self) -> ScenarioConfig:
+        """The beyond-the-paper sections (env/beyond_config.py) against the rest of the scenario."""
+        if self.track is not None:
+            if self.aut.kind == "ula":
+                raise ValueError("track: a moving commanded direction is modelled for a dish (aut.kind parabolic "
+                                 "or measured) or a planar array (ura), not the 1D ULA library")
+            if self.track.kind == "scan":
+                if self.aut.kind != "ura":
+                    raise ValueError("track.kind scan steers an ESA: set aut.kind ura (or use an orbit/tle track)")
+                a = self.geometry.area_halfwidth_deg
+                for end in (self.track.start_deg, self.track.end_deg):
+                    off = math.degrees(math.acos(math.cos(math.radians(end[0])) * math.cos(math.radians(end[1]))))
+                    if off + a > SCAN_LIMIT_DEG:
+                        raise ValueError(
+                            f"track: the scan reaches {off:.3g} deg from the array normal, and with the test area "
+                            f"(+-{a:g} deg) the beam leaves the scan range {SCAN_LIMIT_DEG:g} deg: allowed scan "
+                            f"ends within {SCAN_LIMIT_DEG - a:g} deg of the normal")
+        if self.uav is not None and self.noise.position_error_deg > 0:
+            raise ValueError("noise.position_error_deg: with a uav section the position error is "
+                             "uav.position_error_m (metres at uav.range_m); set noise.position_error_deg: 0")
         return self
 
 

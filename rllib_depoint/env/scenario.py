@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
@@ -14,6 +15,7 @@ from ..physics.measurement import ProbeNoise
 from ..physics.motion import DepointingMotion
 from ..physics.pattern_file import load_pattern_file
 from ..physics.patterns import ParabolicDish, Pattern, PlanarArray, UniformLinearArray
+from .beyond import build_beyond, collision_distance_deg, reference_view_index, tracker_motion
 from .config import ObservationConfig, ScenarioConfig, with_step_actions
 
 
@@ -49,6 +51,8 @@ class Scenario:
     noise: ProbeNoise
     motion: DepointingMotion
     matcher: PatternMatcher
+    #: the beyond-the-paper physics (env/beyond.py: track, real UAVs, vehicle motion); None in the paper's
+    beyond: Any = None
 
     @property
     def dims(self) -> int:
@@ -58,11 +62,13 @@ class Scenario:
     def n_uavs(self) -> int:
         return self.cfg.geometry.n_uavs
 
-    def crb_rmse_deg(self, positions_deg, depointing_deg) -> np.ndarray:
-        """Cramer-Rao bound (degrees RMS) of one step's measurement with this scenario's estimator."""
+    def crb_rmse_deg(self, positions_deg, depointing_deg, pattern: Pattern | None = None) -> np.ndarray:
+        """Cramer-Rao bound (degrees RMS) of one step's measurement with this scenario's estimator (with
+        ``pattern``: the pattern of the current step, e.g. an ESA's current steering)."""
         from ..physics.crb import crb_rmse_deg
 
-        return crb_rmse_deg(self.pattern, self.noise, positions_deg, depointing_deg, self.matcher.known_offset)
+        return crb_rmse_deg(self.pattern if pattern is None else pattern, self.noise, positions_deg,
+                            depointing_deg, self.matcher.known_offset)
 
     @property
     def evaluation_angle_deg(self) -> np.ndarray | None:
@@ -131,15 +137,21 @@ def _build_cached(cfg_json: str) -> Scenario:
     _check_beam(pattern, cfg)
     noise = ProbeNoise(peak_snr_db=cfg.noise.peak_snr_db, n_samples=cfg.noise.n_samples,
                        extra_sigma_db=cfg.noise.extra_sigma_db)
-    motion = DepointingMotion(dims=cfg.geometry.dims, step_s=cfg.motion.step_s,
-                              natural_freq_hz=cfg.motion.natural_freq_hz, damping=cfg.motion.damping,
-                              rms_deg=cfg.motion.rms_deg)
+    if cfg.motion.kind == "random_acceleration":
+        motion = DepointingMotion(dims=cfg.geometry.dims, step_s=cfg.motion.step_s,
+                                  natural_freq_hz=cfg.motion.natural_freq_hz, damping=cfg.motion.damping,
+                                  rms_deg=cfg.motion.rms_deg)
+    else:  # a vehicle-driven de-pointing: the tracker keeps a moment-matched random-acceleration model
+        motion = tracker_motion(cfg)
+    beyond = build_beyond(cfg)
+    if beyond is not None and beyond.views is not None:
+        pattern = beyond.views[reference_view_index(beyond)]  # a steered array: mid-episode steering
     # the fast matcher returns the grid search's point (it falls back to it where it has no bounds)
     matcher_cls = FastPatternMatcher if cfg.estimator.matcher == "fast" else PatternMatcher
     matcher = matcher_cls(pattern, search_halfwidth_deg=cfg.estimator.search_halfwidth_deg,
                           search_range_deg=cfg.geometry.area_halfwidth_deg, refine=cfg.estimator.refine,
                           known_offset=cfg.estimator.gain_offset == "calibrated")
-    return Scenario(cfg, pattern, noise, motion, matcher)
+    return Scenario(cfg, pattern, noise, motion, matcher, beyond)
 
 
 @lru_cache(maxsize=32)
@@ -148,11 +160,11 @@ def _formation_cached(cfg_json: str, prior_rms_deg: float | None) -> np.ndarray:
 
     cfg = ScenarioConfig.model_validate_json(cfg_json)
     sc = build_scenario(cfg)
-    prior = cfg.motion.rms_deg if prior_rms_deg is None else prior_rms_deg
+    prior = sc.motion.rms_deg if prior_rms_deg is None else prior_rms_deg
     with _as_config_error(cfg):
         return optimal_static_formation(sc.pattern, sc.noise, cfg.geometry.n_uavs, prior_rms_deg=prior,
                                         area_halfwidth_deg=cfg.geometry.area_halfwidth_deg,
-                                        min_separation_deg=cfg.geometry.collision_distance_deg,
+                                        min_separation_deg=collision_distance_deg(cfg),
                                         known_offset=cfg.estimator.gain_offset == "calibrated")
 
 

@@ -115,10 +115,12 @@ def _centred_offsets(env: BatchedDepointEnv) -> np.ndarray:
     return offsets
 
 
-def scenario_match_variance_deg2(scenario: Scenario, positions_deg, depointing_deg) -> np.ndarray:
+def scenario_match_variance_deg2(scenario: Scenario, positions_deg, depointing_deg, pattern=None) -> np.ndarray:
     """Per-axis variance (..., d), deg^2, of the scenario's pattern match at a formation (..., N, d) and
-    de-pointing (..., d): the one-step CRB (capped at the window) plus the grid's quantisation."""
-    return match_variance_deg2(scenario.pattern, scenario.noise, scenario.matcher, positions_deg, depointing_deg)
+    de-pointing (..., d): the one-step CRB (capped at the window) plus the grid's quantisation (``pattern``:
+    the pattern of the current step where it changes, e.g. ``env.pattern`` of a steered array)."""
+    return match_variance_deg2(scenario.pattern if pattern is None else pattern, scenario.noise, scenario.matcher,
+                               positions_deg, depointing_deg)
 
 
 class KalmanController:
@@ -163,7 +165,8 @@ class KalmanController:
         if env.step_index == self._seen:
             return  # this match is in the filter already
         info = env.last_info
-        var = scenario_match_variance_deg2(env.scenario, info["positions_deg"], self.filter.prior_angle_deg)
+        var = scenario_match_variance_deg2(env.scenario, info["positions_deg"], self.filter.prior_angle_deg,
+                                           env.pattern)
         self.filter.update(info["estimate_deg"], var)
         self._seen = env.step_index
 

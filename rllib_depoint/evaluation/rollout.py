@@ -72,7 +72,8 @@ def run_episodes(env: BatchedDepointEnv, controller, n_episodes: int, seed: int 
     kf = DepointingKalmanFilter(sc.motion, env.num_envs) if with_kalman else None
 
     def filter_match(info) -> np.ndarray:
-        var = match_variance_deg2(sc.pattern, sc.noise, sc.matcher, info["positions_deg"], kf.prior_angle_deg)
+        # env.pattern: the pattern of this step (a steered array's current steering; else the scenario's)
+        var = match_variance_deg2(env.pattern, sc.noise, sc.matcher, info["positions_deg"], kf.prior_angle_deg)
         kf.update(info["estimate_deg"], var)
         return np.linalg.norm(kf.angle_deg - info["depointing_deg"], axis=-1)
 
@@ -98,7 +99,7 @@ def run_episodes(env: BatchedDepointEnv, controller, n_episodes: int, seed: int 
             if kf is not None:
                 kal_errs.append(filter_match(info))
             if with_crb:
-                crbs.append(sc.crb_rmse_deg(info["positions_deg"], info["depointing_deg"]))
+                crbs.append(sc.crb_rmse_deg(info["positions_deg"], info["depointing_deg"], env.pattern))
             if record:
                 true_t.append(info["depointing_deg"])
                 est_t.append(info["estimate_deg"])

@@ -1,0 +1,64 @@
+# Beyond the paper (issue 10): a steered ESA over its scan range. The 24 x 24 planar array of ura_2d is
+# commanded from az -50 deg through broadside to +50 deg during the episode: scan loss and beam broadening
+# (1 / cos(scan) in the scan plane) change the pattern the UAVs measure; one policy covers the range.
+name: esa_scan_2d
+aut:
+  kind: ura
+  n_x: 24
+  n_y: 24
+  spacing_wl: 0.5
+  taper: uniform
+  taylor_sidelobe_db: -30.0  # used with taper: taylor
+  element_exponent_q: 0.65     # element amplitude cos^0.65: scan loss cos^1.3 in power (-5.0 dB at 50 deg)
+  evaluation_angle_deg: [0.0, 5.0]
+geometry:
+  dims: 2
+  n_uavs: 3
+  area_halfwidth_deg: 5.0
+  max_step_deg: 0.1
+  collision_distance_deg: 0.1
+noise:
+  peak_snr_db: 30.0
+  n_samples: 1
+  extra_sigma_db: 0.0
+  position_error_deg: 0.0
+motion:
+  kind: random_acceleration   # the paper's model (ship, land: env/beyond_config.py)
+  step_s: 0.1
+  natural_freq_hz: 0.05
+  damping: 0.5
+  rms_deg: 0.6
+estimator:
+  search_halfwidth_deg: 1.0
+  prior: centre
+  prior_limit_deg: null    # the project setting clips the window centre to 1.5 deg
+  refine: false
+  matcher: grid
+  gain_offset: unknown
+  calibration_error_db: 0.2
+observation:               # the paper's observation (the settings in env/settings/ change it)
+  include_estimate: false
+  include_kalman: false
+action:                    # the paper's step actions
+  mode: step
+  offset_range_deg: 2.0
+  base: none
+  anchor: match
+reward:
+  start_step: 50
+  collision_penalty: 0.1
+episode:
+  length: 1000
+  history: 5
+track:                     # the array scans from az -50 to +50 deg (1 deg/s); the matcher searches the pattern
+  kind: scan               # of the current steering, and the observation's evaluation angle is the steering
+  start_deg: [-50.0, 0.0]
+  end_deg: [50.0, 0.0]
+  rate_deg_s: 1.0          # 100 deg in the 100 s episode
+uav:                       # UAVs 50 m out: 3 m/s is 3.4 deg/s, the scan takes 1 deg/s of it
+  range_m: 50.0
+  max_speed_m_s: 3.0
+  max_accel_m_s2: 3.0
+  position_error_m: 0.0
+  separation_m: null
+  gust: null

@@ -1,0 +1,62 @@
+# Beyond the paper (issue 10): a land vehicle. The 1D dish of parabolic_1d on a vehicle that turns and
+# hits bumps; the de-pointing is what the tracking loop leaves (physics/vehicle.py): heavy-tailed, not the
+# Gaussian random-acceleration model the Kalman tracker assumes (moment-matched to it).
+name: land_1d
+aut:
+  kind: parabolic
+  diameter_m: 0.6
+  frequency_hz: 14.25e+9     # Hz (YAML needs the sign in the exponent to read a float)
+  taper_p: 1
+geometry:
+  dims: 1
+  n_uavs: 2
+  area_halfwidth_deg: 5.0
+  max_step_deg: 0.1
+  collision_distance_deg: 0.1
+noise:
+  peak_snr_db: 30.0
+  n_samples: 1
+  extra_sigma_db: 0.0
+  position_error_deg: 0.0
+motion:                    # a land vehicle's turns and bumps, seen through the tracking loop
+  kind: land
+  step_s: 0.1
+  los_azimuth_deg: 90.0    # the satellite abeam
+  los_elevation_deg: 30.0
+  axis: cross_elevation    # the axis turns move the beam along
+  loop:                    # a type-1 loop, 3 Hz: it lags a 15 deg/s turn by 0.8 deg
+    order: 1
+    bandwidth_hz: 3.0
+    damping: 0.7             # (order 2 only)
+  turns_per_min: 2.0
+  turn_rate_deg_s: 15.0
+  turn_duration_s: 4.0
+  steering_time_s: 0.5
+  bumps_per_s: 0.3
+  bump_amplitude_deg: 0.8
+  bump_freq_hz: 1.5
+  bump_damping: 0.3
+estimator:
+  search_halfwidth_deg: 1.5
+  prior: centre
+  prior_limit_deg: null    # the project setting clips the window centre to 1.5 deg
+  refine: false
+  matcher: grid
+  gain_offset: unknown
+  calibration_error_db: 0.2
+observation:               # the paper's observation (the settings in env/settings/ change it)
+  include_estimate: false
+  include_kalman: false
+action:                    # the paper's step actions
+  mode: step
+  offset_range_deg: 2.0
+  base: none
+  anchor: match
+reward:
+  start_step: 50
+  collision_penalty: 0.1
+episode:
+  length: 1000
+  history: 5
+track: null                # fixed commanded direction (orbit, tle, scan: env/beyond_config.py)
+uav: null                  # the paper's perfect control (real UAVs: env/beyond_config.py)

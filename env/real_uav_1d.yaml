@@ -1,0 +1,57 @@
+# Beyond the paper (issue 10): real UAVs. The 1D dish of parabolic_1d measured by UAVs with speed and
+# acceleration limits, RTK position error, wind gusts and a 1 m separation rule, all at 50 m range.
+name: real_uav_1d
+aut:
+  kind: parabolic
+  diameter_m: 0.6
+  frequency_hz: 14.25e+9     # Hz (YAML needs the sign in the exponent to read a float)
+  taper_p: 1
+geometry:
+  dims: 1
+  n_uavs: 2
+  area_halfwidth_deg: 5.0
+  max_step_deg: 0.1
+  collision_distance_deg: 0.1
+noise:
+  peak_snr_db: 30.0
+  n_samples: 1
+  extra_sigma_db: 0.0
+  position_error_deg: 0.0
+motion:
+  kind: random_acceleration   # the paper's model (ship, land: env/beyond_config.py)
+  step_s: 0.1
+  natural_freq_hz: 0.05
+  damping: 0.5
+  rms_deg: 0.6
+estimator:
+  search_halfwidth_deg: 1.5
+  prior: centre
+  prior_limit_deg: null    # the project setting clips the window centre to 1.5 deg
+  refine: false
+  matcher: grid
+  gain_offset: unknown
+  calibration_error_db: 0.2
+observation:               # the paper's observation (the settings in env/settings/ change it)
+  include_estimate: false
+  include_kalman: false
+action:                    # the paper's step actions
+  mode: step
+  offset_range_deg: 2.0
+  base: none
+  anchor: match
+reward:
+  start_step: 50
+  collision_penalty: 0.1
+episode:
+  length: 1000
+  history: 5
+track: null                # fixed commanded direction (orbit, tle, scan: env/beyond_config.py)
+uav:                       # real UAVs 50 m from the AUT (the dish's far field starts at 2 D^2 / lambda = 34 m)
+  range_m: 50.0
+  max_speed_m_s: 3.0       # 3.4 deg/s
+  max_accel_m_s2: 3.0      # 3.4 deg/s^2
+  position_error_m: 0.02   # RTK, RMS per axis: 0.023 deg at 50 m
+  separation_m: 1.0        # 1.15 deg at 50 m
+  gust:
+    rms_m: 0.15            # position-hold error in gusty wind, RMS per axis
+    time_constant_s: 1.5
