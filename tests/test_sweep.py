@@ -314,7 +314,7 @@ BAD = [
     ({"space": {"policy": {"estimator.hidden": {"dist": "choice", "values": [8, 16]}}}},
      "estimator.hidden", "not among the choices"),
     ({"space": {}}, "space", "search space is empty"),
-    ({"setting": "lab"}, "setting", "'paper' or 'project'"),
+    ({"setting": "lab"}, "setting", "allowed: paper, project, none"),
 ]
 
 
