@@ -172,3 +172,19 @@ def test_shipped_files_resolve_by_bare_name_and_by_folder_path(tmp_path, monkeyp
     with pytest.raises(SystemExit) as exc:
         main(["config", "show", "--env", "nowhere", "--json"])
     assert exc.value.code == 2
+
+
+def test_a_sweep_names_its_base_by_shipped_name(tmp_path, capsys):
+    from rllib_depoint.tune.config import load_sweep
+
+    path = tmp_path / "mine.yaml"
+    path.write_text("name: mine\nscenario: parabolic_1d\npolicy: centralized.yaml\n"
+                    "budget: {steps_per_trial: 1000, report_every_steps: 500, grace_period_steps: 500}\n"
+                    "trials: 2\nspace:\n  policy:\n    td3.actor_lr: {dist: loguniform, low: 1.0e-4, high: 1.0e-3}\n")
+    sweep = load_sweep(path)
+    assert sweep.scenario == str(resolve("parabolic_1d", "scenario")) and sweep.setting == "project"
+    assert sweep.policy == str(resolve("centralized", "policy"))
+    assert sweep.scenario_overrides()["action.mode"] == "offset"
+    path.write_text(path.read_text().replace("scenario: parabolic_1d", "scenario: parabolic_9d"))
+    assert main(["config", "validate", str(path)]) == 2
+    assert "or name a shipped scenario" in capsys.readouterr().err

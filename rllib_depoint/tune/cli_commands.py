@@ -63,7 +63,8 @@ def cmd_sweep(args) -> int:
             raise UserInputError("--resume continues the sweep as it was started: no --trials/--concurrent/--out")
         sw.resume_sweep(Path(args.resume))
         return 0
-    if not Path(args.sweep).is_file():
-        raise UserInputError(f"sweep file {args.sweep!r} does not exist")
+    from ..resources import resolve
+
+    args.sweep = str(resolve(args.sweep, "sweep"))  # a path, or a shipped sweep by name (tune/network.yaml)
     sw.run_sweep(args.sweep, Path(args.out) if args.out else None, args.trials, args.concurrent, args.tracking_uri)
     return 0

@@ -245,8 +245,14 @@ def _resolve(path: str, folder: Path, field: str, where: str) -> str:
         p = folder / p
     p = p.resolve()
     if not p.is_file():
+        from ..resources import shipped_path
+
+        shipped = shipped_path(field, path) if "/" not in path else None
+        if shipped is not None:  # a shipped scenario or policy by name (parabolic_1d, centralized)
+            return str(shipped.resolve())
         raise ConfigError(f"invalid configuration in {where}:\n  {field}: file {str(p)!r} does not exist "
-                          f"(relative paths are read from the sweep file's folder {str(folder)!r})")
+                          f"(relative paths are read from the sweep file's folder {str(folder)!r}; or name a "
+                          f"shipped {field})")
     return str(p)
 
 
