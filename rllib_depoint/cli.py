@@ -130,7 +130,7 @@ def cmd_reproduce(args) -> int:
     reproduce(args.rows, seeds, args.quick, Path(args.runs), Path(args.results), args.parallel,
               args.episodes or (50 if args.quick else 500), args.resume, steps=args.steps,
               report_only=args.report_only, address=args.address, tracking_uri=args.tracking_uri,
-              setting=args.setting)
+              setting=args.setting, table=args.table)
     return 0
 
 
@@ -222,6 +222,9 @@ def build_parser() -> argparse.ArgumentParser:
     cli_commands.add_parsers(sub)
 
     r = sub.add_parser("reproduce", help="train and evaluate every Table I row; write docs/results/table1.*")
+    r.add_argument("--table", choices=("table1", "beyond"), default="table1",
+                   help="table1: the paper's Table I (docs/results/table1.md); beyond: the scenarios beyond the "
+                        "paper (docs/results/beyond_paper.md; use its own --runs, e.g. runs/beyond)")
     r.add_argument("--rows", nargs="+", default=None, help="row keys (default: all; see docs/results)")
     r.add_argument("--seeds", type=_positive_int, default=None, help="training seeds per row (default 3; quick 1)")
     r.add_argument("--quick", action="store_true", help="reduced budget (about 10 minutes on 2 cores)")

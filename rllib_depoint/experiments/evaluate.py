@@ -81,7 +81,11 @@ def resolve_run(source: str | Path) -> tuple[Path, Path]:
 
 
 def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = None, num_envs: int = 100,
-                    split: str = "test", baselines=("static", "follow", "kalman")) -> list[dict]:
+                    split: str = "test", baselines=("static", "follow", "kalman"),
+                    physics_from: str | Path | None = None) -> list[dict]:
+    """``physics_from``: a scenario whose beyond-the-paper physics (its ``uav``, ``track`` and ``motion``
+    sections, and its name) replaces the trained one's, the rest of the trained scenario kept: e.g. a
+    policy trained with the paper's perfect control, evaluated with real UAVs (issue 10)."""
     from ..policies import load_inference_policy
     from ..policies.export import is_policy_folder, load_policy
     from .train import read_run_config
@@ -98,6 +102,10 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
         # the checkpoint's safe export (safetensors + JSON) where it has one; older checkpoints unpickle
         policy = load_policy(ckpt / "policy") if is_policy_folder(ckpt / "policy") else load_inference_policy(ckpt)
     cfg = load_scenario(saved["scenario"])
+    if physics_from is not None:
+        other = load_scenario(physics_from)
+        cfg = load_scenario({**cfg.model_dump(mode="json"), "name": other.name,
+                             **{k: other.model_dump(mode="json")[k] for k in ("uav", "track", "motion")}})
     env = BatchedDepointEnv(cfg, num_envs=min(num_envs, episodes), seed=seed)
     label = f"{cfg.name} {saved['policy'].get('name', 'policy')} ({cfg.geometry.n_uavs} UAVs)"
     conditions = [Condition("policy", label, PolicyController(policy), env)]
@@ -129,6 +137,10 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
         plot_trace(traces["policy"], out / "trace_policy.png", title=label)
         if cfg.geometry.dims == 2:
             plot_formation(traces["policy"], out / "formation.png", title=label)
+        if cfg.track is not None:  # the formation against the moving beam (issue 10)
+            from .plots import plot_formation_on_track
+
+            plot_formation_on_track(traces["policy"], env.scenario, out / "formation_moving.png", title=label)
         (out / "summary.json").write_text(json.dumps(rows, indent=2, default=float))
         (out / "limits.json").write_text(json.dumps({**bounds, "split": split, "first_episode_seed": seed,
                                                      "episodes": episodes}, indent=2))

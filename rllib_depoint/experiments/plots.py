@@ -130,3 +130,68 @@ def plot_formation(trace: dict, path: str | Path, episode: int = 0, every: int =
     if title:
         ax.set_title(title)
     return _save(fig, path)
+
+
+def plot_formation_on_track(trace: dict, scenario, path: str | Path, episode: int = 0, every: int = 100,
+                            title: str = "") -> Path:
+    """One episode's formation against the moving beam (issue 10), for a scenario with a track: left, the
+    sky (a satellite pass: zenith-centred, x = (90 - el) sin az, y = (90 - el) cos az, degrees; an ESA scan:
+    the array frame's (az, el)) with the commanded track, the true beam and the UAVs every ``every`` steps;
+    right, the same episode in the moving measuring frame (axis 0 along-track): each UAV's offset and the
+    true and measured de-pointing."""
+    from ..physics.orbit import aut_azel_deg, azel_deg
+
+    path = Path(path)
+    frame = scenario.beyond.frame
+    sky_is_site = scenario.beyond.site_azel_deg is not None
+    true = trace["true_deg"][episode]
+    est = trace["estimate_deg"][episode]
+    pos = trace["positions_deg"][episode]
+    steps = np.asarray(trace["steps"])
+    d = true.shape[-1]
+
+    def pad(x):
+        return x if d == 2 else np.concatenate([x, np.zeros(x.shape[:-1] + (1,))], axis=-1)
+
+    def sky(vectors):
+        if sky_is_site:
+            ae = azel_deg(vectors)
+            r = 90.0 - ae[..., 1]
+            a = np.radians(ae[..., 0])
+            return np.stack([r * np.sin(a), r * np.cos(a)], -1)
+        return aut_azel_deg(vectors)
+
+    ks = np.minimum(steps + 1, frame.n_steps)  # the step boundary each recorded step ends at
+    commanded = sky(frame.c)
+    beam = np.array([sky(frame.offsets_to_vectors(pad(true[i]), k)) for i, k in enumerate(ks)])
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 5))
+    ax.plot(commanded[:, 0], commanded[:, 1], "k--", lw=0.8, label="commanded direction")
+    ax.plot(beam[:, 0], beam[:, 1], "k", lw=1.0, alpha=0.6, label="true beam")
+    for i in range(0, len(ks), every):
+        p = np.array([sky(frame.offsets_to_vectors(pad(pos[i, n]), ks[i])) for n in range(pos.shape[1])])
+        ring = np.vstack([p, p[:1]])
+        ax.plot(ring[:, 0], ring[:, 1], color="C0", lw=0.8, alpha=0.7)
+        ax.scatter(p[:, 0], p[:, 1], s=10, color=[f"C{n + 1}" for n in range(p.shape[0])], zorder=3)
+        ax.scatter(beam[i, 0], beam[i, 1], marker="+", s=60, color="k", zorder=4)
+    if sky_is_site:
+        ax.set_xlabel("(90 - el) sin(az) [deg]  (east)")
+        ax.set_ylabel("(90 - el) cos(az) [deg]  (north)")
+    else:
+        ax.set_xlabel("array frame azimuth [deg]")
+        ax.set_ylabel("array frame elevation [deg]")
+    ax.set_aspect("equal")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    ax.set_title(f"sky: formation every {every * scenario.cfg.motion.step_s:g} s")
+    for n in range(pos.shape[1]):
+        ax2.plot(steps, pos[:, n, 0], lw=0.7, alpha=0.7, color=f"C{n + 1}", label=f"UAV {n} (axis 0)")
+    ax2.plot(steps, true[:, 0], "k", lw=1.2, label="true de-pointing (axis 0)")
+    ax2.plot(steps, est[:, 0], "r", lw=0.5, alpha=0.7, label="measured (match)")
+    ax2.set_xlabel("step")
+    ax2.set_ylabel("offset from the commanded direction, along-track [deg]")
+    ax2.grid(alpha=0.3)
+    ax2.legend(fontsize=7, ncol=2)
+    ax2.set_title("moving frame")
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)

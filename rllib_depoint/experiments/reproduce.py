@@ -45,6 +45,9 @@ class Row:
     env_overrides: dict = field(default_factory=dict)  # scenario YAML fields (dotted), over the setting
     #: the row's measurement-system setting; None: the command's --setting (default: the project's)
     setting: str | None = None
+    #: evaluate on this scenario's beyond-the-paper physics (its uav, track, motion) instead of the
+    #: trained one's (``evaluate_policy(physics_from=...)``); None: the trained scenario
+    eval_env: str | None = None
 
 
 #: This project's setting for the Table I rows (docs/results/README.md says why): actions place each UAV
@@ -81,21 +84,46 @@ TABLE1 = [
 ]
 ROWS = {r.key: r for r in TABLE1}
 
+#: The second table (issue 10, docs/results/beyond_paper.md): the scenarios beyond the paper, each trained
+#: in the project setting and evaluated beside static sensors, the follow and Kalman controllers (flying
+#: under the same UAV limits) and the CRB; plus the Table I 1D dish policy, trained on the paper's perfect
+#: control, evaluated with real UAVs.  No paper figures: the paper leaves these cases as future work.
+_NAN = float("nan")
+BEYOND = [
+    Row("leo_550_dish", "LEO 550 km zenith pass, 2D dish, 3 UAVs at 200 m", "leo_550_dish", "centralized", 3,
+        _NAN, _NAN, _NAN, 15_000),
+    Row("esa_scan_2d", "ESA 24x24 scanned -50..+50 deg, 3 UAVs at 50 m", "esa_scan_2d", "centralized", 3,
+        _NAN, _NAN, _NAN, 15_000),
+    Row("real_uav_1d", "Real UAVs (limits, RTK, gusts, 1 m), 1D dish, retrained", "real_uav_1d", "centralized", 2,
+        _NAN, _NAN, _NAN, 15_000),
+    Row("real_uav_1d_perfect", "Real UAVs, 1D dish: policy trained on perfect control", "parabolic_1d",
+        "centralized", 2, _NAN, _NAN, _NAN, 15_000, eval_env="real_uav_1d"),
+    Row("ship_2d", "Ship, sea state 5, 2D dish, 3 UAVs", "ship_2d", "centralized", 3, _NAN, _NAN, _NAN, 15_000),
+    Row("land_1d", "Land vehicle (turns, bumps), 1D dish", "land_1d", "centralized", 2, _NAN, _NAN, _NAN, 15_000),
+]
+BEYOND_ROWS = {r.key: r for r in BEYOND}
+#: --table: the row list, and the file stem its table is written to
+TABLES = {"table1": (ROWS, "table1"), "beyond": (BEYOND_ROWS, "beyond_paper")}
+
 
 def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, results: Path, parallel: int,
               episodes: int, resume: bool, steps: int | None = None, report_only: bool = False,
               address: str | None = None, tracking_uri: str | None = None,
-              setting: str | None = DEFAULT_SETTING) -> list[dict]:
+              setting: str | None = DEFAULT_SETTING, table: str = "table1") -> list[dict]:
     """``setting``: the measurement-system setting of every row that does not fix its own (the Fig. 4
-    rows run the paper's); None or ``none``: the scenario YAMLs as written."""
+    rows run the paper's); None or ``none``: the scenario YAMLs as written.  ``table``: ``table1`` (the
+    paper's Table I) or ``beyond`` (the scenarios beyond the paper, docs/results/beyond_paper.md)."""
     from ..env.config import setting_name
 
-    unknown = [k for k in (rows or []) if k not in ROWS]
+    if table not in TABLES:
+        raise UserInputError(f"--table {table!r}: allowed {', '.join(TABLES)}")
+    all_rows, stem = TABLES[table]
+    unknown = [k for k in (rows or []) if k not in all_rows]
     if unknown:
-        raise UserInputError(f"--rows: unknown row(s) {unknown}; allowed: {', '.join(ROWS)}")
+        raise UserInputError(f"--rows: unknown row(s) {unknown}; allowed: {', '.join(all_rows)}")
     setting = setting or "none"
-    selected = [replace(ROWS[k], setting=ROWS[k].setting or setting) for k in (rows or ROWS)]
-    fixed = sorted({f"{r.key}: {r.setting}" for r in selected if ROWS[r.key].setting})
+    selected = [replace(all_rows[k], setting=all_rows[k].setting or setting) for k in (rows or all_rows)]
+    fixed = sorted({f"{r.key}: {r.setting}" for r in selected if all_rows[r.key].setting})
     print(f"reproduce: {len(selected)} rows, setting {setting_name(setting)}"
           + (f" ({'; '.join(fixed)})" if fixed else ""), flush=True)
     out_runs = out_runs.resolve()
@@ -127,9 +155,14 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
             if row.policy is None and row.key not in static_rows:
                 static_rows[row.key] = _row_result(row, seeds, out_runs, episodes)
             table.append(static_rows.get(row.key) or _row_result(row, seeds, out_runs, episodes))
-        _write_results(table, results, quick, episodes)
-        _write_plots(selected, seeds, out_runs, results)
-        _archive_summaries(out_runs, results / "runs")
+        if stem == "beyond_paper":  # its plots and run summaries in results/beyond/
+            _write_beyond(table, results, quick, episodes)
+            _write_plots(selected, seeds, out_runs, results / "beyond")
+            _archive_summaries(out_runs, results / "beyond" / "runs")
+        else:
+            _write_results(table, results, quick, episodes)
+            _write_plots(selected, seeds, out_runs, results)
+            _archive_summaries(out_runs, results / "runs")
         return table
 
     if not report_only and jobs:
@@ -144,6 +177,8 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
         for row in {j[0].key: j[0] for j in jobs}.values():  # every input checked before Ray starts
             names.add(load_checked_scenario(_scenario_file(row.env), row.setting, row.n_uavs,
                                             row.env_overrides).name)
+            if row.eval_env is not None:
+                load_checked_scenario(_scenario_file(row.eval_env), row.setting, row.n_uavs, row.env_overrides)
             load_policy_config(_policy_file(row.policy), **row.overrides)
         prepare_store(uri, [f"depoint/{n}" for n in sorted(names)])
         with ray_session(num_cpus=max(parallel, 1), address=address):
@@ -172,7 +207,8 @@ def _train_and_evaluate(row: dict, seed: int, run: str, steps: int, resume: bool
         # baselines do not depend on the training seed: seed 0 evaluates them for the row
         baselines = ("static", "follow", "kalman") if with_baselines else ()
         with output_dir(run_path / "eval", "evaluate", overwrite=True) as tmp:
-            evaluate_policy(run_path, episodes=episodes, out=tmp, baselines=baselines)
+            evaluate_policy(run_path, episodes=episodes, out=tmp, baselines=baselines,
+                            physics_from=_scenario_file(r.eval_env) if r.eval_env else None)
     return run
 
 
@@ -311,14 +347,17 @@ def _write_plots(rows: list[Row], seeds: int, out_runs: Path, results: Path) -> 
     curves = {r.key: runs_of(r.key) for r in rows if r.policy is not None}
     for row in rows:
         if curves.get(row.key):
+            results.mkdir(parents=True, exist_ok=True)
             refs = out_runs / f"{row.key}_s0" / "references.json"
             plot_learning_curves({row.condition: curves[row.key]}, results / f"curve_{row.key}.png", title=row.condition,
                                  references=json.loads(refs.read_text()) if refs.is_file() else None)
-        formation = out_runs / f"{row.key}_s0" / "eval" / "formation.png"
-        if formation.is_file():
-            shutil.copyfile(formation, results / f"formation_{row.key}.png")
+        for name in ("formation", "formation_moving"):  # (the moving beam: scenarios with a track)
+            formation = out_runs / f"{row.key}_s0" / "eval" / f"{name}.png"
+            if formation.is_file():
+                results.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(formation, results / f"{name}_{row.key}.png")
     fig4 = {ROWS[k].condition: curves[k] for k in ("1d_uav_parabolic_paper", "1d_uav_parabolic_nogru")
-            if curves.get(k)}
+            if curves.get(k) and k in {r.key for r in rows}}
     if fig4:
         plot_learning_curves(fig4, results / "fig4_1d_gru_vs_nogru.png", title="1D parabolic: with and without GRU")
 
@@ -383,3 +422,53 @@ def _write_results(table: list[dict], results: Path, quick: bool, episodes: int)
 
 def _ratio(x) -> str:
     return "–" if x is None or x != x else f"{x:.3f}"
+
+
+#: where beyond_paper.md's generated table ends and its hand-written analysis begins (kept on rewrite)
+ANALYSIS_MARKER = "<!-- analysis: everything below is kept when depoint reproduce --table beyond rewrites the table -->"
+
+
+def _write_beyond(table: list[dict], results: Path, quick: bool, episodes: int) -> None:
+    """docs/results/beyond_paper.{md,csv}: the issue-10 scenarios, the same columns as Table I without the
+    paper's; the analysis below ``ANALYSIS_MARKER`` in an existing file is kept."""
+    import csv
+
+    results.mkdir(parents=True, exist_ok=True)
+    with (results / "beyond_paper.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=[c for c in TABLE_COLUMNS if not c.startswith("paper")],
+                           restval=float("nan"), extrasaction="ignore")
+        w.writeheader()
+        w.writerows(table)
+    md = results / "beyond_paper.md"
+    kept = ""
+    if md.is_file() and ANALYSIS_MARKER in md.read_text():
+        kept = md.read_text().split(ANALYSIS_MARKER, 1)[1]
+    lines = [f"# Beyond the paper: LEO passes, a scanned ESA, real UAVs, vehicle motion{' (quick)' if quick else ''}",
+             "", "Command: `depoint reproduce --table beyond" + (" --quick" if quick else "")
+             + f" --episodes {episodes}`; plots in `beyond/`: `curve_<row>.png` (learning curves, all seeds), "
+             "`formation_<row>.png` (2D, in the beam's frame), `formation_moving_<row>.png` (scenarios with a "
+             "track: the formation against the moving beam).", "",
+             f"RMSE in degrees over {episodes} test episodes per seed (episode seeds 10,000,000 on: the same "
+             "de-pointing and noise draws for every column; steps >= 50), this project's setting. policy "
+             "columns: mean over training seeds ± the sample std across seeds [± 95% interval]. match: the "
+             "per-step pattern match with the policy's formation; GRU: the policy's GRU measurement; Kalman on "
+             "match: the Kalman tracker on the policy's matches. Kalman controller: the CRB formation on the "
+             "tracker's prediction, scored by its filter. follow: the CRB formation on the alpha-beta-filtered "
+             "match (+ Kalman: its matches filtered). static: the CRB formation held on the commanded "
+             "direction. Every classical controller flies under the scenario's UAV limits and the track. "
+             "zero residual: the policy's own action space with zero actions. CRB: one step's bound at the "
+             "policy's positions; floor: the Riccati floor of the tracker's model. GRU / classical: the GRU "
+             "over the better Kalman column (< 1: the learned measurement wins).", "",
+             "| condition | policy: match | policy: GRU | policy: Kalman on match | Kalman controller | "
+             "follow / + Kalman | static / + Kalman | zero residual | CRB (1 step) | floor | GRU / classical | "
+             "seeds |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in table:
+        lines.append(
+            f"| {r['condition']} | {_pm(r['ours_mean'], r['ours_std'], r['ours_ci95'])} | "
+            f"{_pm(r['gru_mean'], r['gru_std'], r['gru_ci95'])} | {_pm(r['policy_kalman_mean'], r['policy_kalman_std'])} | "
+            f"{_num(r['kalman'])} | {_num(r['follow'])} / {_num(r['follow_kalman'])} | "
+            f"{_num(r['static'])} / {_num(r['static_kalman'])} | {_num(r['formation'])} | {_num(r['crb'])} | "
+            f"{_num(r['floor'])} | {_ratio(r['gru_vs_kalman'])} | {r['seeds']} |")
+    text = "\n".join(lines) + "\n\n" + ANALYSIS_MARKER + (kept if kept else "\n")
+    md.write_text(text)
+    print("\n".join(lines))
