@@ -81,7 +81,11 @@ def cmd_train(args) -> int:
         pol = load_policy_config(args.policy, **dict(args.set))
     out = Path(args.out or f"runs/{Path(args.env or 'run').stem}_{Path(args.policy or 'policy').stem}_s{args.seed}")
     if args.resume:
-        print(f"train: resuming {out}/ in the setting its config.json records", flush=True)
+        from .experiments.train import read_run_config
+
+        recorded = read_run_config(out / "config.json").get("setting", "unrecorded") \
+            if (out / "config.json").is_file() else "?"
+        print(f"train: resuming {out}/, setting {recorded} (from its config.json)", flush=True)
     else:
         print(f"train: {pol.name} ({pol.structure}) on {scen.name}, setting {setting_label(args.setting)}, "
               f"{args.steps or 'default'} env steps -> {out}/", flush=True)

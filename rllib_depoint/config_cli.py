@@ -219,7 +219,7 @@ def validate_file(path: str | Path, kind: str | None = None, setting: str | None
     if kind == "setting":
         from .env.config import load_setting
 
-        st = load_setting(str(path) if str(path).endswith(".yaml") else f"{path}.yaml")
+        st = load_setting(str(path.resolve()))  # a path (with a "/"): never taken for a shipped name
         return kind, f"setting {st.name!r} ({len(st.overrides)} scenario fields): valid on the default scenario"
     if kind == "sweep":
         from .tune.config import load_sweep
