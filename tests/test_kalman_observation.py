@@ -75,11 +75,12 @@ def test_layout_round_trips_and_reads_the_older_form():
     assert ObsLayout.from_dict(lay.to_dict()) == lay
     assert lay.width == 2 + 2 + 1 + 1 + 2  # positions, powers, evaluation angle, match, kalman + std
     old = {"n_uavs": 2, "dims": 1, "n_features": 6, "horizon": 5, "estimate_at": 5}  # earlier checkpoints
-    assert ObsLayout.from_dict(old) == obs_layout(load_scenario("env/ula_1d.yaml", **SETTINGS["project"]))
+    match_only = {**SETTINGS["project"], "observation.include_kalman": False, "action.anchor": "match"}
+    assert ObsLayout.from_dict(old) == obs_layout(load_scenario("env/ula_1d.yaml", **match_only))
 
 
 def test_kalman_settings_need_what_they_build_on():
     with pytest.raises(ConfigError, match="include_estimate"):
         load_scenario("env/parabolic_1d.yaml", **{"observation.include_kalman": True})
     with pytest.raises(ConfigError, match="include_kalman"):
-        load_scenario("env/parabolic_1d.yaml", **{**SETTINGS["project"], "action.anchor": "kalman"})
+        load_scenario("env/parabolic_1d.yaml", **{**SETTINGS["project"], "observation.include_kalman": False})

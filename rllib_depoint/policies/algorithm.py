@@ -46,16 +46,18 @@ from .buffer import FlatReplayBuffer
 from .callbacks import DepointMetricsCallback
 from .config import EstimatorSettings, estimator_config_dict, td3_training_fields
 from .env_runners import TD3MultiAgentEnvRunner, TD3SingleAgentEnvRunner
-from .episodes import episodes_to_rows
+from .episodes import EpisodeHoldout, episodes_to_rows
 from .learner import TEAM_CRITIC_ID, TD3TorchLearner
 from .nets import ObsLayout, StateFeaturizer
 from .rl_modules import (
     ACTIONS,
     DEP,
     DEP_NEXT,
+    HOLDOUT,
     NEXT_OBS,
     OBS,
     REWARDS,
+    STEP,
     TERMINATEDS,
     TD3ActorRLModule,
     TD3TorchRLModule,
@@ -283,13 +285,14 @@ class TD3(Algorithm):
         self._buffer = FlatReplayBuffer(
             config.replay_buffer_capacity,
             {OBS: (lay.horizon, lay.n_features), NEXT_OBS: (lay.horizon, lay.n_features), ACTIONS: (lay.n_pos,),
-             REWARDS: (), TERMINATEDS: (), DEP: (lay.dims,), DEP_NEXT: (lay.dims,)},
+             REWARDS: (), TERMINATEDS: (), DEP: (lay.dims,), DEP_NEXT: (lay.dims,), STEP: (), HOLDOUT: ()},
             seed=config.seed,
         )
         scen = config.scenario_config()
         self._episode_rows = scen.episode.length * max(1, config.num_envs_per_env_runner) * max(
             1, config.num_env_runners)
         self._td3 = {"env_steps": 0, "since_gru": 0, "update_credit": 0.0, "fitted": False, "gru_trainings": 0}
+        self._holdout = EpisodeHoldout()  # which episodes the GRU never trains on (the gate's pool)
         # sweeps: the trial's MLflow run id (tune/tracking.py), checkpointed so a restored trial continues it
         self.tracking_state: Dict[str, Any] = {}
 
@@ -309,7 +312,7 @@ class TD3(Algorithm):
                     random_actions=random_actions, _uses_new_env_runners=True, _return_metrics=True,
                 )
             self.metrics.aggregate(runner_metrics, key=ENV_RUNNER_RESULTS)
-            rows = episodes_to_rows(episodes, self._layout.dims)
+            rows = episodes_to_rows(episodes, self._layout.dims, self._holdout)
             if rows is None:
                 continue
             n = len(rows[REWARDS])
@@ -370,24 +373,30 @@ class TD3(Algorithm):
         self.learner_group.foreach_learner(lambda learner: learner.fit_normalizer(obs, dep, dep_next))
         self._td3["fitted"] = True
         if self.config.estimator_settings.kind == "gru":
-            # Pre-train on the warm-up data so the first policy actions use a working estimate; with a
-            # measurement to refine, the newest warm-up episode is held out and decides whether the
-            # pre-trained GRU acts (otherwise the untrained GRU, i.e. that measurement, does).
-            anchored = self._layout.anchor_at is not None
-            held = self._episode_rows if anchored and len(self._buffer) > 2 * self._episode_rows else 0
-            self._train_estimator(len(self._buffer) - held, gate=False, exclude_latest=held)
-            if held:
+            # Pre-train on the warm-up data so the first policy actions use a working estimate.  With a
+            # measurement to refine, the gate decides on the held-out warm-up episodes whether the
+            # pre-trained GRU acts (otherwise the untrained GRU, i.e. exactly that measurement, does);
+            # without one there is nothing better to keep, and the pre-trained GRU acts.
+            self._train_estimator(len(self._buffer), gate=False)
+            if self._layout.anchor_at is not None:
                 self._gate_estimator()
             else:
                 self.learner_group.foreach_learner(lambda learner: learner._team.accept())
         self._sync_actors()
 
+    #: rows of the gate's pool: the newest held-out rows (whole episodes, episodes.py), rewarded steps only
+    GATE_POOL_ROWS = 20_000
+
     def _gate_estimator(self) -> None:
-        """Accept the candidate GRU if it measures the newest episode (not trained on yet) better than the
-        accepted one; log both, and the measurement they refine, on those held-out rows."""
-        fresh = self._buffer.latest(self._episode_rows)
-        fresh = {k: fresh[k] for k in (NEXT_OBS, DEP_NEXT)}
-        res = _first_result(self.learner_group.foreach_learner(lambda learner: learner.gate_estimator(fresh)))
+        """Accept the candidate GRU if it measures the held-out episodes (never trained on) better than the
+        accepted one, on the steps that count (>= the reward's start step); log both, and the measurement
+        they refine, on that pool."""
+        pool = self._buffer.latest_where(self.GATE_POOL_ROWS, HOLDOUT, 1.0)
+        keep = pool[STEP] >= float(self.config.metrics_start_step)
+        if keep.sum() < self._layout.horizon:
+            return  # nothing held out yet
+        pool = {k: pool[k][keep] for k in (NEXT_OBS, DEP_NEXT)}
+        res = _first_result(self.learner_group.foreach_learner(lambda learner: learner.gate_estimator(pool)))
         if not res:
             return
         self._td3["gru_accepted"] = self._td3.get("gru_accepted", 0) + int(res["accepted_now"])
@@ -397,25 +406,25 @@ class TD3(Algorithm):
                 self.metrics.log_value(f"td3/{name}", res[key], window=1)
         self.metrics.log_value("td3/gru_accepted_lifetime", self._td3["gru_accepted"], window=1)
 
-    def _train_estimator(self, n_rows: int, gate: bool = True, exclude_latest: int = 0) -> None:
+    def _train_estimator(self, n_rows: int, gate: bool = True) -> None:
         """One GRU training round: ``epochs`` passes over ``n_rows`` rows -- the latest rows (paper:
         the episode just collected) or, with ``data: buffer``, as many rows drawn from the whole
-        replay buffer (more independent de-pointing trajectories: far less overfitting).
+        replay buffer (more independent de-pointing trajectories: far less overfitting).  Rows of
+        held-out episodes never train the GRU.
 
-        With ``gate`` the newest episode first decides (unseen) whether the previous round's candidate
-        replaces the acting GRU (``_gate_estimator``).  ``exclude_latest`` keeps the newest rows out of the
-        round (held out for the gate)."""
+        With ``gate`` the held-out pool first decides whether the previous round's candidate replaces the
+        acting GRU (``_gate_estimator``)."""
         ec = self.config.estimator_settings
         if gate:
             self._gate_estimator()
         if ec.data == "episode":
-            rows = self._buffer.latest(n_rows + exclude_latest)
-            rows = {k: v[: len(v) - exclude_latest] for k, v in rows.items()}
+            rows = self._buffer.latest(n_rows)
+            train = rows[HOLDOUT] == 0.0
+            rows = {k: v[train] for k, v in rows.items()}
             epochs = ec.epochs
         else:
-            idx = self._buffer.sample_indices_excluding_latest(min(n_rows, len(self._buffer) - exclude_latest)
-                                                               * ec.epochs, exclude_latest)
-            rows = self._buffer.gather(idx)
+            rows = self._buffer.gather(self._buffer.sample_indices_where(
+                min(n_rows, len(self._buffer)) * ec.epochs, HOLDOUT, 0.0))
             epochs = 1
         rows = {k: rows[k] for k in (NEXT_OBS, DEP, DEP_NEXT)}
         seed = (self.config.seed or 0) * 100_003 + self._td3["gru_trainings"]
@@ -432,6 +441,7 @@ class TD3(Algorithm):
         if self._check_component(TD3_STATE, components, not_components):
             state[TD3_STATE] = {
                 "counters": copy.deepcopy(self._td3),
+                "holdout_seen": dict(self._holdout.seen),
                 "buffer": self._buffer.get_state(),
                 # Local learner and local EnvRunner share the process' torch RNG (exploration and
                 # target-smoothing noise); restoring it makes the next iteration bit-identical.
@@ -447,6 +457,7 @@ class TD3(Algorithm):
         if TD3_STATE in state:
             s = state[TD3_STATE]
             self._td3 = copy.deepcopy(s["counters"])
+            self._holdout.seen = dict(s.get("holdout_seen", {}))
             self._buffer.set_state(s["buffer"])
             torch.set_rng_state(s["torch_rng"])
             np.random.set_state(s["numpy_rng"])
