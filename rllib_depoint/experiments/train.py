@@ -24,9 +24,11 @@ from typing import Any
 
 from ..errors import UserInputError
 from . import checkpoints
+from .references import REFERENCES_FILE, run_references
 
 METRIC_COLUMNS = ("iteration", "env_steps", "episodes", "wall_s", "episode_return_mean", "depointing_rmse_deg",
-                  "gru_rmse_deg", "collisions")
+                  "gru_rmse_deg", "collisions", "gru_heldout_rmse_deg", "anchor_heldout_rmse_deg",
+                  "gru_accepted")
 
 
 _INT_COLUMNS = ("iteration", "env_steps", "episodes")
@@ -34,6 +36,8 @@ _INT_COLUMNS = ("iteration", "env_steps", "episodes")
 
 def _get(res: dict, *paths: str, default=float("nan")):
     for path in paths:
+        if path in res:  # a flat key that contains "/" (the algorithm's own "td3/..." metrics)
+            return res[path]
         cur: Any = res
         for part in path.split("/"):
             if not isinstance(cur, dict) or part not in cur:
@@ -57,6 +61,11 @@ def result_row(res: dict, iteration: int, wall_s: float) -> dict[str, float]:
         "depointing_rmse_deg": float(_get(res, "env_runners/depointing_rmse_deg")),
         "gru_rmse_deg": float(_get(res, "env_runners/gru_rmse_deg")),
         "collisions": float(_get(res, "env_runners/collisions")),
+        # the GRU gate (algorithm.py): the acting GRU and the measurement it refines, on the held-out episodes
+        # (never trained on); how many trained candidates have been accepted so far
+        "gru_heldout_rmse_deg": float(_get(res, "td3/gru_heldout_rmse_deg")),
+        "anchor_heldout_rmse_deg": float(_get(res, "td3/anchor_heldout_rmse_deg")),
+        "gru_accepted": float(_get(res, "td3/gru_accepted_lifetime")),
     }
 
 
@@ -64,7 +73,8 @@ def read_metrics(path: Path) -> list[dict[str, float]]:
     if not path.is_file():
         return []
     with path.open() as fh:
-        return [{k: int(v) if k in _INT_COLUMNS else float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+        return [{k: int(v) if k in _INT_COLUMNS else (float(v) if v not in ("", None) else float("nan"))
+                 for k, v in row.items()} for row in csv.DictReader(fh)]
 
 
 def _write_metrics(path: Path, rows: list[dict]) -> None:
@@ -179,8 +189,9 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
         try:
             with _StopRequest() as stop:
                 final = _loop(algo, out, ckpt_root, rows, steps, checkpoint_every_s, progress, pol.name,
-                              tracker, stop)
-            tracker.log_artifacts(out / "metrics.csv", out / "learning_curve.png", out / "config.json")
+                              tracker, stop, references=lambda: run_references(out, scen))
+            tracker.log_artifacts(out / "metrics.csv", out / "learning_curve.png", out / "config.json",
+                                  out / REFERENCES_FILE)
             status = "FINISHED"
             return final
         except TrainingStopped:
@@ -212,7 +223,7 @@ def read_run_config(path: Path) -> dict:
 
 
 def _loop(algo, out: Path, ckpt_root: Path, rows: list[dict], steps: int, checkpoint_every_s: float,
-          progress: bool, label: str, tracker, stop: _StopRequest) -> Path:
+          progress: bool, label: str, tracker, stop: _StopRequest, references=None) -> Path:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from ..policies.export import export_policy
@@ -241,7 +252,8 @@ def _loop(algo, out: Path, ckpt_root: Path, rows: list[dict], steps: int, checkp
                 saved = checkpoints.save(ckpt_root, row["iteration"], env_steps, lambda p: (
                     algo.save_to_path(str(p)), export_policy(algo, p / "policy")))  # + safe export (no pickle)
                 last_ckpt = time.monotonic()
-    plot_learning_curves({label: rows}, out / "learning_curve.png")
+    # against the classical controllers' levels on the same scenario (validation episodes, computed once)
+    plot_learning_curves({label: rows}, out / "learning_curve.png", references=references() if references else None)
     if stop.signum is not None:
         raise TrainingStopped(stop.signum)
     return saved.path if saved is not None else ckpt_root / checkpoints.LATEST
