@@ -133,13 +133,119 @@ def bench_estimator(env: BatchedDepointEnv, inputs, ref_envs: int, min_time_s: f
             "single_env_batched_calls_s": single_rate, "checked_calls": ref_envs}
 
 
+# ------------------------------------------------------------------------- fast vs grid matcher (issue 14)
+#: the 2D scenarios of Table I: label, yaml, n_uavs, scenario overrides
+MATCHER_SCENARIOS = [
+    ("2D parabolic, 2 UAVs", "parabolic_2d", 2, {}),
+    ("2D parabolic, 3 UAVs", "parabolic_2d", 3, {}),
+    ("2D parabolic, 4 UAVs", "parabolic_2d", 4, {}),
+    ("2D parabolic, 2 UAVs, calibrated level", "parabolic_2d", 2, {"estimator.gain_offset": "calibrated"}),
+    ("2D URA, 3 UAVs", "ura_2d", 3, {}),
+]
+
+
+class _TimedMatcher:
+    """Counts the seconds an env spends in its matcher (the scenario's matcher, shadowed on the instance
+    for the duration of a run and restored afterwards)."""
+
+    def __init__(self, matcher):
+        self.matcher, self.seconds, self._inner = matcher, 0.0, matcher.estimate
+
+    def __enter__(self):
+        def estimate(*args):
+            t0 = time.perf_counter()
+            out = self._inner(*args)
+            self.seconds += time.perf_counter() - t0
+            return out
+
+        self.matcher.estimate = estimate
+        return self
+
+    def __exit__(self, *exc):
+        del self.matcher.estimate
+
+
+def bench_matchers(yaml_name: str, n_uavs: int, overrides: dict, num_envs: int, n_steps: int,
+                   controller: str = "random", seed: int = 0):
+    """The fast matcher against the full-window grid search in one run on the same inputs: two envs of
+    the same scenario (``estimator.matcher`` fast / grid) with the same episode seeds step in lockstep,
+    alternating, with the same actions (uniform random from random starts, the env benchmark's episodes;
+    or each its own follow controller on the CRB formation, the evaluation's episodes, whose actions are
+    the same as long as the estimates are). Returns the matcher and env timings of both and the share of
+    (env, step) estimates that are identical."""
+    from rllib_depoint.evaluation.controllers import FollowController
+    from rllib_depoint.evaluation.seeds import TEST
+
+    cfgs = {kind: load_scenario(REPO / "env" / f"{yaml_name}.yaml", n_uavs=n_uavs,
+                                **{**overrides, "estimator.matcher": kind}) for kind in ("fast", "grid")}
+    envs = {kind: BatchedDepointEnv(cfg, num_envs=num_envs) for kind, cfg in cfgs.items()}
+    seeds = TEST.seeds(num_envs, offset=seed)
+    ctrl = {k: FollowController(e) for k, e in envs.items()} if controller == "follow" else None
+    obs = {}
+    for k, e in envs.items():
+        obs[k] = e.reset(episode_seeds=seeds, positions_deg=ctrl[k].initial_positions_deg(e) if ctrl else None)
+        if ctrl:
+            ctrl[k].reset(e)
+    actions = np.random.default_rng(seed + 1).uniform(-1.0, 1.0, (n_steps, num_envs, n_uavs, 2))
+    env_s = {k: 0.0 for k in envs}
+    same = total = 0
+    timers = {k: _TimedMatcher(e.scenario.matcher) for k, e in envs.items()}
+    with timers["fast"], timers["grid"]:
+        for t in range(n_steps):
+            est = {}
+            for k, e in envs.items():  # alternating: a load change on the shared box hits both sides
+                a = ctrl[k].act(obs[k], e) if ctrl else actions[t]
+                t0 = time.perf_counter()
+                obs[k], _, _, info = e.step(a)
+                env_s[k] += time.perf_counter() - t0
+                est[k] = info["estimate_deg"]
+            same += int(np.all(est["fast"] == est["grid"], axis=1).sum())
+            total += num_envs
+    steps = num_envs * n_steps
+    return {"matcher_speedup": timers["grid"].seconds / timers["fast"].seconds,
+            "env_speedup": env_s["grid"] / env_s["fast"],
+            "fast_env_steps_s": steps / env_s["fast"], "grid_env_steps_s": steps / env_s["grid"],
+            "fast_matcher_us": 1e6 * timers["fast"].seconds / steps,
+            "grid_matcher_us": 1e6 * timers["grid"].seconds / steps,
+            "identical_share": same / total, "env_steps": steps, "num_envs": num_envs}
+
+
+def print_matcher_section(quick: bool) -> list[dict]:
+    """For every 2D scenario, the fast matcher's speed-up over the full-window grid search on the env
+    benchmark's episodes (random actions, E = 250) and on the evaluation's (follow controller, E = 100,
+    the evaluation batch)."""
+    runs = [("random", 250, 40), ("follow", 100, 100)]
+    if quick:
+        runs = [("random", 50, 8), ("follow", 50, 10)]
+    print("\nfast 2D matcher vs full-window grid search (estimator.matcher fast / grid, same run, same inputs)")
+    out = []
+    for controller, e, steps in runs:
+        print(f"\n{controller} episodes: E = {e}, {steps} steps, from {'random starts' if controller == 'random' else 'the CRB formation'}")
+        for label, yaml_name, n, overrides in MATCHER_SCENARIOS:
+            res = bench_matchers(yaml_name, n, overrides, e, steps, controller)
+            out.append({"scenario": label, "controller": controller, **res})
+            print(f"{label}: matcher speed-up vs full-window grid search: {res['matcher_speedup']:.1f}x  "
+                  f"(matcher {res['grid_matcher_us']:.0f} -> {res['fast_matcher_us']:.0f} us per env-step; "
+                  f"env-steps/s grid {res['grid_env_steps_s']:,.0f}, fast {res['fast_env_steps_s']:,.0f}, "
+                  f"{res['env_speedup']:.1f}x; identical estimates {100 * res['identical_share']:.2f}% "
+                  f"of {res['env_steps']} env-steps)")
+    dish3 = [r["matcher_speedup"] for r in out if r["scenario"] == "2D parabolic, 3 UAVs"]
+    print("\ngoal >= 10x matcher speed-up, 2D dish with 3 UAVs:", "met" if min(dish3) >= 10.0 else "MISSED",
+          f"({', '.join(f'{x:.1f}x' for x in dish3)})")
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=100, help="env steps per batch (default 100)")
     ap.add_argument("--ref-envs", type=int, default=20, help="envs run by the per-env reference (default 20)")
     ap.add_argument("--quick", action="store_true", help="a short smoke run (20 steps, 100 envs, 5 ref envs)")
+    ap.add_argument("--matchers-only", action="store_true", help="only the fast vs grid matcher section")
     args = ap.parse_args(argv)
     steps, ref_envs = (20, 5) if args.quick else (args.steps, args.ref_envs)
+    if args.matchers_only:
+        print_matcher_section(args.quick)
+        return 0
 
     print(f"rllib-depoint simulation-core benchmark  (python {platform.python_version()}, numpy {np.__version__}, "
           f"{platform.machine()}, {os.cpu_count()} CPUs visible, BLAS threads {os.environ['OMP_NUM_THREADS']})")
@@ -169,6 +275,7 @@ def main(argv=None) -> int:
         print(f"{label}: {res['checked_env_steps']} env-steps and {est['checked_calls']} estimates checked identical")
     missed = [label for label, res, _ in rows if res["ratio"] < 20.0]
     print("\ngoal >= 20x per-env reference (env steps):", "met" if not missed else f"MISSED for {', '.join(missed)}")
+    print_matcher_section(args.quick)
     return 0
 
 

@@ -205,8 +205,8 @@ class DishLattice(LatticeModel):
 
     hav = sin^2(d_el/2) + cos(el1) cos(el2) sin^2(d_az/2) is separable on the lattice: each term
     depends on one window axis, so the trigonometry runs on (N, E, L) instead of (N, E, L^2) values.
-    The terms are computed with the same operations, in the same order, as ``off_axis_angle_deg``. For a
-    block, every term is monotone in one coordinate's distance from the probe, so the extremes of the
+    The terms agree with ``off_axis_angle_deg``'s to ~1e-16 (the point values carry a 1e-9 error
+    allowance, and exact costs come from the grid search's own code). For a block, every term is monotone in one coordinate's distance from the probe, so the extremes of the
     angle come from the block's edges; the table is piecewise linear, so its extremes over an angle range
     are at the range's ends or at nodes inside it.
     """
@@ -219,14 +219,21 @@ class DishLattice(LatticeModel):
 
     def prepare(self, positions_deg, az_deg, el_deg):
         az1, el1 = positions_deg[..., 0].T.copy(), positions_deg[..., 1].T.copy()  # (N, E)
-        r_az1, r_el1 = np.radians(az1)[:, None, :], np.radians(el1)[:, None, :]  # (N, 1, E)
         az2, el2 = az_deg.T.copy(), el_deg.T.copy()  # (L, E)
-        r_az2, r_el2 = np.radians(az2)[None], np.radians(el2)[None]
         n = az1.shape[0]
-        s_az = (np.sin((r_az1 - r_az2) / 2) ** 2).reshape(n, -1)
-        s_el = (np.sin((r_el1 - r_el2) / 2) ** 2).reshape(n, -1)
-        c12 = (np.cos(r_el1) * np.cos(r_el2)).reshape(n, -1)
-        return _DishContext(az1, el1, np.cos(r_el1[:, 0]), az2.ravel(), el2.ravel(), s_az, s_el, c12)
+
+        def half_sin2(a1, a2):
+            # sin^2((a1 - a2) / 2) by the difference formula: the sines and cosines run per probe and per
+            # window index, (N + L) E values, instead of per (probe, index) pair. Its error, ~1e-17 in the
+            # sine (absolute), moves an angle by ~1e-15 deg: far inside the 1e-9 margins
+            h1, h2 = np.radians(a1) / 2, np.radians(a2) / 2
+            d = np.sin(h1)[:, None, :] * np.cos(h2)[None] - np.cos(h1)[:, None, :] * np.sin(h2)[None]
+            return (d * d).reshape(n, -1)
+
+        cos1 = np.cos(np.radians(el1))
+        c12 = (cos1[:, None, :] * np.cos(np.radians(el2))[None]).reshape(n, -1)
+        return _DishContext(az1, el1, cos1, az2.ravel(), el2.ravel(), half_sin2(az1, az2), half_sin2(el1, el2),
+                            c12)
 
     @staticmethod
     def _angle_deg(hav: np.ndarray) -> np.ndarray:
@@ -236,7 +243,7 @@ class DishLattice(LatticeModel):
     def point_db(self, ctx, at, i, j):
         hav = at.cols(ctx.s_el, j) + at.cols(ctx.c12, j) * at.rows(ctx.s_az, i)
         ref = _flat(_interp(self._values, self._step, self._angle_deg(hav)), ctx.az1.shape[0])
-        # the same arithmetic as the grid search up to the order of a few roundings (~1e-15 relative)
+        # the grid search's arithmetic up to a few roundings (~1e-15 relative), far inside this allowance
         return ref, _ABS + _REL * np.abs(ref)
 
     def interval_db(self, ctx, at, i_lo, i_hi, j_lo, j_hi, tight=True):
