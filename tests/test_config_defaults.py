@@ -38,18 +38,19 @@ SCENARIO_OVERRIDES = {
     # a 24 x 24 array (URAAUT default 12 x 12)
     "ura_2d": {"name": "ura_2d", "aut.n_x": 24, "aut.n_y": 24, "geometry.dims": 2, "geometry.n_uavs": 3,
                "estimator.search_halfwidth_deg": 1.0},
-    # beyond the paper (issue 10): the optional sections against the defaults of their own kind
-    "leo_550_dish": {"name": "leo_550_dish", "geometry.dims": 2, "geometry.n_uavs": 3,
+    # beyond the paper (issue 10): the optional sections against the defaults of their own kind; the grid
+    # matcher (a moving track or vehicle-driven motion: no branch-and-bound bounds, the full window anyway)
+    "leo_550_dish": {"name": "leo_550_dish", "estimator.matcher": "grid", "geometry.dims": 2, "geometry.n_uavs": 3,
                      "estimator.search_halfwidth_deg": 1.0, "uav.range_m": 200.0, "uav.max_accel_m_s2": 2.0},
-    "esa_scan_2d": {"name": "esa_scan_2d", "aut.n_x": 24, "aut.n_y": 24, "aut.element_exponent_q": 0.65,
+    "esa_scan_2d": {"name": "esa_scan_2d", "estimator.matcher": "grid", "aut.n_x": 24, "aut.n_y": 24, "aut.element_exponent_q": 0.65,
                     "geometry.dims": 2, "geometry.n_uavs": 3, "estimator.search_halfwidth_deg": 1.0,
                     "uav.range_m": 50.0},
-    "real_uav_1d": {"name": "real_uav_1d", "uav.range_m": 50.0, "uav.position_error_m": 0.02,
+    "real_uav_1d": {"name": "real_uav_1d", "estimator.matcher": "grid", "uav.range_m": 50.0, "uav.position_error_m": 0.02,
                     "uav.separation_m": 1.0},
-    "ship_2d": {"name": "ship_2d", "geometry.dims": 2, "geometry.n_uavs": 3, "estimator.search_halfwidth_deg": 1.0,
+    "ship_2d": {"name": "ship_2d", "estimator.matcher": "grid", "geometry.dims": 2, "geometry.n_uavs": 3, "estimator.search_halfwidth_deg": 1.0,
                 "motion.los_azimuth_deg": 45.0, "motion.loop.bandwidth_hz": 0.3, "motion.sea_state": 5,
                 "motion.components": 3},
-    "land_1d": {"name": "land_1d", "motion.axis": "cross_elevation", "motion.loop.order": 1, "motion.loop.bandwidth_hz": 3.0,
+    "land_1d": {"name": "land_1d", "estimator.matcher": "grid", "motion.axis": "cross_elevation", "motion.loop.order": 1, "motion.loop.bandwidth_hz": 3.0,
                 "motion.bump_amplitude_deg": 0.8},
 }
 POLICY_OVERRIDES = {"centralized": {"name": "centralized"},  # the default structure
