@@ -177,7 +177,8 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("baseline", help="evaluate classical controllers (static, follow, random) on a scenario")
     b.add_argument("--env", type=scenario_file, required=True, help="scenario YAML (env/*.yaml) or shipped name")
     add_setting_option(b)
-    b.add_argument("--controller", nargs="+", choices=["static", "follow", "kalman", "random"], default=["static"])
+    b.add_argument("--controller", nargs="+", choices=["static", "follow", "kalman", "kalman_scheduled", "random"],
+                   default=["static"])
     b.add_argument("--episodes", type=_positive_int, default=500, help="test episodes (default 500)")
     b.add_argument("--n-uavs", type=_positive_int, default=None, help="override geometry.n_uavs")
     b.add_argument("--split", choices=["test", "validation"], default="test",

@@ -192,3 +192,46 @@ def kalman_filter_matches(scenario: Scenario | BatchedDepointEnv, matches_deg, p
     kf = DepointingKalmanFilter(sc.motion, np.shape(matches_deg)[1], gate_probability)
     return kf.filter_sequence(matches_deg,
                               lambda t, prior: scenario_match_variance_deg2(sc, positions_deg[t], prior))
+
+
+class ScheduledKalmanController(KalmanController):
+    """The Kalman controller with its formation scheduled on an ESA's steering (issue 10): the CRB formation
+    is optimised for the pattern at ``n_schedule`` steerings spread over the track, and each step flies the
+    one of the nearest steering (gain scheduling, what a test engineer would do for a scan whose beam
+    broadens as 1 / cos(scan)).  Without a steered array it is the Kalman controller."""
+
+    name = "kalman_scheduled"
+
+    def __init__(self, env: BatchedDepointEnv, n_schedule: int = 9, gate_probability: float | None = GATE_PROBABILITY):
+        super().__init__(env, gate_probability)
+        beyond = env.scenario.beyond
+        self._views = None if beyond is None else beyond.views
+        if self._views is None:
+            return
+        from ..env.beyond import collision_distance_deg
+        from ..physics.crb import optimal_static_formation
+
+        cfg, sc = env.cfg, env.scenario
+        self._at = np.unique(np.rint(np.linspace(0, len(self._views) - 1, n_schedule)).astype(int))
+        self._formations = []
+        for k in self._at:
+            f = optimal_static_formation(self._views[k], sc.noise, cfg.geometry.n_uavs, prior_rms_deg=0.0,
+                                         area_halfwidth_deg=cfg.geometry.area_halfwidth_deg,
+                                         min_separation_deg=collision_distance_deg(cfg),
+                                         known_offset=sc.matcher.known_offset)
+            self._formations.append(f - f.mean(axis=0) if cfg.estimator.gain_offset == "unknown" else f)
+        self.offsets = self._formations[0]
+
+    def formation_at(self, k: int) -> np.ndarray:
+        """The scheduled formation (N, d), degrees, for step boundary ``k``."""
+        if self._views is None:
+            return self.offsets
+        return self._formations[int(np.argmin(np.abs(self._at - k)))]
+
+    def initial_positions_deg(self, env):
+        return self.formation_at(0)
+
+    def act(self, obs, env):
+        # the formation for the steering the UAVs will measure at after this step
+        self.offsets = self.formation_at(env.step_index + 1)
+        return super().act(obs, env)

@@ -20,6 +20,7 @@ from ..evaluation.controllers import (
     FollowController,
     KalmanController,
     RandomController,
+    ScheduledKalmanController,
     StaticController,
     ZeroResidualController,
 )
@@ -29,7 +30,9 @@ from .tables import format_rows, markdown_table, write_csv
 
 #: the classical controllers, by the name the CLI and the tables use
 CLASSICAL = {"static": StaticController, "follow": FollowController, "kalman": KalmanController,
-             "random": RandomController}
+             "random": RandomController,
+             # issue 10: the Kalman controller with its formation scheduled on an ESA's steering
+             "kalman_scheduled": ScheduledKalmanController}
 
 
 class PolicyController:
@@ -155,6 +158,7 @@ def classical_conditions(env: BatchedDepointEnv, names=("static", "follow", "kal
         if b not in CLASSICAL:
             raise UserInputError(f"unknown controller {b!r}; allowed: {', '.join(CLASSICAL)}")
         # the Kalman controller's own measurement is the filter on its match: no second filter
-        out.append(Condition(b, f"{name} {b} ({n} sensors)", CLASSICAL[b](env), env, kalman=b != "kalman"))
+        out.append(Condition(b, f"{name} {b} ({n} sensors)", CLASSICAL[b](env), env,
+                             kalman=b not in ("kalman", "kalman_scheduled")))
     return out
 
