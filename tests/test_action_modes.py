@@ -109,7 +109,11 @@ def test_a_clipped_prior_lets_a_formation_that_starts_far_from_the_beam_acquire_
     from rllib_depoint.evaluation.seeds import VALIDATION
 
     def late_errors(limit):
-        cfg = load_scenario("env/parabolic_2d.yaml", **{**SETTINGS["project"], "estimator.prior_limit_deg": limit})
+        # the formation around the per-step match (the project setting's Kalman anchor acquires the beam
+        # even with an unclipped window: its prediction is not dragged by one sidelobe match)
+        cfg = load_scenario("env/parabolic_2d.yaml", **{**SETTINGS["project"], "action.anchor": "match",
+                                                         "observation.include_kalman": False,
+                                                         "estimator.prior_limit_deg": limit})
         env = BatchedDepointEnv(cfg, num_envs=200)
         corners = np.random.default_rng(2).choice([-4.0, 4.0], size=(200, 1, 2))
         # validation episodes (the failures are rare, ~2% of far starts: 200 episodes show several)
