@@ -26,12 +26,16 @@ from rllib_depoint.env import (
     pair_collisions,
     register_envs,
 )
+from rllib_depoint.env.beyond import has_beyond
 from rllib_depoint.env.config import max_collision_distance_deg
 from rllib_depoint.errors import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO_FILES = sorted((REPO / "env").glob("*.yaml"))
 SCENARIOS = [p.stem for p in SCENARIO_FILES]
+#: the paper's perfect-control scenarios: the properties below assume its kinematics (the scenarios beyond
+#: the paper fly real UAVs along a track: tests/test_beyond_env.py)
+PAPER_SCENARIOS = [p.stem for p in SCENARIO_FILES if not has_beyond(load_scenario(p))]
 SHORT = {"episode.length": 60}
 
 PROPERTY_SETTINGS = settings(max_examples=20, deadline=None, database=None, derandomize=True,
@@ -117,7 +121,7 @@ def _brute_force_pairs(positions, distance):
 
 
 episode_params = st.fixed_dictionaries({
-    "name": st.sampled_from(SCENARIOS),
+    "name": st.sampled_from(PAPER_SCENARIOS),
     "n_uavs": st.integers(2, 5),
     "num_envs": st.integers(1, 4),
     "seed": st.integers(0, 2**31 - 1),
@@ -297,12 +301,14 @@ def test_obs_layout(name):
     for k in range(n):
         np.testing.assert_array_equal(obs[:, -1, lay.positions][:, k * d:(k + 1) * d], pos[:, k].astype(np.float32))
     np.testing.assert_array_equal(obs[:, -1, lay.powers], info["powers_db"].astype(np.float32))
-    if esa:
+    if esa and cfg.track is None:
         ev = np.atleast_1d(np.asarray(cfg.aut.evaluation_angle_deg, float))
         np.testing.assert_array_equal(obs[:, :, lay.eval_angle], np.broadcast_to(ev, (2, 5, d)).astype(np.float32))
-    # the powers are the probes' measurements of the true pattern, near the noiseless gain
-    sc = env.scenario
-    true = sc.pattern.gain_db(pos, info["depointing_deg"][:, None, :])
+    elif esa:  # a scanned array (issue 10): the current steering
+        ev = env.scenario.beyond.steering_deg[1]
+        np.testing.assert_array_equal(obs[:, -1, lay.eval_angle], np.broadcast_to(ev, (2, d)).astype(np.float32))
+    # the powers are the probes' measurements of the true pattern (of the current step), near the noiseless gain
+    true = env.pattern.gain_db(pos, info["depointing_deg"][:, None, :])
     near_beam = true > -10.0
     assert np.all(np.abs(info["powers_db"] - true)[near_beam] < 5.0)
 
