@@ -143,10 +143,11 @@ def match_variance_deg2(pattern: Pattern, noise: ProbeNoise, matcher: PatternMat
     """Variance (..., d), deg^2, of one step's pattern match per axis: the CRB at the formation
     (..., N, d) and de-pointing (..., d), capped at the search half-width squared where the geometry is
     singular (the matcher cannot err by more than its window), plus the grid's quantisation step^2 / 12
-    (the match is a grid point; at these noise levels the rounding error is close to uniform)."""
+    where the match is a grid point (at these noise levels the rounding error is close to uniform; a
+    sub-grid refined match, ``matcher.refine``, has none to speak of)."""
     crb = crb_axis_variance_deg2(pattern, noise, positions_deg, depointing_deg, matcher.known_offset,
                                  max_var_deg2=matcher.search_halfwidth_deg**2)
-    return crb + pattern.candidate_step_deg**2 / 12.0
+    return crb if matcher.refine else crb + pattern.candidate_step_deg**2 / 12.0
 
 
 def riccati_floor_deg(motion: DepointingMotion, measurement_var_deg2, dims: int | None = None) -> float:
