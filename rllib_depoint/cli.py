@@ -93,11 +93,16 @@ def cmd_train(args) -> int:
         from .outputs import fresh_run_folder
 
         fresh_run_folder(out)
+    elif out.is_dir():  # a resumed run writes its checkpoints there: a full disk is found now, not then
+        from .outputs import check_writable
+
+        check_writable(out)
     from .tracking import check_tracking_uri
 
     check_tracking_uri("none" if args.no_track else args.tracking_uri)
-    with ray_session():
+    with ray_session(num_cpus=max(2, args.num_env_runners or 0)):  # a CPU for each remote EnvRunner
         ckpt = train_run(args.env, args.policy, out, args.steps, args.seed, n_uavs=args.n_uavs,
+                         num_env_runners=args.num_env_runners,
                          resume=args.resume, checkpoint_every_s=args.checkpoint_every_s,
                          progress=not args.no_progress, policy_overrides=dict(args.set),
                          env_overrides=dict(args.env_set), setting=args.setting,
@@ -160,6 +165,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
+    return value
+
+
 def _existing_file(text: str) -> str:
     if not Path(text).is_file():
         raise argparse.ArgumentTypeError(f"file {text!r} does not exist")
@@ -198,6 +213,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--out", default=None, help="run folder (default runs/<env>_<policy>_s<seed>)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     t.add_argument("--checkpoint-every-s", type=float, default=60.0, help="seconds between checkpoints")
+    t.add_argument("--num-env-runners", type=_non_negative_int, default=None,
+                   help="remote EnvRunners sampling beside the local one (default 0; with --resume: the run's "
+                        "own); one that dies is restarted and training goes on")
     t.add_argument("--no-progress", action="store_true", help="no progress bar (logs, CI)")
     t.add_argument("--tracking-uri", default=None,
                    help="MLflow tracking URI (default $MLFLOW_TRACKING_URI or sqlite:///mlflow.db)")

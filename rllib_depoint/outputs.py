@@ -6,6 +6,8 @@ into it.  The rule, for a folder that already exists:
 
 * empty: used as if it were new;
 * not a folder (a regular file in the way): an error before anything runs;
+* not writable (permission bits, a process without CAP_DAC_OVERRIDE, a read-only file system, a full
+  disk: ``check_writable`` writes and removes a probe file): an error before anything runs;
 * holds files but no marker (someone else's folder, the current directory, a mistyped path): refused;
 * holds an earlier output of the project: refused unless ``--overwrite``, and then only the files the
   marker lists are replaced or removed; anything else in the folder is left where it is.
@@ -17,6 +19,7 @@ succeeded, so a failure leaves nothing half-written.  Folders are created with t
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import shutil
@@ -66,6 +69,41 @@ def write_marker(folder: Path, kind: str, files: list[str] | None = None) -> Non
     (folder / MARKER).write_text(json.dumps({"kind": kind, "files": files}, indent=1))
 
 
+#: free space below which an output folder is refused (a full disk): a run folder with a checkpoint needs more
+MIN_FREE_BYTES = 32 * 2**20
+
+
+def check_writable(folder: str | Path, flag: str = "--out", target: str | Path | None = None) -> None:
+    """Raise ``UserInputError`` unless a file can really be written in the existing folder ``folder``.
+
+    ``os.access`` answers for the permission bits only (and for root, which these machines run as, it
+    answers yes); a probe file (created, written, synced and removed) also meets a read-only file system,
+    an ACL, a process without CAP_DAC_OVERRIDE and a full disk.  Less than ``MIN_FREE_BYTES`` free counts
+    as a full disk too."""
+    folder = Path(folder)
+    shown = f"{flag} {str(target if target is not None else folder)!r}"
+    fd, probe = None, None
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".depoint-write-test-", dir=folder)
+        os.write(fd, b"\0" * 4096)
+        os.fsync(fd)
+    except OSError as exc:
+        reason = "the disk is full" if exc.errno in (errno.ENOSPC, errno.EDQUOT) else exc.strerror
+        raise UserInputError(f"{shown}: cannot write in {str(folder)!r} ({reason}); nothing was written. "
+                             f"Choose a folder you can write to") from None
+    finally:
+        if fd is not None:
+            os.close(fd)
+        if probe is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(probe)
+    free = shutil.disk_usage(folder).free
+    if free < MIN_FREE_BYTES:
+        raise UserInputError(f"{shown}: only {free / 2**20:.1f} MiB free on the file system of {str(folder)!r} "
+                             f"(at least {MIN_FREE_BYTES // 2**20} MiB needed); nothing was written. Free some "
+                             f"space or choose another folder")
+
+
 def check_output_target(path: str | Path, overwrite: bool = False, flag: str = "--out") -> Path:
     """Raise ``UserInputError`` (before any work starts) if ``path`` may not receive new output."""
     final = Path(path)
@@ -78,6 +116,7 @@ def check_output_target(path: str | Path, overwrite: bool = False, flag: str = "
         raise UserInputError(f"{flag} {str(final)!r}: {str(parent)!r} is a file, so the folder cannot be created")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise UserInputError(f"{flag} {str(final)!r}: {str(parent)!r} is not writable")
+    check_writable(parent, flag, final)
     if final.is_dir() and any(final.iterdir()):
         own = _own_files(final)
         if own is None:

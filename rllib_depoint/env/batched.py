@@ -39,6 +39,8 @@ __all__ = ["BatchedDepointEnv", "EpisodeStreams", "ObsLayout", "obs_layout", "pa
 STREAMS = {"starts": 0, "motion": 1, "noise": 2, "position": 3, "level": 4,
            # issue 10 (env/beyond.py): wind gusts and vehicle-driven de-pointing
            "gust": 5, "vehicle": 6}
+#: bound of every observation value (degrees, dB): the observation spaces' Box(-OBS_LIMIT, OBS_LIMIT)
+OBS_LIMIT = 1e4
 #: pre-drawn values per refill: a refill is one generator call per env and stream, a step none
 _CHUNK_VALUES = 4_000_000
 
@@ -202,7 +204,9 @@ class BatchedDepointEnv:
         if self._needs_reset:
             raise RuntimeError("call reset() before step() (and after an episode is truncated)")
         g = self.cfg.geometry
-        a = np.clip(np.asarray(actions, float).reshape(self.num_envs, self.n_uavs, self.dims), -1.0, 1.0)
+        a = np.asarray(actions, float).reshape(self.num_envs, self.n_uavs, self.dims)
+        # a NaN action (an actor fed a bad observation) is no move, not a NaN position for the episode's rest
+        a = np.clip(np.nan_to_num(a, nan=0.0), -1.0, 1.0)
         if self.cfg.action.mode == "offset":
             # the actor shapes the formation; its centre stays on the measurement (a free centre lets
             # the matcher's window, centred on the formation, drag the estimate along: runaway)
@@ -312,7 +316,8 @@ class BatchedDepointEnv:
             parts.append(self.estimate)
         if self._kalman is not None:
             parts += [self._kalman.angle_deg, np.sqrt(self._kalman.angle_var_deg2)]
-        return np.concatenate(parts, axis=1).astype(np.float32)
+        # within the observation space's bounds: a value beyond float32 would otherwise become inf
+        return np.clip(np.concatenate(parts, axis=1), -OBS_LIMIT, OBS_LIMIT).astype(np.float32)
 
     def _info(self, powers, error, collisions) -> dict[str, np.ndarray]:
         return {

@@ -52,6 +52,11 @@ def _fault(point: str) -> None:
         os.kill(os.getpid(), signal.SIGKILL)
 
 
+#: the same hook for other places: train.py's loop calls ``fault("metrics-<iteration>")`` after an
+#: iteration's metrics are written and logged, before its checkpoint (tests/test_faults.py)
+fault = _fault
+
+
 def _sha256(path: Path) -> str:
     h = hashlib.sha256()
     with path.open("rb") as fh:

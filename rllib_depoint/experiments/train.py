@@ -127,12 +127,15 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
               n_uavs: int | None = None, resume: bool = False, checkpoint_every_s: float = 60.0,
               progress: bool = True, policy_overrides: dict | None = None, torch_threads: int = 1,
               tracking_uri: str | None = None, env_overrides: dict | None = None,
-              setting: str | None = None) -> Path:
+              setting: str | None = None, num_env_runners: int | None = None) -> Path:
     """Train until ``steps`` env steps; returns the final checkpoint folder.
 
     ``setting`` (a measurement-system setting: ``project``, ``paper``, a setting YAML; None: the YAML as
     written) is applied over the scenario before ``env_overrides``, and its name is recorded in
     ``config.json`` (``"setting"``); a resumed run keeps its own.
+
+    ``num_env_runners`` remote EnvRunners sample beside the local one (None: 0, or the resumed run's
+    own); one that dies is restarted and training goes on.
 
     Raises ``TrainingStopped`` after a clean stop on SIGTERM/SIGINT (final checkpoint written).
     """
@@ -157,6 +160,8 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
         scen = load_scenario(saved["scenario"])
         pol = load_policy_config(saved["policy"])
         seed, steps = saved["seed"], steps or saved["steps"]
+        if num_env_runners is None:
+            num_env_runners = int(saved.get("num_env_runners", 0))
     else:
         if env_path is None or policy_path is None:
             raise UserInputError("train needs --env and --policy (or --resume with --out of an earlier run)")
@@ -165,7 +170,9 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
         steps = steps or DEFAULT_STEPS
         fresh_run_folder(out)
     tracking_uri = check_tracking_uri(tracking_uri)  # before anything is written or Ray does any work
-    algo_cfg = make_algorithm_config(scen, pol, seed=seed, torch_num_threads=torch_threads)
+    num_env_runners = int(num_env_runners or 0)
+    algo_cfg = make_algorithm_config(scen, pol, seed=seed, torch_num_threads=torch_threads,
+                                     num_env_runners=num_env_runners)
     algo = algo_cfg.build_algo()
     try:
         rows: list[dict] = []
@@ -179,7 +186,7 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
             out.mkdir(parents=True, exist_ok=True)
             _write_json(out / "config.json", {"scenario": scen.model_dump(), "policy": pol.model_dump(),
                                               "setting": setting_name(setting),
-                                              "seed": seed, "steps": steps})
+                                              "seed": seed, "steps": steps, "num_env_runners": num_env_runners})
         tracker = RunTracker(tracking_uri, out, experiment=f"depoint/{scen.name}",
                              params={"scenario": scen.model_dump(), "policy": pol.model_dump(),
                                      "setting": saved.get("setting", "unrecorded") if resume else setting_name(setting),
@@ -248,6 +255,7 @@ def _loop(algo, out: Path, ckpt_root: Path, rows: list[dict], steps: int, checkp
             bar.update(task, completed=env_steps, rate=rate, rmse=row["depointing_rmse_deg"])
             _write_metrics(out / "metrics.csv", rows)
             tracker.log_metrics(row, step=env_steps)
+            checkpoints.fault(f"metrics-{row['iteration']}")  # test hook: SIGKILL after this row, before its checkpoint
             if time.monotonic() - last_ckpt >= checkpoint_every_s or env_steps >= steps or stop.signum:
                 saved = checkpoints.save(ckpt_root, row["iteration"], env_steps, lambda p: (
                     algo.save_to_path(str(p)), export_policy(algo, p / "policy")))  # + safe export (no pickle)

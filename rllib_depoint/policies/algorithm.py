@@ -47,6 +47,7 @@ from .callbacks import DepointMetricsCallback
 from .config import EstimatorSettings, estimator_config_dict, td3_training_fields
 from .env_runners import TD3MultiAgentEnvRunner, TD3SingleAgentEnvRunner
 from .episodes import EpisodeHoldout, episodes_to_rows
+from .finite import NonFiniteGuard, finite_rows, scenario_hint
 from .learner import TEAM_CRITIC_ID, TD3TorchLearner
 from .nets import ObsLayout, StateFeaturizer
 from .rl_modules import (
@@ -103,6 +104,11 @@ class TD3Config(AlgorithmConfig):
         self.clip_actions = True
         self.min_sample_timesteps_per_iteration = 0
         self.min_time_s_per_iteration = 0
+        # remote EnvRunners that die (a killed process, a crashed node) are restarted by Ray and re-synced
+        # by RLlib before the next training step; training goes on with the healthy ones meanwhile
+        self.restart_failed_env_runners = True
+        self.max_num_env_runner_restarts = 1000
+        self.delay_between_env_runner_restarts_s = 5.0  # after an exception inside a runner (RLlib: 60)
         # --- sweeps (rllib_depoint/tune) ---
         # dotted policy/scenario YAML fields (and their bases) that `validate()` resolves through
         # load_policy_config / load_scenario into the fields above: how a Tune sample reaches TD3
@@ -293,6 +299,8 @@ class TD3(Algorithm):
             1, config.num_env_runners)
         self._td3 = {"env_steps": 0, "since_gru": 0, "update_credit": 0.0, "fitted": False, "gru_trainings": 0}
         self._holdout = EpisodeHoldout()  # which episodes the GRU never trains on (the gate's pool)
+        # chunks with NaN/inf are dropped; two episodes' worth of nothing else stops the run (finite.py)
+        self._nonfinite = NonFiniteGuard(2 * self._episode_rows, scenario_hint(scen))
         # sweeps: the trial's MLflow run id (tune/tracking.py), checkpointed so a restored trial continues it
         self.tracking_state: Dict[str, Any] = {}
 
@@ -312,8 +320,13 @@ class TD3(Algorithm):
                     random_actions=random_actions, _uses_new_env_runners=True, _return_metrics=True,
                 )
             self.metrics.aggregate(runner_metrics, key=ENV_RUNNER_RESULTS)
-            rows = episodes_to_rows(episodes, self._layout.dims, self._holdout)
+            rows, dropped, chunks, what = finite_rows(
+                episodes, lambda eps: episodes_to_rows(eps, self._layout.dims, self._holdout))
+            self._nonfinite.update(st, 0 if rows is None else len(rows[REWARDS]), dropped, chunks, what)
+            sampled += dropped
             if rows is None:
+                if not episodes and self.env_runner_group.num_remote_env_runners() > 0:
+                    break  # no (healthy) remote EnvRunner answered: end the step, RLlib restores them first
                 continue
             n = len(rows[REWARDS])
             self._buffer.add(rows)
@@ -343,6 +356,9 @@ class TD3(Algorithm):
                 self._sync_actors()
         self.metrics.log_value("td3/replay_buffer_size", len(self._buffer), window=1)
         self.metrics.log_value("td3/env_steps_lifetime", st["env_steps"], window=1)
+        self.metrics.log_value("td3/dropped_nonfinite_rows_lifetime", st.get("dropped_nonfinite_rows", 0), window=1)
+        self.metrics.log_value("td3/dropped_nonfinite_chunks_lifetime", st.get("dropped_nonfinite_chunks", 0),
+                               window=1)
 
     def _run_updates(self, n_updates: int) -> None:
         bs = int(self.config.train_batch_size_per_learner)
