@@ -139,6 +139,8 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
                 continue
             done = (run / "checkpoints" / "latest").exists()
             jobs.append((row, s, run, row_steps, done and resume))
+    # seed 0 of every row first: a reproduction stopped part-way has every row, not every seed of a few
+    jobs.sort(key=lambda j: j[1])
     # measured (2026-12-13, 2 cores, two trainings at a time): 57-80 env steps/s per training process
     # (2D-1D), plus 15-340 s of evaluation per seed at 200 test episodes (seed 0 adds the baselines);
     # round 3 announced 117 min at 45 s per evaluation and took ~138 min
