@@ -283,7 +283,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .tune.cli_commands import add_sweep_parser  # depoint sweep: Ray Tune + Optuna (tune/*.yaml)
 
     add_sweep_parser(sub)
-    from .experiments.select import add_select_parser  # depoint select: a setting chosen on validation episodes
+
+    # depoint select: a scenario setting chosen on validation episodes
+    from .experiments.select import add_select_parser
 
     add_select_parser(sub)
 
