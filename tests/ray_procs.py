@@ -57,7 +57,9 @@ def role(proc: psutil.Process) -> str:
             return script.split("/")[-1]
         if "-m" in cmd:
             return cmd[cmd.index("-m") + 1]
-    return first if not cmd[0].startswith("ray::") else cmd[0].split()[0]
+    if cmd[0].startswith("ray::"):  # an actor's title names the method it runs: ray::Class.method
+        return cmd[0].split()[0].split(".")[0]
+    return first
 
 
 class Training:

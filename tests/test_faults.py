@@ -1,6 +1,7 @@
-"""Faults injected into real trainings (issue 13), each survived: the driver SIGKILLed alone and with its
-process group (resume loses at most one checkpoint interval, MLflow gets one point per step, the
-killed run is marked KILLED, no Ray process of the killed driver is left), SIGTERM (exit 143, a final
+"""Faults injected into real trainings (issue 13), each survived: the driver SIGKILLed alone (resume loses
+at most one checkpoint interval, MLflow gets one point per step, the killed run is marked KILLED, no Ray
+process of the killed driver is left; the SIGKILL of its whole process group, with remote EnvRunners, is
+in tests/test_security.py, after its socket checks), SIGTERM (exit 143, a final
 checkpoint, MLflow KILLED), a remote EnvRunner killed by PID (restarted, training goes on), non-finite
 env output (dropped and counted, or a clear error), and an output folder that cannot be written.
 
@@ -17,6 +18,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from ray_procs import POLICY, ROOT, TINY, Training, checkpoint_iteration, metrics_rows, short_env
 
 from rllib_depoint.cli import main
@@ -71,30 +73,13 @@ def test_sigkill_of_the_driver_alone_loses_at_most_one_interval_and_resumes(tmp_
     assert [int(r["iteration"]) for r in after] == list(range(1, len(after) + 1))
     assert after[: ckpt.iteration] == before[: ckpt.iteration]  # history up to the checkpoint kept
     assert int(after[-1]["env_steps"]) >= target
+    assert float(after[-1]["dropped_nonfinite_rows"]) == 0  # the column is there; this env is finite
     info = client.get_run(run_id).info
     assert info.status == "FINISHED"
     history = client.get_metric_history(run_id, "env_steps")
     steps = [int(m.step) for m in history]
     assert len(steps) == len(set(steps)), "replayed steps logged twice"
     assert sorted(steps) == [int(r["env_steps"]) for r in after]
-
-
-def test_sigkill_of_the_process_group_leaves_no_ray_process_and_a_valid_checkpoint(tmp_path):
-    """SIGKILL of the whole process group (a scheduler's kill): nothing of the training survives (Ray's
-    workers run in process groups of their own), and the checkpoint it left verifies."""
-    run = tmp_path / "run"
-    train = Training(tmp_path, ["--env", short_env(tmp_path), "--policy", POLICY, "--steps", "20000",
-                                "--out", str(run), "--no-progress", "--checkpoint-every-s", "0", "--no-track", *TINY])
-    try:
-        train.wait_for(lambda: checkpoint_iteration(run) is not None, 240, "first checkpoint")
-        own_groups = {os.getpgid(p.pid) for p in train.alive()}
-        assert len(own_groups) > 1  # the workers are not in the driver's group: killpg alone misses them
-        train.kill(signal.SIGKILL, group=True)
-        assert train.proc.wait(30) == -signal.SIGKILL
-        assert train.survivors(GRACE_S) == []
-    finally:
-        train.close()
-    assert checkpoints.find_checkpoint(run / "checkpoints").iteration >= 1
 
 
 def test_sigterm_stops_cleanly_with_exit_143_a_final_checkpoint_and_mlflow_killed(tmp_path):
@@ -291,6 +276,14 @@ def test_out_with_a_regular_file_in_the_way_is_refused_for_train(tmp_path, capsy
                      str(out), "--no-progress", "--no-track"]) == 2
         assert "is a file" in capsys.readouterr().err
     assert blocker.read_text() == "x"
+
+
+def test_num_env_runners_must_be_a_non_negative_integer(capsys):
+    for bad in ("-1", "two", "1.5"):
+        with pytest.raises(SystemExit) as exc:
+            main(["train", "--resume", "--out", "x", "--num-env-runners", bad])
+        assert exc.value.code == 2
+        assert "--num-env-runners: expected an integer >= 0" in capsys.readouterr().err
 
 
 def test_resume_into_a_full_disk_is_refused_before_ray_starts(tmp_path):

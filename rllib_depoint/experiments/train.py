@@ -28,7 +28,7 @@ from .references import REFERENCES_FILE, run_references
 
 METRIC_COLUMNS = ("iteration", "env_steps", "episodes", "wall_s", "episode_return_mean", "depointing_rmse_deg",
                   "gru_rmse_deg", "collisions", "gru_heldout_rmse_deg", "anchor_heldout_rmse_deg",
-                  "gru_accepted")
+                  "gru_accepted", "dropped_nonfinite_rows")
 
 
 _INT_COLUMNS = ("iteration", "env_steps", "episodes")
@@ -66,6 +66,8 @@ def result_row(res: dict, iteration: int, wall_s: float) -> dict[str, float]:
         "gru_heldout_rmse_deg": float(_get(res, "td3/gru_heldout_rmse_deg")),
         "anchor_heldout_rmse_deg": float(_get(res, "td3/anchor_heldout_rmse_deg")),
         "gru_accepted": float(_get(res, "td3/gru_accepted_lifetime")),
+        # env steps whose chunk held NaN/inf and never reached the replay buffer (policies/finite.py)
+        "dropped_nonfinite_rows": float(_get(res, "td3/dropped_nonfinite_rows_lifetime", default=0)),
     }
 
 

@@ -1,0 +1,63 @@
+"""What a training exposes (issue 13, security): the local Ray that `depoint train` starts listens on the
+loopback interface only, its GCS and raylet refuse requests without the token, and it dies with its
+process group.  The training runs as a subprocess with two remote EnvRunners (so Ray's worker processes
+are there too), its own Ray temp folder and its own token file (tests/ray_procs.py); only its own
+processes are looked at.  docs/reliability.md has the socket lists before and after."""
+
+from __future__ import annotations
+
+import signal
+
+import grpc
+from ray.core.generated import gcs_service_pb2, gcs_service_pb2_grpc, node_manager_pb2, node_manager_pb2_grpc
+from ray_procs import POLICY, TINY, Training, checkpoint_iteration, is_loopback, short_env
+
+from rllib_depoint.experiments import checkpoints
+
+
+def _call(fn, request, token: str | None):
+    metadata = [("authorization", f"Bearer {token}")] if token is not None else []
+    try:
+        return fn(request, metadata=metadata, timeout=20), None
+    except grpc.RpcError as exc:
+        return None, exc.code()
+
+
+def test_a_training_listens_on_loopback_only_with_token_auth_and_dies_with_its_group(tmp_path):
+    run = tmp_path / "run"
+    train = Training(tmp_path, ["--env", short_env(tmp_path), "--policy", POLICY, "--steps", "20000",
+                                "--num-env-runners", "2", "--out", str(run), "--no-progress",
+                                "--checkpoint-every-s", "0", "--no-track", *TINY])
+    try:
+        train.wait_for(lambda: checkpoint_iteration(run) is not None, 300, "first checkpoint")
+        sockets = train.listening()
+        print("listening:", *(f"{s['role']} pid {s['pid']} {s['ip']}:{s['port']}" for s in sockets), sep="\n  ")
+        roles = {s["role"] for s in sockets}
+        assert {"gcs_server", "raylet", "ray::DashboardAgent", "ray::RuntimeEnvAgent",
+                "ray::TD3SingleAgentEnvRunner"} <= roles, roles
+        exposed = [s for s in sockets if not is_loopback(s["ip"])]
+        assert exposed == [], f"listening beyond loopback: {exposed}"
+
+        # token authentication: the GCS and the raylet answer only with the training's token
+        gcs = next(s for s in sockets if s["role"] == "gcs_server")
+        nodes = gcs_service_pb2_grpc.NodeInfoGcsServiceStub(grpc.insecure_channel(f"127.0.0.1:{gcs['port']}"))
+        request = gcs_service_pb2.GetAllNodeInfoRequest()
+        assert _call(nodes.GetAllNodeInfo, request, None)[1] == grpc.StatusCode.UNAUTHENTICATED
+        assert _call(nodes.GetAllNodeInfo, request, "0" * 64)[1] == grpc.StatusCode.UNAUTHENTICATED
+        reply, err = _call(nodes.GetAllNodeInfo, request, train.token)
+        assert err is None and len(reply.node_info_list) == 1
+        node = reply.node_info_list[0]
+        assert node.node_manager_address == "127.0.0.1"
+        raylet = node_manager_pb2_grpc.NodeManagerServiceStub(
+            grpc.insecure_channel(f"127.0.0.1:{node.node_manager_port}"))
+        stats = node_manager_pb2.GetNodeStatsRequest()
+        assert _call(raylet.GetNodeStats, stats, None)[1] == grpc.StatusCode.UNAUTHENTICATED
+        assert _call(raylet.GetNodeStats, stats, train.token)[1] is None
+
+        # a scheduler's kill of the whole group: Ray's workers are in groups of their own, yet nothing survives
+        train.kill(signal.SIGKILL, group=True)
+        assert train.proc.wait(30) == -signal.SIGKILL
+        assert train.survivors(5.0) == []
+    finally:
+        train.close()
+    assert checkpoints.find_checkpoint(run / "checkpoints").iteration >= 1
