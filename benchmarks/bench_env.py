@@ -144,18 +144,22 @@ MATCHER_SCENARIOS = [
 ]
 
 
+def _cpu() -> float:
+    return time.process_time()
+
+
 class _TimedMatcher:
-    """Counts the seconds an env spends in its matcher (the scenario's matcher, shadowed on the instance
-    for the duration of a run and restored afterwards)."""
+    """Counts the CPU seconds an env spends in its matcher (the scenario's matcher, shadowed on the
+    instance for the duration of a run and restored afterwards)."""
 
     def __init__(self, matcher):
         self.matcher, self.seconds, self._inner = matcher, 0.0, matcher.estimate
 
     def __enter__(self):
         def estimate(*args):
-            t0 = time.perf_counter()
+            t0 = _cpu()
             out = self._inner(*args)
-            self.seconds += time.perf_counter() - t0
+            self.seconds += _cpu() - t0
             return out
 
         self.matcher.estimate = estimate
@@ -171,8 +175,9 @@ def bench_matchers(yaml_name: str, n_uavs: int, overrides: dict, num_envs: int, 
     the same scenario (``estimator.matcher`` fast / grid) with the same episode seeds step in lockstep,
     alternating, with the same actions (uniform random from random starts, the env benchmark's episodes;
     or each its own follow controller on the CRB formation, the evaluation's episodes, whose actions are
-    the same as long as the estimates are). Returns the matcher and env timings of both and the share of
-    (env, step) estimates that are identical."""
+    the same as long as the estimates are). Returns the matcher and env timings of both (CPU time of this
+    process: on the shared box, other jobs' preemptions would otherwise dominate the scatter) and the
+    share of (env, step) estimates that are identical."""
     from rllib_depoint.evaluation.controllers import FollowController
     from rllib_depoint.evaluation.seeds import TEST
 
@@ -195,9 +200,9 @@ def bench_matchers(yaml_name: str, n_uavs: int, overrides: dict, num_envs: int, 
             est = {}
             for k, e in envs.items():  # alternating: a load change on the shared box hits both sides
                 a = ctrl[k].act(obs[k], e) if ctrl else actions[t]
-                t0 = time.perf_counter()
+                t0 = _cpu()
                 obs[k], _, _, info = e.step(a)
-                env_s[k] += time.perf_counter() - t0
+                env_s[k] += _cpu() - t0
                 est[k] = info["estimate_deg"]
             same += int(np.all(est["fast"] == est["grid"], axis=1).sum())
             total += num_envs
@@ -217,7 +222,8 @@ def print_matcher_section(quick: bool) -> list[dict]:
     runs = [("random", 250, 40), ("follow", 100, 100)]
     if quick:
         runs = [("random", 50, 8), ("follow", 50, 10)]
-    print("\nfast 2D matcher vs full-window grid search (estimator.matcher fast / grid, same run, same inputs)")
+    print("\nfast 2D matcher vs full-window grid search (estimator.matcher fast / grid, same run, same inputs; "
+          "CPU time of this process)")
     out = []
     for controller, e, steps in runs:
         print(f"\n{controller} episodes: E = {e}, {steps} steps, from {'random starts' if controller == 'random' else 'the CRB formation'}")

@@ -38,23 +38,24 @@ def main(argv=None) -> int:
     ap.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="scenario overrides")
     args = ap.parse_args(argv)
     overrides = dict(s.split("=", 1) for s in args.set)
-    rows, seconds = {}, {}
+    rows, seconds, cpu = {}, {}, {}
     for kind in ("fast", "grid"):
         cfg = load_scenario(REPO / "env" / f"{args.env}.yaml", n_uavs=args.n_uavs,
                             **{**overrides, "estimator.matcher": kind})
         env = BatchedDepointEnv(cfg, num_envs=min(args.num_envs, args.episodes))
         controller = FollowController(env)  # the CRB formation (cached after the first)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         stats = run_episodes(env, controller, args.episodes)
-        seconds[kind] = time.perf_counter() - t0
+        seconds[kind], cpu[kind] = time.perf_counter() - t0, time.process_time() - c0
         rows[kind] = stats
         row = stats.row()
-        print(f"{kind:>4}: {seconds[kind]:7.1f} s wall for {args.episodes} episodes x {cfg.episode.length} steps "
+        print(f"{kind:>4}: {seconds[kind]:7.1f} s wall, {cpu[kind]:7.1f} s CPU for {args.episodes} episodes x {cfg.episode.length} steps "
               f"(E = {env.num_envs}); avg RMSE {row['mean_rmse_deg']:.5f} deg, min / max "
               f"{row['min_rmse_deg']:.5f} / {row['max_rmse_deg']:.5f}, CRB {row['crb_rmse_deg']:.5f}", flush=True)
     same = np.array_equal(rows["fast"].rmse_deg, rows["grid"].rmse_deg)
     print(f"{args.env} {args.n_uavs} UAVs {overrides or ''}: evaluation wall time grid {seconds['grid']:.1f} s, "
-          f"fast {seconds['fast']:.1f} s ({seconds['grid'] / seconds['fast']:.1f}x); per-episode RMSEs "
+          f"fast {seconds['fast']:.1f} s ({seconds['grid'] / seconds['fast']:.1f}x); CPU time grid {cpu['grid']:.1f} s, "
+          f"fast {cpu['fast']:.1f} s ({cpu['grid'] / cpu['fast']:.1f}x); per-episode RMSEs "
           f"{'identical' if same else 'DIFFER'}")
     return 0 if same else 1
 

@@ -72,14 +72,17 @@ class RangeExtrema:
 
 # ------------------------------------------------------------------------------------ cost bounds
 def cost_range(measured_db, ref_db, half_width_db, known_offset: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Bounds (P,) of the cost of candidates whose reference values lie within ``half_width_db`` of
-    ``ref_db`` (N, P): with residuals r~ + e, |e_n| <= w_n, the cost ||P r||^2 (P the centring or the
-    identity, a projection) lies within (||P r~|| -+ ||w||)^2."""
+    """Bounds (P,) of the cost of candidates whose reference values lie within ``half_width_db`` ((N, P),
+    or one scalar for all) of ``ref_db`` (N, P): with residuals r~ + e, |e_n| <= w_n, the cost ||P r||^2
+    (P the centring or the identity, a projection) lies within (||P r~|| -+ ||w||)^2."""
     r = measured_db - ref_db
     if not known_offset:
         r -= r.sum(axis=0) / r.shape[0]
     root = np.sqrt(np.einsum("np,np->p", r, r))
-    slack = np.sqrt(np.einsum("np,np->p", half_width_db, half_width_db))
+    if np.ndim(half_width_db) == 0:  # one allowance for every probe and candidate
+        slack = math.sqrt(r.shape[0]) * float(half_width_db)
+    else:
+        slack = np.sqrt(np.einsum("np,np->p", half_width_db, half_width_db))
     return np.maximum(root - slack, 0.0) ** 2, (root + slack) ** 2
 
 
@@ -160,15 +163,6 @@ def _full(a: np.ndarray, like: np.ndarray) -> np.ndarray:
     return np.broadcast_to(a, np.broadcast_shapes(a.shape, like.shape))
 
 
-def _interp(values: np.ndarray, step: float, x_deg: np.ndarray) -> np.ndarray:
-    """``_RadialTable`` interpolation, the same arithmetic with cheaper numpy calls (non-negative x)."""
-    last = values.size - 1
-    x = np.minimum(x_deg / step, last)
-    i = np.minimum(x.astype(np.int64), last - 1)
-    frac = x - i
-    return values.take(i) * (1.0 - frac) + values.take(i + 1) * frac
-
-
 # --------------------------------------------------------------------------------------- models
 class LatticeModel:
     """Interface; see the module docstring. ``prepare`` precomputes per-probe and per-axis terms of one
@@ -190,13 +184,12 @@ class LatticeModel:
 
 @dataclass
 class _DishContext:
-    az1: np.ndarray  # (N, E) probe azimuths, degrees
-    el1: np.ndarray
     cos1: np.ndarray  # (N, E) cos(probe elevation)
-    az: np.ndarray  # (L * E,) window axes, degrees (layout: see ``Pairs``)
-    el: np.ndarray
-    s_az: np.ndarray  # (N, L * E) sin^2(d_az / 2) between probe and window azimuth i
-    s_el: np.ndarray  # (N, L * E) sin^2(d_el / 2)
+    el: np.ndarray  # (L * E,) window elevations, degrees (layout: see ``Pairs``)
+    d_az: np.ndarray  # (N, L * E) sin((az_i - az_probe) / 2): signed, non-decreasing along the window
+    d_el: np.ndarray  # (N, L * E) sin((el_j - el_probe) / 2)
+    s_az: np.ndarray  # (N, L * E) d_az^2, the haversine's terms
+    s_el: np.ndarray
     c12: np.ndarray  # (N, L * E) cos(probe el) cos(window el j)
 
 
@@ -204,72 +197,83 @@ class DishLattice(LatticeModel):
     """Parabolic dish: haversine of the off-axis angle from per-axis terms, then the radial table.
 
     hav = sin^2(d_el/2) + cos(el1) cos(el2) sin^2(d_az/2) is separable on the lattice: each term
-    depends on one window axis, so the trigonometry runs on (N, E, L) instead of (N, E, L^2) values.
-    The terms agree with ``off_axis_angle_deg``'s to ~1e-16 (the point values carry a 1e-9 error
-    allowance, and exact costs come from the grid search's own code). For a block, every term is monotone in one coordinate's distance from the probe, so the extremes of the
-    angle come from the block's edges; the table is piecewise linear, so its extremes over an angle range
-    are at the range's ends or at nodes inside it.
+    depends on one window axis, so the trigonometry runs on (N + L) E values instead of N L^2 E. The
+    terms agree with ``off_axis_angle_deg``'s to ~1e-16 (point values carry a 1e-9 allowance, and exact
+    costs come from the grid search's own code). For a block, the half-angle sines are monotone along
+    each axis, so the extremes of every term, hence of the angle, come from the block's edges; the
+    table is piecewise linear, so its extremes over an angle range are at the range's ends or at nodes
+    inside it.
     """
 
     def __init__(self, pattern: ParabolicDish):
         self._values = pattern._table.values
         self._step = pattern._table.step_deg
         self._last = self._values.size - 1
+        self._slopes = np.diff(self._values)  # interpolation as v[i] + (v[i+1] - v[i]) frac: one product less
         self._extrema = RangeExtrema(self._values)
+        # the point values' allowance: the relative part taken at the table's largest magnitude
+        self._point_half_db = _ABS + _REL * float(np.max(np.abs(self._values)))
 
     def prepare(self, positions_deg, az_deg, el_deg):
-        az1, el1 = positions_deg[..., 0].T.copy(), positions_deg[..., 1].T.copy()  # (N, E)
-        az2, el2 = az_deg.T.copy(), el_deg.T.copy()  # (L, E)
+        az1, el1 = positions_deg[..., 0].T, positions_deg[..., 1].T  # (N, E)
+        az2, el2 = az_deg.T, el_deg.T  # (L, E)
         n = az1.shape[0]
 
-        def half_sin2(a1, a2):
-            # sin^2((a1 - a2) / 2) by the difference formula: the sines and cosines run per probe and per
-            # window index, (N + L) E values, instead of per (probe, index) pair. Its error, ~1e-17 in the
-            # sine (absolute), moves an angle by ~1e-15 deg: far inside the 1e-9 margins
+        def half_sine(a1, a2):
+            # sin((a2 - a1) / 2) by the difference formula: the sines and cosines run per probe and per
+            # window index only. Its error, ~1e-17 (absolute), moves an angle by ~1e-15 deg: far inside
+            # the 1e-9 margins
             h1, h2 = np.radians(a1) / 2, np.radians(a2) / 2
-            d = np.sin(h1)[:, None, :] * np.cos(h2)[None] - np.cos(h1)[:, None, :] * np.sin(h2)[None]
-            return (d * d).reshape(n, -1)
+            d = np.sin(h2)[None] * np.cos(h1)[:, None, :] - np.cos(h2)[None] * np.sin(h1)[:, None, :]
+            return d.reshape(n, -1)
 
         cos1 = np.cos(np.radians(el1))
         c12 = (cos1[:, None, :] * np.cos(np.radians(el2))[None]).reshape(n, -1)
-        return _DishContext(az1, el1, cos1, az2.ravel(), el2.ravel(), half_sin2(az1, az2), half_sin2(el1, el2),
-                            c12)
+        d_az, d_el = half_sine(az1, az2), half_sine(el1, el2)
+        return _DishContext(cos1, el2.ravel(), d_az, d_el, d_az * d_az, d_el * d_el, c12)
 
-    @staticmethod
-    def _angle_deg(hav: np.ndarray) -> np.ndarray:
+    # 2 arcsin(sqrt(hav)) radians -> table node units, one product
+    def _nodes(self, hav: np.ndarray) -> np.ndarray:
         # hav >= 0 (a sum of non-negative terms), so clipping at 1 is the reference's clip to [0, 1]
-        return (2.0 * np.arcsin(np.sqrt(np.minimum(hav, 1.0)))) * _DEG
+        return np.arcsin(np.sqrt(np.minimum(hav, 1.0))) * (2.0 * _DEG / self._step)
+
+    def _at(self, x: np.ndarray) -> np.ndarray:
+        """The table at fractional node positions x in [0, last] (``_RadialTable``'s interpolation)."""
+        i = np.minimum(x.astype(np.int64), self._last - 1)
+        return self._values.take(i) + self._slopes.take(i) * (x - i)
 
     def point_db(self, ctx, at, i, j):
         hav = at.cols(ctx.s_el, j) + at.cols(ctx.c12, j) * at.rows(ctx.s_az, i)
-        ref = _flat(_interp(self._values, self._step, self._angle_deg(hav)), ctx.az1.shape[0])
+        ref = _flat(self._at(np.minimum(self._nodes(hav), self._last)), ctx.cos1.shape[0])
         # the grid search's arithmetic up to a few roundings (~1e-15 relative), far inside this allowance
-        return ref, _ABS + _REL * np.abs(ref)
+        return ref, self._point_half_db
 
     def interval_db(self, ctx, at, i_lo, i_hi, j_lo, j_hi, tight=True):
-        def axis_range(pick, s, coord, probe, lo, hi):
-            s_lo, s_hi = pick(s, lo), pick(s, hi)
-            outside = (probe < pick(coord, lo)) | (probe > pick(coord, hi))  # probe's coordinate not in it
-            return np.where(outside, np.minimum(s_lo, s_hi), 0.0), np.maximum(s_lo, s_hi)
+        def axis_range(pick, d, lo, hi):
+            # sin(delta / 2) over the block: [d_lo, d_hi]; its square is smallest at the value nearest 0
+            d_lo, d_hi = pick(d, lo), pick(d, hi)
+            near = np.maximum(np.maximum(d_lo, -d_hi), 0.0)
+            far = np.maximum(np.abs(d_lo), np.abs(d_hi))
+            return near * near, far * far
 
-        az_near, az_far = axis_range(at.rows, ctx.s_az, ctx.az, at.probe(ctx.az1), i_lo, i_hi)
-        el_near, el_far = axis_range(at.cols, ctx.s_el, ctx.el, at.probe(ctx.el1), j_lo, j_hi)
+        az_near, az_far = axis_range(at.rows, ctx.d_az, i_lo, i_hi)
+        el_near, el_far = axis_range(at.cols, ctx.d_el, j_lo, j_hi)
         c_lo, c_hi = at.cols(ctx.c12, j_lo), at.cols(ctx.c12, j_hi)
         # cos(el2) over the block (|el| < 90 deg): smallest at an edge, largest (1) at 0 if it spans it
         spans_zero = (at.cols(ctx.el, j_lo) <= 0.0) & (at.cols(ctx.el, j_hi) >= 0.0)
         c_max = np.where(spans_zero, at.probe(ctx.cos1), np.maximum(c_lo, c_hi))
-        n = ctx.az1.shape[0]
-        theta_lo = _flat(self._angle_deg(el_near + np.minimum(c_lo, c_hi) * az_near), n) * (1 - _REL) - _ABS
-        theta_hi = _flat(self._angle_deg(el_far + c_max * az_far), n) * (1 + _REL) + _ABS
-        return self._table_range(theta_lo, theta_hi, tight)
+        n = ctx.cos1.shape[0]
+        x_lo = _flat(self._nodes(el_near + np.minimum(c_lo, c_hi) * az_near), n) * (1 - _REL) - _ABS / self._step
+        x_hi = _flat(self._nodes(el_far + c_max * az_far), n) * (1 + _REL) + _ABS / self._step
+        return self._table_range(x_lo, x_hi, tight)
 
-    def _table_range(self, theta_lo, theta_hi, tight: bool):
-        """Bounds of the interpolated table over [theta_lo, theta_hi]. ``tight``: its exact range, from the
-        values at the two ends and the nodes strictly inside; else the (cheaper, up to a node wider)
-        range of the nodes that bracket it."""
+    def _table_range(self, x_lo, x_hi, tight: bool):
+        """Bounds of the interpolated table between node positions x_lo and x_hi (angle / step).
+        ``tight``: its exact range, from the values at the two ends and the nodes strictly inside; else
+        the (cheaper, up to a node wider) range of the nodes that bracket it."""
         last = self._last
-        x_lo = np.minimum(np.maximum(theta_lo, 0.0) / self._step, last)
-        x_hi = np.minimum(theta_hi / self._step, last)
+        x_lo = np.minimum(np.maximum(x_lo, 0.0), last)
+        x_hi = np.minimum(x_hi, last)
         if not tight:
             mn, mx = self._extrema(np.minimum(x_lo.astype(np.int64), last - 1), np.ceil(x_hi).astype(np.int64))
             return mn - _ABS, mx + _ABS
@@ -282,12 +286,6 @@ class DishLattice(LatticeModel):
         lo = np.minimum(np.minimum(end_lo, end_hi), mn + none)
         hi = np.maximum(np.maximum(end_lo, end_hi), mx - none)
         return lo - _ABS, hi + _ABS
-
-    def _at(self, x: np.ndarray) -> np.ndarray:
-        """The table at fractional node positions x in [0, last] (``_RadialTable`` arithmetic)."""
-        i = np.minimum(x.astype(np.int64), self._last - 1)
-        frac = x - i
-        return self._values.take(i) * (1.0 - frac) + self._values.take(i + 1) * frac
 
 
 class _ArrayFactorTable:

@@ -1,27 +1,29 @@
 """Fast 2D pattern matcher: the full-window grid point, found by branch and bound.
 
 ``PatternMatcher`` evaluates the least-squares cost of every candidate in its (2k+1)^2 window (1681 for
-the 2D dish) for every probe. ``FastPatternMatcher`` returns exactly the same grid point while
-evaluating a few percent of them:
+the 2D dish and a 1 deg half-width) for every probe. ``FastPatternMatcher`` returns exactly the same grid
+point while evaluating a few percent of them (``bounds``: the lattice model of the pattern):
 
-1. the window is cut into square blocks of candidates (``block_sizes[0]`` per side);
-2. for every block, ``bounds.ReferenceBounds`` gives an interval holding each probe's reference value
-   for any candidate in the block, and ``bounds.cost_lower_bound`` a lower bound of the cost there; the
-   cost of one candidate per block (evaluated exactly, as the grid search does) is an upper bound of the
-   window minimum;
-3. blocks whose lower bound exceeds the best cost found so far cannot hold the minimum and are dropped;
-   the others are split into smaller blocks (``block_sizes``) and step 2 repeats;
-4. every candidate of the blocks left at the end is evaluated exactly and the smallest cost wins, ties
-   to the first candidate in the grid search's order.
+1. the window is cut into square blocks (``block_sizes[0]`` candidates per side, the same blocks in
+   every env); the approximate costs of the blocks' middle candidates and of the patch around the best of
+   them (``descent_radius``), each with a rigorous error allowance, bound the window minimum from above;
+2. for every block, an interval holding each probe's reference value anywhere in the block gives a lower
+   bound of the cost there; blocks whose bound exceeds the upper bound cannot hold the minimum and are
+   dropped, the others are split (``block_sizes``) and bounded again;
+3. the single candidates left get cost bounds of their own, and only those whose lower bound does not
+   exceed the best upper bound (usually one per env) are evaluated exactly, by ``PatternMatcher.costs``
+   in the grid search's own (E, N, K) layout, so bit for bit as the grid search evaluates them; the
+   smallest wins, ties to the first candidate in the grid search's order (as ``np.argmin``).
 
-Exact evaluations go through ``PatternMatcher.costs`` with the same (E, N, K) array layout, so each
-candidate's cost is bit-identical to the grid search's, and the dropped blocks provably cost more: the
-estimate equals the grid search's exactly (not approximately). Everything is vectorised over (env,
-block) pairs; the only Python loop is over the few block sizes.
+Every bound holds in exact arithmetic and is widened by far more than float64 rounding can move it, so
+no dropped candidate can be the grid search's minimum: the estimate equals the grid search's exactly,
+not approximately. Everything is vectorised over (env, block) pairs; the only Python loop is over the
+few block sizes.
 
-Supported: the 2D parabolic dish and the 2D planar array, with an unknown or a calibrated level,
-without sub-grid refinement; anything else falls back to the full window. Very small batches use the
-full window too: there the per-call overhead of the numpy steps exceeds the arithmetic it saves.
+Supported: the 2D parabolic dish and the 2D planar array, with an unknown or a calibrated level, without
+sub-grid refinement; anything else falls back to the full window. Batches of fewer than ``min_envs``
+envs use the full window too: there the fixed cost of the search's ~500 numpy calls exceeds the
+arithmetic it saves (about 1.5 ms per call on the project's box, against ~0.3 ms per env for the grid).
 """
 
 from __future__ import annotations
@@ -42,9 +44,16 @@ class FastPatternMatcher(PatternMatcher):
     """``PatternMatcher`` whose 2D ``estimate`` returns the same grid point by branch and bound.
 
     block_sizes: side lengths (candidates) of the blocks at each level, each a multiple of the next.
+    descent_radius: half-width (candidates) of the patch around the best level-0 block middle whose
+        costs tighten the first upper bound (0: none).
+    level_points: also bound the minimum by the middle candidates of the blocks of every finer level
+        (more work than it saves on the scenarios measured; off).
     row_width: candidates per row of an exact cost evaluation (>= 2: a (rows, N, 1) layout would round
         the sensor sum differently from the grid search's).
     min_envs: batches smaller than this use the full window (per-call overhead, see the module doc).
+
+    The defaults were chosen on the 2D scenarios' benchmark and evaluation episodes (docs/benchmarks.md);
+    every setting returns the same estimates.
     """
 
     block_sizes: tuple[int, ...] = (8, 4)
