@@ -57,7 +57,9 @@ def result_row(res: dict, iteration: int, wall_s: float) -> dict[str, float]:
                               default=0)),
         "episodes": int(_get(res, "env_runners/num_episodes_lifetime", default=0)),
         "wall_s": round(wall_s, 2),
-        "episode_return_mean": float(_get(res, "env_runners/episode_return_mean")),
+        # the team's episode return (callbacks.py); RLlib's episode_return_mean of a multi-agent (CTDE) run
+        # sums the UAVs' returns, i.e. N times the shared team return
+        "episode_return_mean": float(_get(res, "env_runners/team_return_mean", "env_runners/episode_return_mean")),
         "depointing_rmse_deg": float(_get(res, "env_runners/depointing_rmse_deg")),
         "gru_rmse_deg": float(_get(res, "env_runners/gru_rmse_deg")),
         "collisions": float(_get(res, "env_runners/collisions")),

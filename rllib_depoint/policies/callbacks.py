@@ -1,6 +1,13 @@
 """EnvRunner-side metrics of the de-pointing task, reported in ``Algorithm.train()`` results under
 ``env_runners/``: per-episode de-pointing RMSE over the rewarded steps (``step >= start_step``), the
-GRU estimate's RMSE against the true de-pointing, and the collision count.
+GRU estimate's RMSE against the true de-pointing, the collision count, and the team return.
+
+``team_return_mean`` is the episode return of the team: the sum of the shared team reward over the
+episode's steps.  RLlib's own ``episode_return_mean`` of a multi-agent episode is the *sum of the agents'*
+returns (``MultiAgentEpisode.get_return``), i.e. N times the team return when each of the N UAVs receives
+the team reward (the CTDE structures); for the single-agent team env the two are equal.  Averaged over the
+same window of episodes as RLlib's.  The callback also works for RLlib's stock algorithms (no GRU: no
+``gru_rmse_deg``).
 
 Running sums live in ``episode.custom_data``, which RLlib carries across episode chunks (episodes are
 cut at every ``sample()`` call, so the full info history is never in one chunk).
@@ -8,12 +15,31 @@ cut at every ``sample()`` call, so the full info history is never in one chunk).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from ray.rllib.callbacks.callbacks import RLlibCallback
 
 from .rl_modules import GRU_ESTIMATE
 
 METRIC_WINDOW = 20
+
+
+def _team_reward(episode) -> float:
+    """The team reward of the episode's last step: the mean of the agents' rewards of that step (each UAV
+    receives the same shared reward) or the single agent's reward."""
+    if hasattr(episode, "agent_episodes"):
+        rewards = episode.get_rewards(-1)
+        return float(np.mean(list(rewards.values()))) if rewards else 0.0
+    return float(episode.get_rewards(-1))
+
+
+def _return_window(env_runner) -> int:
+    # the window RLlib averages episode_return_mean over (MultiAgentEnvRunner._log_episode_metrics)
+    cfg = getattr(env_runner, "config", None)
+    if cfg is None:
+        return METRIC_WINDOW
+    return max(1, int(math.ceil(cfg.metrics_num_episodes_for_smoothing / (cfg.num_env_runners or 1))))
 
 
 def _last_info(episode) -> dict:
@@ -36,7 +62,7 @@ def _last_estimate(episode):
 class DepointMetricsCallback(RLlibCallback):
     def on_episode_start(self, *, episode, env_runner=None, **kwargs) -> None:
         cd = episode.custom_data
-        cd.update(se=0.0, n=0, gse=0.0, gn=0, collisions=0)
+        cd.update(se=0.0, n=0, gse=0.0, gn=0, collisions=0, team_return=0.0)
         info = _last_info(episode)
         cd["last_dep"] = None if not info else np.asarray(info["depointing_deg"], float)
 
@@ -45,6 +71,7 @@ class DepointMetricsCallback(RLlibCallback):
         info = _last_info(episode)
         if not info:
             return
+        cd["team_return"] += _team_reward(episode)
         start = getattr(getattr(env_runner, "config", None), "metrics_start_step", 50)
         if int(info["step"]) >= start:
             cd["se"] += float(info["error_deg"]) ** 2
@@ -59,7 +86,7 @@ class DepointMetricsCallback(RLlibCallback):
             cd["gn"] += 1
         cd["last_dep"] = np.asarray(info["depointing_deg"], float)
 
-    def on_episode_end(self, *, episode, metrics_logger=None, **kwargs) -> None:
+    def on_episode_end(self, *, episode, env_runner=None, metrics_logger=None, **kwargs) -> None:
         cd = episode.custom_data
         if metrics_logger is None or "n" not in cd:
             return
@@ -69,3 +96,4 @@ class DepointMetricsCallback(RLlibCallback):
         if cd["gn"]:
             metrics_logger.log_value("gru_rmse_deg", float(np.sqrt(cd["gse"] / cd["gn"])), window=METRIC_WINDOW)
         metrics_logger.log_value("collisions", float(cd["collisions"]), window=METRIC_WINDOW)
+        metrics_logger.log_value("team_return_mean", float(cd["team_return"]), window=_return_window(env_runner))

@@ -44,7 +44,7 @@ RESULT_METRICS = {
     "evaluation/validation_collisions": "validation_collisions",
     "env_runners/depointing_rmse_deg": "train_depointing_rmse_deg",
     "env_runners/gru_rmse_deg": "train_gru_rmse_deg",
-    "env_runners/episode_return_mean": "train_episode_return_mean",
+    "env_runners/team_return_mean": "train_episode_return_mean",  # the team's return (not N times it)
     "env_runners/collisions": "train_collisions",
     "td3/gru_heldout_rmse_deg": "gru_heldout_rmse_deg",
     "num_env_steps_sampled_lifetime": "env_steps",
