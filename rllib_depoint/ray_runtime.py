@@ -12,7 +12,9 @@ A local Ray (no ``address``, no ``$RAY_ADDRESS``; a cluster is never looked for)
   the token is ``$RAY_AUTH_TOKEN``, the file ``$RAY_AUTH_TOKEN_PATH`` or ``~/.ray/auth_token``, created
   there if missing); a warning is printed when the environment switched it off;
 * with a watchdog (``ray_watchdog.py``) that kills every process of this Ray when the driver dies,
-  however it dies (a SIGKILL, the OOM killer), so a killed training leaves no Ray agent behind.
+  however it dies (a SIGKILL, the OOM killer), so a killed training leaves no Ray agent behind;
+* with its processes in sessions of their own, so that a signal to the driver's process group (a
+  scheduler's SIGTERM, Ctrl-C) reaches the driver only, which stops cleanly and then stops its Ray.
 
 Measurements and the list of listening sockets: docs/reliability.md.
 """
@@ -65,6 +67,37 @@ def _loopback_only() -> Iterator[None]:
             yield
     finally:
         ray_constants.ENABLE_RAY_CLUSTER = saved
+
+
+@contextlib.contextmanager
+def _ray_processes_in_their_own_session() -> Iterator[None]:
+    """Start the processes ``ray.init`` starts (GCS, raylet and through it the agents, monitors, dashboard)
+    in sessions of their own, as Ray does on Windows (a process group of their own there).
+
+    A signal to the driver's process group then reaches the driver only: a scheduler's SIGTERM to the
+    whole group (Slurm, systemd, ``kill -TERM -<pgid>``) no longer shuts the raylet and the GCS down under a
+    training that is finishing its iteration and writing its final checkpoint (measured: exit 1 and no
+    checkpoint with remote EnvRunners).  They still die with the driver: ``PR_SET_PDEATHSIG``, which Ray
+    sets when the kernel supports it (otherwise nothing is changed: Ray's reaper then needs them in the
+    driver's group), and the watchdog.
+    """
+    from ray._private import services, utils
+
+    if not utils.detect_fate_sharing_support():
+        yield
+        return
+    base = services.ConsolePopen
+
+    class SessionPopen(base):
+        def __init__(self, *args, **kwargs):
+            kwargs.setdefault("start_new_session", True)
+            super().__init__(*args, **kwargs)
+
+    services.ConsolePopen = SessionPopen
+    try:
+        yield
+    finally:
+        services.ConsolePopen = base
 
 
 def token_auth_enabled() -> bool:
@@ -133,7 +166,7 @@ def ray_session(num_cpus: int = 2, address: str | None = None) -> Iterator:
         watchdog = start_watchdog(mark)  # before ray.init: it records the processes ray.init starts
         try:
             # the mark is inherited by what ray.init starts (and by the workers the raylet starts)
-            with _env(MARK_ENV, mark), _loopback_only():
+            with _env(MARK_ENV, mark), _loopback_only(), _ray_processes_in_their_own_session():
                 ray.init(num_cpus=num_cpus, include_dashboard=False, dashboard_host=LOCAL_NODE_IP,
                          log_to_driver=False, logging_level="ERROR")
         except BaseException:

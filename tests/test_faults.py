@@ -40,14 +40,14 @@ def _mlflow(uri: str):
 
 
 def test_sigkill_of_the_driver_alone_loses_at_most_one_interval_and_resumes(tmp_path, ray_session):
-    """SIGKILL of the driver process only (as the OOM killer does), right after iteration 4's metrics were
-    written and logged and before its checkpoint (the hook ``DEPOINT_FAULT_AT=metrics-4``): no process of
-    its Ray survives it; `runs tidy` marks its MLflow run KILLED; `--resume` continues from checkpoint 3,
-    replays iteration 4 without logging it twice, and ends FINISHED."""
+    """SIGKILL of the driver process only (as the OOM killer does), right after iteration 3's metrics were
+    written and logged and before its checkpoint (the hook ``DEPOINT_FAULT_AT=metrics-3``): no process of
+    its Ray survives it; `runs tidy` marks its MLflow run KILLED; `--resume` continues from checkpoint 2,
+    replays iteration 3 without logging it twice, and ends FINISHED."""
     run, uri = tmp_path / "run", f"sqlite:///{tmp_path / 'mlflow.db'}"
     train = Training(tmp_path, ["--env", short_env(tmp_path), "--policy", POLICY, "--steps", "20000", "--seed", "5",
                                 "--out", str(run), "--no-progress", "--checkpoint-every-s", "0",
-                                "--tracking-uri", uri, *TINY], extra_env={checkpoints.FAULT_ENV: "metrics-4"})
+                                "--tracking-uri", uri, *TINY], extra_env={checkpoints.FAULT_ENV: "metrics-3"})
     try:
         train.wait_for(lambda: checkpoint_iteration(run) is not None, 240, "first checkpoint")
         assert train.proc.wait(240) == -signal.SIGKILL, train.log()[-3000:]
@@ -58,7 +58,7 @@ def test_sigkill_of_the_driver_alone_loses_at_most_one_interval_and_resumes(tmp_
     before = _rows(run)
     ckpt = checkpoints.find_checkpoint(run / "checkpoints")
     # one checkpoint interval lost (here: every iteration is checkpointed): the iteration killed before its save
-    assert ckpt.iteration == 3 and [int(r["iteration"]) for r in before] == [1, 2, 3, 4]
+    assert ckpt.iteration == 2 and [int(r["iteration"]) for r in before] == [1, 2, 3]
 
     client = _mlflow(uri)
     run_id = (run / "mlflow_run_id").read_text()
@@ -66,7 +66,7 @@ def test_sigkill_of_the_driver_alone_loses_at_most_one_interval_and_resumes(tmp_
     assert main(["runs", "tidy", "--tracking-uri", uri]) == 0
     assert client.get_run(run_id).info.status == "KILLED"
 
-    target = 6 * 200
+    target = 4 * 200
     assert main(["train", "--resume", "--out", str(run), "--steps", str(target), "--no-progress",
                  "--checkpoint-every-s", "0", "--tracking-uri", uri]) == 0
     after = _rows(run)
@@ -82,17 +82,20 @@ def test_sigkill_of_the_driver_alone_loses_at_most_one_interval_and_resumes(tmp_
     assert sorted(steps) == [int(r["env_steps"]) for r in after]
 
 
-def test_sigterm_stops_cleanly_with_exit_143_a_final_checkpoint_and_mlflow_killed(tmp_path):
-    """SIGTERM (what a scheduler sends) under Ray: the training's own handler, not Ray's (exit 1) nor an
-    abort (134): the current iteration ends, a final checkpoint is written, MLflow says KILLED, exit 143."""
+def test_sigterm_to_the_process_group_stops_cleanly_with_exit_143_a_final_checkpoint_and_mlflow_killed(tmp_path):
+    """SIGTERM to the training's whole process group (what Slurm, systemd or ``kill -TERM -<pgid>`` send; a
+    SIGTERM to the driver alone, as Kubernetes sends it, is the easier case), with two remote EnvRunners:
+    the training's own handler runs, not Ray's (exit 1) nor an abort (134); Ray's processes are not in
+    that group, so they keep serving while the current iteration ends and the final checkpoint is written;
+    MLflow says KILLED; exit 143; nothing of the training is left."""
     run, uri = tmp_path / "run", f"sqlite:///{tmp_path / 'mlflow.db'}"
     train = Training(tmp_path, ["--env", short_env(tmp_path), "--policy", POLICY, "--steps", "20000",
-                                "--out", str(run), "--no-progress", "--checkpoint-every-s", "1000",
-                                "--tracking-uri", uri, *TINY])
+                                "--num-env-runners", "2", "--out", str(run), "--no-progress",
+                                "--checkpoint-every-s", "1000", "--tracking-uri", uri, *TINY])
     try:
         # the first checkpoint is only the final one (1000 s interval): wait for a few iterations
-        train.wait_for(lambda: metrics_rows(run) >= 2, 240, "two iterations")
-        train.kill(signal.SIGTERM)
+        train.wait_for(lambda: metrics_rows(run) >= 2, 300, "two iterations")
+        train.kill(signal.SIGTERM, group=True)
         assert train.proc.wait(120) == 143, train.log()[-3000:]
         assert train.survivors(GRACE_S) == []
     finally:

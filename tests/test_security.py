@@ -54,7 +54,8 @@ def test_a_training_listens_on_loopback_only_with_token_auth_and_dies_with_its_g
         assert _call(raylet.GetNodeStats, stats, None)[1] == grpc.StatusCode.UNAUTHENTICATED
         assert _call(raylet.GetNodeStats, stats, train.token)[1] is None
 
-        # a scheduler's kill of the whole group: Ray's workers are in groups of their own, yet nothing survives
+        # a scheduler's kill of the whole group: Ray's processes run in sessions of their own (they die with
+        # the driver through PR_SET_PDEATHSIG and the watchdog), yet nothing survives
         train.kill(signal.SIGKILL, group=True)
         assert train.proc.wait(30) == -signal.SIGKILL
         assert train.survivors(5.0) == []
