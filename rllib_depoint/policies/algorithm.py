@@ -18,6 +18,7 @@ GRU is pre-trained on it, so the policy never acts on an untrained estimate.
 from __future__ import annotations
 
 import copy
+import functools
 from typing import Any, Dict, List
 
 import gymnasium as gym
@@ -116,6 +117,9 @@ class TD3Config(AlgorithmConfig):
         self.depoint_overrides: Dict[str, Any] = {}
         # MLflow settings of a sweep trial (tune/tracking.py's RLlib callback reads them); empty: untracked
         self.depoint_tracking: Dict[str, Any] = {}
+        # RLlib's DQN/SAC setting, not used here (TD3 keeps its own flat buffer: replay_buffer_capacity);
+        # validate() rejects a non-empty one instead of ignoring it
+        self.replay_buffer_config: Dict[str, Any] = {}
 
     @override(AlgorithmConfig)
     def training(
@@ -125,9 +129,11 @@ class TD3Config(AlgorithmConfig):
         updates_per_env_step=NotProvided, replay_buffer_capacity=NotProvided,
         minibatches_per_update=NotProvided, torch_num_threads=NotProvided, structure=NotProvided,
         estimator_config=NotProvided, env_steps_per_iteration=NotProvided, metrics_start_step=NotProvided,
-        **kwargs,
+        replay_buffer_config=NotProvided, **kwargs,
     ) -> TD3Config:
         super().training(**kwargs)
+        if replay_buffer_config is not NotProvided:  # accepted so that validate() can say what to use instead
+            self.replay_buffer_config = replay_buffer_config
         for name, value in dict(
             tau=tau, actor_lr=actor_lr, critic_lr=critic_lr, hidden=hidden, policy_delay=policy_delay,
             target_noise=target_noise, target_noise_clip=target_noise_clip, exploration_noise=exploration_noise,
@@ -269,6 +275,60 @@ class TD3Config(AlgorithmConfig):
             estimator_config_dict(self.estimator_config, "TD3Config.estimator_config")
         except UserInputError as exc:
             self._value_error(str(exc))
+        self._validate_rllib_settings()
+
+    def _validate_rllib_settings(self) -> None:
+        """RLlib settings this algorithm does not honour raise instead of being silently ignored -- only when
+        set to something other than RLlib's default (the TD3 update, its optimizers, its minibatches and its
+        buffer are this algorithm's own; see docs/algorithm.md)."""
+        default = _rllib_defaults()
+        ignored = {
+            "lr": "TD3 has one Adam per net: set actor_lr and critic_lr (training(actor_lr=..., critic_lr=...); "
+                  "policy YAML td3.actor_lr / td3.critic_lr) and the GRU's estimator_config['lr'] (estimator.lr)",
+            "train_batch_size": "the TD3 minibatch is train_batch_size_per_learner (policy YAML td3.batch_size)",
+            "num_epochs": "TD3 takes updates_per_env_step gradient steps per sampled env step (td3.updates_per_env_step)",
+            "minibatch_size": "the TD3 minibatch is train_batch_size_per_learner (td3.batch_size); "
+                              "minibatches_per_update sets how many go into one learner update",
+            "shuffle_batch_per_epoch": "TD3 draws its minibatches uniformly from its replay buffer",
+            "torch_skip_nan_gradients": "TD3's learner already skips a step whose loss is not finite (counted in "
+                                        "num_skipped_nonfinite_lifetime); RLlib's option would apply the NaN "
+                                        "gradients",
+            "_model_config": "the networks are set by hidden (td3.hidden) and estimator_config (estimator.*)",
+            "_learner_connector": "TD3 samples its minibatches as rows from its own replay buffer; a learner "
+                                  "connector never sees them",
+            "_torch_lr_scheduler_classes": "TD3 steps its optimizers itself with the fixed actor_lr / critic_lr",
+            "_torch_grad_scaler_class": "TD3 steps its optimizers itself (no mixed-precision grad scaler)",
+        }
+        public = {"_model_config": "model_config", "_learner_connector": "learner_connector",
+                  "_torch_lr_scheduler_classes": "_torch_lr_scheduler_classes",
+                  "_torch_grad_scaler_class": "_torch_grad_scaler_class"}
+        for name, instead in ignored.items():
+            value = getattr(self, name, None)
+            if value != getattr(default, name, None):
+                self._value_error(f"TD3Config: `{public.get(name, name)}` ({value!r}) is not used by this TD3 and "
+                                  f"would be ignored: {instead}.  Leave it at RLlib's default "
+                                  f"({getattr(default, name, None)!r}).")
+        if self.replay_buffer_config:
+            self._value_error(f"TD3Config: `replay_buffer_config` ({self.replay_buffer_config!r}) is not used: TD3 "
+                              "keeps its own flat replay buffer; set its size with replay_buffer_capacity "
+                              "(training(replay_buffer_capacity=...); policy YAML td3.buffer_capacity).")
+        if self.grad_clip is not None and not float(self.grad_clip) > 0:
+            self._value_error(f"TD3Config: grad_clip must be > 0 (or None: no clipping), got {self.grad_clip!r}")
+        if self.policies_to_train is not None and self.env_config and "scenario" in self.env_config:
+            modules = set(self.actor_module_ids()) | {self.critic_module_id()}
+            trained = set(self.policies_to_train) if not callable(self.policies_to_train) else None
+            if trained is None or not modules <= trained:
+                left_out = "a callable" if trained is None else f"leaves out {sorted(modules - trained)}"
+                self._value_error(
+                    f"TD3Config: policies_to_train ({left_out}) is not honoured: one TD3 update trains every "
+                    f"actor and the shared critic together (the actor step ascends the critic just updated), "
+                    f"so all of {sorted(modules)} are trained.  Leave policies_to_train at None.")
+
+
+@functools.lru_cache(maxsize=1)
+def _rllib_defaults() -> AlgorithmConfig:
+    """RLlib's defaults of the settings ``TD3Config.validate`` checks (a plain ``AlgorithmConfig``)."""
+    return AlgorithmConfig()
 
 
 class TD3(Algorithm):

@@ -112,6 +112,14 @@ class TD3TorchLearner(TorchLearner):
             lambda mid, m: m.make_target_networks() if isinstance(m, TargetNetworkAPI) else None
         )
         self._team = _TeamView(self.module)
+        # RLlib's grad_clip / grad_clip_by, applied per optimizer step to the parameters that step updates
+        # (the critic; each actor module; the training GRU), as RLlib clips per module
+        clip = getattr(self.config, "grad_clip", None)
+        self._grad_clip = None if clip is None else float(clip)
+        self._grad_clip_by = getattr(self.config, "grad_clip_by", "global_norm")
+        self._clip_critic = list(self._team.critic_params)
+        self._clip_actors = [list(a.parameters()) for a in self._team.actors]
+        self._clip_estimator = list(self._team.candidate.parameters()) if self._team.candidate is not None else []
         self._num_critic_updates = 0
         self._num_actor_updates = 0
         self._num_estimator_updates = 0
@@ -177,6 +185,7 @@ class TD3TorchLearner(TorchLearner):
             critic_opt.zero_grad(set_to_none=True)
             lc.backward()
             if self._finite(lc):
+                self._clip_gradients(self._clip_critic)
                 critic_opt.step()
             self._num_critic_updates += 1
             critic_losses.append(lc.detach())
@@ -188,6 +197,8 @@ class TD3TorchLearner(TorchLearner):
                     o.zero_grad(set_to_none=True)
                 la.backward()
                 if self._finite(la):
+                    for params in self._clip_actors:
+                        self._clip_gradients(params)
                     for o in actor_opts:
                         o.step()
                 self._num_actor_updates += 1
@@ -205,6 +216,28 @@ class TD3TorchLearner(TorchLearner):
         self._log_td3_metrics(critic_losses, actor_losses, q_means, gru_losses, k)
         loss = torch.stack(critic_losses).mean()
         return {}, {team.critic_id: loss}, {}
+
+    def _clip_gradients(self, params) -> None:
+        """RLlib's ``grad_clip`` semantics (``ray.rllib.utils.torch_utils.clip_gradients``), in place:
+        ``value`` clamps every gradient element to [-c, c], ``norm`` scales each tensor's gradient to an
+        L2 norm <= c, ``global_norm`` scales the gradients of ``params`` together to a global norm <= c."""
+        c = self._grad_clip
+        if c is None:
+            return
+        grads = [p.grad for p in params if p.grad is not None]
+        if not grads:
+            return
+        if self._grad_clip_by == "value":
+            torch._foreach_clamp_min_(grads, -c)
+            torch._foreach_clamp_max_(grads, c)
+        elif self._grad_clip_by == "norm":
+            for g in grads:
+                norm = g.norm(2).nan_to_num(neginf=-1e9, posinf=1e9)
+                if norm > c:
+                    g.mul_(c / norm)
+        else:
+            total = torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g) for g in grads]))
+            torch._foreach_mul_(grads, torch.clamp(c / (total + 1e-6), max=1.0))
 
     def _finite(self, loss: torch.Tensor) -> bool:
         # RLlib's torch_skip_nan_gradients=True *applies* NaN gradients; skip such a step here instead.
@@ -224,6 +257,7 @@ class TD3TorchLearner(TorchLearner):
         opt.zero_grad(set_to_none=True)
         loss.backward()
         if self._finite(loss):
+            self._clip_gradients(self._clip_estimator)
             opt.step()
         self._num_estimator_updates += 1
         return (est[:, -1].detach() - dep_last).pow(2).sum(-1).mean()  # deg^2 (Euclidean), for the RMSE metric
