@@ -23,6 +23,20 @@ def test_beyond_rows_name_shipped_scenarios_with_layouts_the_policy_can_read(tmp
             other = load_scenario(resolve(row.eval_env, "scenario"), setting="project", n_uavs=row.n_uavs)
             # evaluated on another scenario's UAVs: the policy's observation must not change
             assert obs_layout(other) == obs_layout(cfg) and other.uav is not None and cfg.uav is None
+    # every condition of the beyond table starts alike: in the classical controllers' formation
+    assert {r.start for r in rp.BEYOND} == {"formation"} and {r.start for r in rp.TABLE1} == {"random"}
+    from rllib_depoint.evaluation.controllers import ZeroResidualController
+    from rllib_depoint.experiments.evaluate import PolicyController
+
+    f = np.array([[-1.0], [1.0]])
+    assert ZeroResidualController(f).initial_positions_deg(None) is f
+    assert ZeroResidualController().initial_positions_deg(None) is None
+
+    class _P:
+        has_estimator = True
+
+    assert PolicyController(_P(), f).initial_positions_deg(None) is f
+    assert PolicyController(_P()).initial_positions_deg(None) is None
     with pytest.raises(UserInputError, match="--table"):
         rp.reproduce(None, 1, True, tmp_path / "runs", tmp_path / "results", 1, 1, False,
                      report_only=True, table="table2")

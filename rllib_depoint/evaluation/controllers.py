@@ -92,12 +92,16 @@ class FollowController:
 
 class ZeroResidualController:
     """Offset actions of zero: with ``action.base: crb`` the CRB-optimal centred formation on the latest
-    measurement, from a random start like a policy's.  What a residual policy adds is its gain over this."""
+    measurement, from a random start like a policy's (or from ``initial_positions_deg`` where the policy
+    starts there too).  What a residual policy adds is its gain over this."""
 
     name = "formation"
 
+    def __init__(self, initial_positions_deg=None):
+        self._starts = initial_positions_deg
+
     def initial_positions_deg(self, env):
-        return None
+        return self._starts
 
     def reset(self, env):
         pass

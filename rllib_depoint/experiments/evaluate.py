@@ -41,8 +41,9 @@ class PolicyController:
     name = "policy"
     own_measurement = ("gru", "GRU measurement")
 
-    def __init__(self, policy):
+    def __init__(self, policy, initial_positions_deg=None):
         self.policy = policy
+        self._starts = initial_positions_deg  # None: random starts, as in the paper
         if not policy.has_estimator:
             self.estimate_deg = None  # the no-GRU ablation makes no measurement of its own
 
@@ -51,7 +52,7 @@ class PolicyController:
         return self.policy.estimate_deg(obs)
 
     def initial_positions_deg(self, env):
-        return None
+        return self._starts
 
     def reset(self, env):
         self.policy.reset(env.num_envs)
@@ -85,10 +86,16 @@ def resolve_run(source: str | Path) -> tuple[Path, Path]:
 
 def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = None, num_envs: int = 100,
                     split: str = "test", baselines=("static", "follow", "kalman"),
-                    physics_from: str | Path | None = None) -> list[dict]:
+                    physics_from: str | Path | None = None, start: str = "random") -> list[dict]:
     """``physics_from``: a scenario whose beyond-the-paper physics (its ``uav``, ``track`` and ``motion``
     sections, and its name) replaces the trained one's, the rest of the trained scenario kept: e.g. a
-    policy trained with the paper's perfect control, evaluated with real UAVs (issue 10)."""
+    policy trained with the paper's perfect control, evaluated with real UAVs (issue 10).  ``start``:
+    where the policy's (and the zero-residual) UAVs start: ``random`` (the paper's) or ``formation`` (in
+    the classical controllers' CRB formation around the commanded direction, where they start: every
+    condition then starts alike; a real test forms up before the pass, and with speed-limited UAVs on a
+    moving track acquisition from a random start takes much of an episode)."""
+    if start not in ("random", "formation"):
+        raise UserInputError(f"start {start!r}: allowed random, formation")
     from ..policies import load_inference_policy
     from ..policies.export import is_policy_folder, load_policy
     from .train import read_run_config
@@ -111,7 +118,12 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
                              **{k: other.model_dump(mode="json")[k] for k in ("uav", "track", "motion")}})
     env = BatchedDepointEnv(cfg, num_envs=min(num_envs, episodes), seed=seed)
     label = f"{cfg.name} {saved['policy'].get('name', 'policy')} ({cfg.geometry.n_uavs} UAVs)"
-    conditions = [Condition("policy", label, PolicyController(policy), env)]
+    starts = None
+    if start == "formation":
+        from ..evaluation.limits import centred_formation_deg
+
+        starts = centred_formation_deg(env)
+    conditions = [Condition("policy", label, PolicyController(policy, starts), env)]
     # The classical controllers command displacements, so they run on the same physics and episodes
     # with the paper's step actions whatever action parametrisation the policy was trained with.
     base_env = env
@@ -121,7 +133,8 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
     if cfg.action.mode == "offset" and cfg.action.base != "none":
         # the residual policy's own starting point, in its own action space and from random starts
         conditions.append(Condition("formation", f"{cfg.name} zero residual ({cfg.geometry.n_uavs} UAVs, "
-                                                 f"{cfg.action.base} formation)", ZeroResidualController(), env))
+                                                 f"{cfg.action.base} formation)", ZeroResidualController(starts),
+                                 env))
     rows, per_episode, traces = compare(conditions, episodes, seed, record=("policy",))
     bounds = limits(base_env)
     print(format_rows(rows))

@@ -48,6 +48,9 @@ class Row:
     #: evaluate on this scenario's beyond-the-paper physics (its uav, track, motion) instead of the
     #: trained one's (``evaluate_policy(physics_from=...)``); None: the trained scenario
     eval_env: str | None = None
+    #: where the policy's UAVs start in the evaluation (``evaluate_policy(start=...)``): random (the paper's)
+    #: or formation (where the classical controllers start)
+    start: str = "random"
 
 
 #: This project's setting for the Table I rows (docs/results/README.md says why): actions place each UAV
@@ -101,6 +104,10 @@ BEYOND = [
     Row("ship_2d", "Ship, sea state 5, 2D dish, 3 UAVs", "ship_2d", "centralized", 3, _NAN, _NAN, _NAN, 15_000),
     Row("land_1d", "Land vehicle (turns, bumps), 1D dish", "land_1d", "centralized", 2, _NAN, _NAN, _NAN, 15_000),
 ]
+#: every condition of the beyond table starts in the CRB formation around the commanded direction: a real test
+#: forms up before the pass, and speed-limited UAVs on a moving track take much of an episode to acquire
+#: from the paper's random starts (the policies still train from them)
+BEYOND = [replace(r, start="formation") for r in BEYOND]
 BEYOND_ROWS = {r.key: r for r in BEYOND}
 #: --table: the row list, and the file stem its table is written to
 TABLES = {"table1": (ROWS, "table1"), "beyond": (BEYOND_ROWS, "beyond_paper")}
@@ -210,7 +217,7 @@ def _train_and_evaluate(row: dict, seed: int, run: str, steps: int, resume: bool
         baselines = ("static", "follow", "kalman") if with_baselines else ()
         with output_dir(run_path / "eval", "evaluate", overwrite=True) as tmp:
             evaluate_policy(run_path, episodes=episodes, out=tmp, baselines=baselines,
-                            physics_from=_scenario_file(r.eval_env) if r.eval_env else None)
+                            physics_from=_scenario_file(r.eval_env) if r.eval_env else None, start=r.start)
     return run
 
 
@@ -451,7 +458,9 @@ def _write_beyond(table: list[dict], results: Path, quick: bool, episodes: int) 
              "`formation_<row>.png` (2D, in the beam's frame), `formation_moving_<row>.png` (scenarios with a "
              "track: the formation against the moving beam).", "",
              f"RMSE in degrees over {episodes} test episodes per seed (episode seeds 10,000,000 on: the same "
-             "de-pointing and noise draws for every column; steps >= 50), this project's setting. policy "
+             "de-pointing and noise draws for every column; steps >= 50), this project's setting. Every "
+             "condition starts in the CRB formation around the commanded direction (the policies train from "
+             "the paper's random starts). policy "
              "columns: mean over training seeds ± the sample std across seeds [± 95% interval]. match: the "
              "per-step pattern match with the policy's formation; GRU: the policy's GRU measurement; Kalman on "
              "match: the Kalman tracker on the policy's matches. Kalman controller: the CRB formation on the "
