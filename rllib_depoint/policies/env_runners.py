@@ -13,15 +13,40 @@ from __future__ import annotations
 import types
 
 import cloudpickle
+import ray
 from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
 from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
 
 ENV_SNAPSHOT = "td3_env_snapshot"
+#: the EnvRunner attributes that hold its sampling state between ``sample()`` calls (RLlib 2.61): the vector
+#: env, the episode chunks in flight, the cached env-to-module output of the last observation, the reset
+#: flag, the connectors' shared data and the episodes waiting for their metrics.  Single- and multi-agent
+#: runners have all of them; each must exist, or the snapshot would resume inexactly without a word.
 _ATTRS = ("env", "_ongoing_episodes", "_cached_to_module", "_needs_initial_reset", "_shared_data",
-          "_episode", "_ongoing_episodes_for_metrics", "_done_episodes_for_metrics")
+          "_ongoing_episodes_for_metrics", "_done_episodes_for_metrics")
+REQUIRED_ATTRS = {SingleAgentEnvRunner: _ATTRS, MultiAgentEnvRunner: _ATTRS}
 
 
 class _EnvSnapshotMixin:
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        if self._snapshots_env():  # fail at build, not at the first checkpoint hours later
+            self._require_attrs()
+
+    def _snapshots_env(self) -> bool:
+        return getattr(self, "worker_index", 0) == 0 and self.config.num_env_runners == 0
+
+    def _required_attrs(self) -> tuple:
+        return next(attrs for cls, attrs in REQUIRED_ATTRS.items() if isinstance(self, cls))
+
+    def _require_attrs(self, names=None) -> None:
+        missing = [a for a in (names or self._required_attrs()) if not hasattr(self, a)]
+        if missing:
+            raise RuntimeError(
+                f"{type(self).__name__}: the exact-resume env snapshot (policies/env_runners.py) reads the EnvRunner "
+                f"attributes {list(self._required_attrs())}, written for RLlib 2.61; this RLlib ({ray.__version__}) "
+                f"has no {missing}. Update _ATTRS to the attributes that hold this RLlib's sampling state.")
+
     def make_env(self):
         super().make_env()
         self._seed_action_spaces()
@@ -50,9 +75,9 @@ class _EnvSnapshotMixin:
 
     def get_state(self, components=None, *, not_components=None, **kwargs):
         state = super().get_state(components, not_components=not_components, **kwargs)
-        local = getattr(self, "worker_index", 0) == 0 and self.config.num_env_runners == 0
-        if local and self._check_component(ENV_SNAPSHOT, components, not_components):
-            snap = {a: getattr(self, a) for a in _ATTRS if hasattr(self, a)}
+        if self._snapshots_env() and self._check_component(ENV_SNAPSHOT, components, not_components):
+            self._require_attrs()
+            snap = {a: getattr(self, a) for a in self._required_attrs()}
             # gymnasium's SyncVectorEnv keeps the generator of env constructors it was built from,
             # which cannot pickle and is never used again after construction: leave it out.
             held = []
@@ -72,7 +97,13 @@ class _EnvSnapshotMixin:
     def set_state(self, state):
         super().set_state(state)
         if ENV_SNAPSHOT in state:
-            for name, value in cloudpickle.loads(state[ENV_SNAPSHOT]).items():
+            snap = cloudpickle.loads(state[ENV_SNAPSHOT])
+            self._require_attrs()  # setattr would otherwise add attributes RLlib never reads
+            lacking = [a for a in self._required_attrs() if a not in snap]
+            if lacking:
+                raise RuntimeError(f"{type(self).__name__}: the checkpoint's env snapshot lacks {lacking}; it cannot "
+                                   "resume this EnvRunner exactly")
+            for name, value in snap.items():
                 setattr(self, name, value)
 
 

@@ -19,7 +19,6 @@ from typing import Any, Dict
 import numpy as np
 import torch
 from ray.rllib.core.learner.torch.torch_learner import TorchLearner
-from ray.rllib.core.rl_module.apis import TargetNetworkAPI
 from ray.rllib.utils.annotations import override
 from ray.rllib.utils.metrics import ALL_MODULES
 
@@ -41,6 +40,8 @@ from .rl_modules import (
 logger = logging.getLogger(__name__)
 
 TEAM_CRITIC_ID = "shared_critic"
+#: the modules that own target nets (``make_target_networks``)
+_WITH_TARGETS = (TD3TorchRLModule, TD3ActorRLModule, TeamCriticRLModule)
 
 
 class _TeamView:
@@ -108,8 +109,9 @@ class TD3TorchLearner(TorchLearner):
         if getattr(self.config, "torch_num_threads", None):
             torch.set_num_threads(int(self.config.torch_num_threads))
         super().build()
+        # the target nets live on the Learner only (EnvRunners build inference-only views without them)
         self.module.foreach_module(
-            lambda mid, m: m.make_target_networks() if isinstance(m, TargetNetworkAPI) else None
+            lambda mid, m: m.make_target_networks() if isinstance(m, _WITH_TARGETS) else None
         )
         self._team = _TeamView(self.module)
         # RLlib's grad_clip / grad_clip_by, applied per optimizer step to the parameters that step updates

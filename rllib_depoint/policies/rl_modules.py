@@ -1,7 +1,9 @@
 """RLlib RLModules of GRU-TD3 (new API stack).
 
 * ``TD3TorchRLModule`` -- the fully centralized structure: GRU estimator, one deterministic tanh actor
-  for all UAVs, twin Q critic, and (on the Learner only) their target nets via ``TargetNetworkAPI``.
+  for all UAVs, twin Q critic, and (on the Learner only) their target nets (``make_target_networks``, called
+  by the TD3 Learner's ``build``; the TD3 update drives the target nets directly, so RLlib's
+  ``TargetNetworkAPI`` with its ``forward_target`` is not used).
   EnvRunners build its inference-only view (``InferenceOnlyAPI``): estimator + actor, no critic.
 * ``TD3ActorRLModule`` -- one UAV's actor in the CTDE structures (plus a copy of the team's GRU so the
   UAV can act on its own observation block: decentralized execution).
@@ -21,7 +23,7 @@ from typing import Any, Dict, List, Tuple
 import torch
 from ray.rllib.core.columns import Columns
 from ray.rllib.core.learner.utils import make_target_network
-from ray.rllib.core.rl_module.apis import InferenceOnlyAPI, TargetNetworkAPI
+from ray.rllib.core.rl_module.apis import InferenceOnlyAPI
 from ray.rllib.core.rl_module.torch.torch_rl_module import TorchRLModule
 
 from .nets import Actors, GRUEstimator, ObsLayout, StateFeaturizer, TwinQ
@@ -102,7 +104,7 @@ class _ActingMixin(_EstimatingMixin):
         return self._act(batch, explore=True)
 
 
-class TD3TorchRLModule(_ActingMixin, TorchRLModule, TargetNetworkAPI, InferenceOnlyAPI):
+class TD3TorchRLModule(_ActingMixin, TorchRLModule, InferenceOnlyAPI):
     """Fully centralized GRU-TD3: estimator + joint actor + twin critic (+ targets on the Learner)."""
 
     def setup(self):
@@ -119,27 +121,17 @@ class TD3TorchRLModule(_ActingMixin, TorchRLModule, TargetNetworkAPI, InferenceO
         q1, q2 = self.critic(state, batch[Columns.ACTIONS].float())
         return {Columns.ACTIONS: self.actor(state), "q1": q1, "q2": q2}
 
-    # TargetNetworkAPI ------------------------------------------------------------------------------
+    # target nets (Learner only) -------------------------------------------------------------------
     def make_target_networks(self) -> None:
         self._target_actor = make_target_network(self.actor)
         self._target_critic = make_target_network(self.critic)
-
-    def get_target_network_pairs(self) -> List[Tuple[torch.nn.Module, torch.nn.Module]]:
-        return [(self.actor, self._target_actor), (self.critic, self._target_critic)]
-
-    def forward_target(self, batch: Dict[str, Any]) -> Dict[str, Any]:
-        state = batch["state"]
-        out = {"actions": self._target_actor(state)}
-        if Columns.ACTIONS in batch:
-            out["q1"], out["q2"] = self._target_critic(state, batch[Columns.ACTIONS])
-        return out
 
     # InferenceOnlyAPI ------------------------------------------------------------------------------
     def get_non_inference_attributes(self) -> List[str]:
         return ["critic", "_target_actor", "_target_critic", "candidate_estimator"]
 
 
-class TD3ActorRLModule(_ActingMixin, TorchRLModule, TargetNetworkAPI, InferenceOnlyAPI):
+class TD3ActorRLModule(_ActingMixin, TorchRLModule, InferenceOnlyAPI):
     """One UAV's deterministic actor (CTDE); its GRU is a copy of the team critic module's master GRU."""
 
     def setup(self):
@@ -152,17 +144,11 @@ class TD3ActorRLModule(_ActingMixin, TorchRLModule, TargetNetworkAPI, InferenceO
     def make_target_networks(self) -> None:
         self._target_actor = make_target_network(self.actor)
 
-    def get_target_network_pairs(self):
-        return [(self.actor, self._target_actor)]
-
-    def forward_target(self, batch: Dict[str, Any]) -> Dict[str, Any]:
-        return {"actions": self._target_actor(batch["state"])}
-
     def get_non_inference_attributes(self) -> List[str]:
         return ["_target_actor"]
 
 
-class TeamCriticRLModule(_EstimatingMixin, TorchRLModule, TargetNetworkAPI):
+class TeamCriticRLModule(_EstimatingMixin, TorchRLModule):
     """The team's shared twin critic Q(S-hat_1..N, a_1..N) and the master GRU (CTDE, Learner only)."""
 
     def setup(self):
@@ -178,10 +164,3 @@ class TeamCriticRLModule(_EstimatingMixin, TorchRLModule, TargetNetworkAPI):
 
     def make_target_networks(self) -> None:
         self._target_critic = make_target_network(self.critic)
-
-    def get_target_network_pairs(self):
-        return [(self.critic, self._target_critic)]
-
-    def forward_target(self, batch: Dict[str, Any]) -> Dict[str, Any]:
-        q1, q2 = self._target_critic(batch["state"], batch[Columns.ACTIONS])
-        return {"q1": q1, "q2": q2}
