@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -316,3 +318,15 @@ def test_half_power_beamwidth_helper_on_a_gaussian_beam():
     assert half_power_beamwidth_deg(cut) == pytest.approx(hpbw, rel=1e-4)
     # and around an offset start (a steered cut)
     assert half_power_beamwidth_deg(lambda t: cut(t - 1.5), start_deg=1.5) == pytest.approx(hpbw, rel=1e-4)
+
+
+@pytest.mark.parametrize("q", [0.5, 1.0, 2.0])
+def test_element_exponent_q_is_an_amplitude_exponent(q):
+    """element_exponent_q applies to the amplitude: at the beam peak (array factor 1) the gain is
+    cos^(2q) in power, 20 q log10(cos theta) dB, theta the angle from the array normal."""
+    ula = UniformLinearArray(n_elements=16, element_exponent_q=q, evaluation_angle_deg=30.0, library_halfwidth_deg=1.0)
+    assert ula.gain_db(np.array([[0.0]]), np.array([0.0]))[0] == pytest.approx(
+        10.0 * math.log10(math.cos(math.radians(30.0)) ** (2 * q)), abs=1e-9)
+    ura = PlanarArray(n_x=8, n_y=8, element_exponent_q=q, evaluation_angle_deg=(0.0, 40.0))
+    assert ura.gain_db(np.zeros((1, 2)), np.zeros(2))[0] == pytest.approx(
+        20.0 * q * math.log10(math.cos(math.radians(40.0))), abs=1e-6)

@@ -186,8 +186,10 @@ class UniformLinearArray(Pattern):
     """Electronically steered uniform linear array in one plane.
 
     The beam is steered to ``evaluation_angle_deg + de-pointing``; directions and de-pointings are measured
-    from the evaluation angle (the paper evaluates at 5 deg).  Gain includes a cos^q element pattern, so
-    the peak drops with scan, and is normalised to the broadside peak.  The reference library holds one
+    from the evaluation angle (the paper evaluates at 5 deg).  Gain includes the element pattern: the
+    exponent ``element_exponent_q`` applies to the amplitude, cos^q of the angle from the array normal, so
+    the power pattern goes as cos^(2q) (20 q log10 cos dB); the peak drops with scan, and the gain is
+    normalised to the broadside peak.  The reference library holds one
     pattern per steering angle every ``candidate_step_deg`` (0.01 deg), sampled every
     ``reference_step_deg`` (0.05 deg) in angle, as in the paper.
     """
@@ -196,7 +198,7 @@ class UniformLinearArray(Pattern):
     spacing_wl: float = 0.5
     taper: str = "uniform"
     taylor_sidelobe_db: float = -30.0
-    element_exponent_q: float = 1.0
+    element_exponent_q: float = 1.0  # amplitude ~ cos^q of the angle from the normal, power ~ cos^(2q)
     evaluation_angle_deg: float = 5.0
     candidate_step_deg: float = 0.01
     is_esa: bool = True
@@ -243,8 +245,8 @@ class UniformLinearArray(Pattern):
 class PlanarArray(Pattern):
     """Electronically steered rectangular planar array (2D), separable weights, in direction cosines.
 
-    Computed on the fly (no library): AF = AF_x(u - u0) AF_y(v - v0) times cos^q of the angle from the
-    array normal.  Directions are azimuth/elevation in degrees measured from the evaluation direction.
+    Computed on the fly (no library): amplitude AF = AF_x(u - u0) AF_y(v - v0) times cos^q of the angle from
+    the array normal (q = ``element_exponent_q``, an amplitude exponent: the power goes as cos^(2q)).  Directions are azimuth/elevation in degrees measured from the evaluation direction.
     """
 
     dims: int = 2
@@ -253,7 +255,7 @@ class PlanarArray(Pattern):
     spacing_wl: float = 0.5
     taper: str = "uniform"
     taylor_sidelobe_db: float = -30.0
-    element_exponent_q: float = 1.0
+    element_exponent_q: float = 1.0  # amplitude ~ cos^q of the angle from the normal, power ~ cos^(2q)
     evaluation_angle_deg: tuple[float, float] = (0.0, 5.0)
     candidate_step_deg: float = 0.05
     is_esa: bool = True
