@@ -295,3 +295,4 @@ def test_cost_range_brackets_the_cost():
                 r = r - r.mean(axis=0)
             cost = (r**2).sum(axis=0)
             assert np.all(lo <= cost + 1e-12) and np.all(cost <= hi + 1e-12)
+

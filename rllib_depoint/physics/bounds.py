@@ -163,6 +163,12 @@ def _full(a: np.ndarray, like: np.ndarray) -> np.ndarray:
     return np.broadcast_to(a, np.broadcast_shapes(a.shape, like.shape))
 
 
+def _axis_sin_cos(values_deg: np.ndarray, scale: float, shift_deg: float = 0.0):
+    """sin and cos (L, E) of ``scale * radians(values + shift)`` for one window axis (E, L), degrees."""
+    x = np.radians(values_deg.T + shift_deg) * scale
+    return np.sin(x), np.cos(x)
+
+
 # --------------------------------------------------------------------------------------- models
 class LatticeModel:
     """Interface; see the module docstring. ``prepare`` precomputes per-probe and per-axis terms of one
@@ -216,21 +222,22 @@ class DishLattice(LatticeModel):
 
     def prepare(self, positions_deg, az_deg, el_deg):
         az1, el1 = positions_deg[..., 0].T, positions_deg[..., 1].T  # (N, E)
-        az2, el2 = az_deg.T, el_deg.T  # (L, E)
         n = az1.shape[0]
 
-        def half_sine(a1, a2):
+        def half_sine(a1, values):
             # sin((a2 - a1) / 2) by the difference formula: the sines and cosines run per probe and per
             # window index only. Its error, ~1e-17 (absolute), moves an angle by ~1e-15 deg: far inside
             # the 1e-9 margins
-            h1, h2 = np.radians(a1) / 2, np.radians(a2) / 2
-            d = np.sin(h2)[None] * np.cos(h1)[:, None, :] - np.cos(h2)[None] * np.sin(h1)[:, None, :]
-            return d.reshape(n, -1)
+            h1 = np.radians(a1) / 2
+            s2, c2 = _axis_sin_cos(values, 0.5)
+            return (s2[None] * np.cos(h1)[:, None, :] - c2[None] * np.sin(h1)[:, None, :]).reshape(n, -1), s2
 
+        d_az, _ = half_sine(az1, az_deg)
+        d_el, s_half_el = half_sine(el1, el_deg)
         cos1 = np.cos(np.radians(el1))
-        c12 = (cos1[:, None, :] * np.cos(np.radians(el2))[None]).reshape(n, -1)
-        d_az, d_el = half_sine(az1, az2), half_sine(el1, el2)
-        return _DishContext(cos1, el2.ravel(), d_az, d_el, d_az * d_az, d_el * d_el, c12)
+        cos_el2 = 1.0 - 2.0 * s_half_el * s_half_el  # cos(el) from sin(el / 2)
+        c12 = (cos1[:, None, :] * cos_el2[None]).reshape(n, -1)
+        return _DishContext(cos1, el_deg.T.ravel(), d_az, d_el, d_az * d_az, d_el * d_el, c12)
 
     # 2 arcsin(sqrt(hav)) radians -> table node units, one product
     def _nodes(self, hav: np.ndarray) -> np.ndarray:
@@ -364,11 +371,10 @@ class PlanarLattice(LatticeModel):
     def prepare(self, positions_deg, az_deg, el_deg):
         u, v = direction_cosines(positions_deg + self._eval)  # as the pattern computes them
         element = np.sqrt(np.clip(1.0 - u**2 - v**2, 0.0, 1.0)) ** self._pattern.element_exponent_q
-        az = np.radians(az_deg.T + self._eval[0]).ravel()  # (L * E,), layout: see ``Pairs``
-        el_abs = (el_deg.T + self._eval[1]).ravel()
-        el = np.radians(el_abs)
-        return _PlanarContext(u.T.copy(), v.T.copy(), element.T.copy(), np.sin(az), np.cos(el), np.sin(el),
-                              el_abs)
+        sin_az, _ = _axis_sin_cos(az_deg, 1.0, self._eval[0])  # (L, E), layout: see ``Pairs``
+        sin_el, cos_el = _axis_sin_cos(el_deg, 1.0, self._eval[1])
+        return _PlanarContext(u.T.copy(), v.T.copy(), element.T.copy(), sin_az.ravel(), cos_el.ravel(),
+                              sin_el.ravel(), (el_deg.T + self._eval[1]).ravel())
 
     def point_db(self, ctx, at, i, j):
         n = ctx.u.shape[0]

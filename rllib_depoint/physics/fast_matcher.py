@@ -11,7 +11,8 @@ point while evaluating a few percent of them (``bounds``: the lattice model of t
    bound of the cost there; blocks whose bound exceeds the upper bound cannot hold the minimum and are
    dropped, the others are split (``block_sizes``) and bounded again;
 3. the single candidates left get cost bounds of their own, and only those whose lower bound does not
-   exceed the best upper bound (usually one per env) are evaluated exactly, by ``PatternMatcher.costs``
+   exceed the best upper bound are left; where one is left it is the minimum, where more are (ties,
+   near-ties) they are evaluated exactly, by ``PatternMatcher.costs``
    in the grid search's own (E, N, K) layout, so bit for bit as the grid search evaluates them; the
    smallest wins, ties to the first candidate in the grid search's order (as ``np.argmin``).
 
@@ -56,8 +57,8 @@ class FastPatternMatcher(PatternMatcher):
     every setting returns the same estimates.
     """
 
-    block_sizes: tuple[int, ...] = (8, 4)
-    descent_radius: int = 1
+    block_sizes: tuple[int, ...] = (6, 3)
+    descent_radius: int = 2
     level_points: bool = False
     row_width: int = 2
     min_envs: int = 8
@@ -182,11 +183,19 @@ class FastPatternMatcher(PatternMatcher):
         upper = np.minimum(upper, self._per_env_min(c_hi, env, e_total))
         maybe = c_lo <= _slack(upper).take(env)
         env, bi, bj = env[maybe], bi[maybe], bj[maybe]
-        cost = self._exact_costs(pos, meas, az, el, env, bi, bj)
-        best = self._per_env_min(cost, env, e_total)
         g = bi * size + bj
-        first = self._per_env_min(np.where(cost == best.take(env), g, size * size), env, e_total)
-        # ties: the first candidate in the grid search's order, as np.argmin picks it
+        first = np.full(e_total, -1)
+        # an env left with one candidate needs no exact cost: the grid search's minimum is among those left
+        counts = np.bincount(env, minlength=e_total)
+        alone = counts.take(env) == 1
+        first[env[alone]] = g[alone]
+        if not alone.all():  # exact costs, ties to the first candidate in window order (as np.argmin)
+            env, g = env[~alone], g[~alone]
+            cost = self._exact_costs(pos, meas, az, el, env, g // size, g % size)
+            present, starts = np.unique(env, return_index=True)  # env is sorted
+            segment = np.repeat(np.arange(present.size), np.diff(np.append(starts, env.size)))
+            tied = cost == np.minimum.reduceat(cost, starts)[segment]
+            first[present] = np.minimum.reduceat(np.where(tied, g, size * size), starts)
         return np.stack([az[rows, first // size], el[rows, first % size]], axis=-1)
 
     def _children(self, env, bi, bj, level):
