@@ -107,7 +107,9 @@ def write_plots(out: Path, dest: Path) -> list[Path]:
         label = r["trial_id"] + (" (defaults)" if r["is_defaults"] else "") + (
             " (best)" if best is not None and r["trial_id"] == best["trial_id"] else "")
         ax.plot(x, y, marker="o", ms=3, label=label, **style)
-    ax.set_yscale("log")
+    ys = [h[metric] for r in rows for h in r["history"] if h.get(metric) is not None and h[metric] > 0]
+    if ys and max(ys) / min(ys) > 3:  # log only where the trials span a wide range
+        ax.set_yscale("log")
     ax.set_xlabel("sweep wall time (min)")
     ax.set_ylabel(f"{sweep.metric} (validation, deg)")
     ax.set_title(f"sweep {sweep.name}: {sweep.metric} per trial ({len(rows)} trials)")
@@ -141,15 +143,21 @@ def write_plots(out: Path, dest: Path) -> list[Path]:
     # the trial table
     names = [short_name(k, f) for k, f in searched_fields(sweep)]
     other = METRICS[1] if sweep.metric == METRICS[0] else METRICS[0]
-    fields = ["trial", "defaults", "state", *names, "iterations", "env_steps", sweep.metric, other, "wall_s",
-              "env_steps_per_s"]
+    # every trial's metric at the ASHA grace period: the one budget all trials reached (unless the sweep's
+    # time budget cut them earlier), so trials compare at equal env steps there
+    at = sweep.budget.grace_iterations * sweep.budget.report_every_steps
+    at_col = f"{sweep.metric}@{at}"
+    fields = ["trial", "defaults", "state", *names, "iterations", "env_steps", sweep.metric, other, at_col,
+              "wall_s", "env_steps_per_s"]
     table = []
     for r in rows:
         last = r["history"][-1] if r["history"] else {}
         table.append({"trial": r["trial_id"], "defaults": r["is_defaults"], "state": r["state"],
                       **{n: _cell(r["values"].get(n)) for n in names}, "iterations": r["iterations"],
                       "env_steps": r["env_steps"] or last.get(ENV_STEPS, 0), sweep.metric: _num(r["metric"]),
-                      other: _num(last.get(METRIC_PREFIX + other, float("nan"))), "wall_s": _num(r["wall_s"], 0),
+                      other: _num(last.get(METRIC_PREFIX + other, float("nan"))),
+                      at_col: _num(next((h[metric] for h in r["history"] if h.get(ENV_STEPS) == at), float("nan"))),
+                      "wall_s": _num(r["wall_s"], 0),
                       # the trial's own wall time (training + validation + checkpoints) per env step
                       "env_steps_per_s": _num((r["env_steps"] or 0) / r["wall_s"], 1) if r["wall_s"] > 0 else ""})
     with (dest / "trials.csv").open("w", newline="") as fh:

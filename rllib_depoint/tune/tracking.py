@@ -10,7 +10,8 @@
   the iteration's metrics at step = env steps.  Params: the searched fields (``policy.<field>``,
   ``scenario.<field>``), the scenario, policy, setting, n_uavs and seed, nothing of RLlib's config.
 * The driver's ``TrialRunsCallback`` (a Tune callback) closes a trial's run with the trial's end:
-  FINISHED when it completed or ASHA stopped it (tag ``depoint.stopped_early``), FAILED on an error.
+  FINISHED when it completed or was stopped early by ASHA or the sweep's time budget (tag
+  ``depoint.stopped_early``), FAILED on an error.
   A trial that was running when the driver was killed is continued by ``--resume``; a run whose process
   is gone and that no resume continues is marked KILLED by ``tidy_sweep_runs`` (resume start and sweep
   end) with the host/PID tags of ``rllib_depoint.tracking`` (the same as ``depoint runs tidy``).
@@ -204,7 +205,8 @@ class TrialRunsCallback(Callback):
         client = _client(self.uri)
         iters = int((trial.last_result or {}).get("training_iteration", 0))
         if status == "FINISHED" and iters < self.iterations:
-            client.set_tag(run_id, "depoint.stopped_early", f"ASHA after {iters} of {self.iterations} iterations")
+            client.set_tag(run_id, "depoint.stopped_early",
+                           f"after {iters} of {self.iterations} iterations (ASHA, or the sweep's time budget)")
         client.set_terminated(run_id, status=status)
 
     def on_trial_complete(self, iteration, trials, trial, **info):
