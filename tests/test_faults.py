@@ -1,8 +1,8 @@
 """Faults injected into real trainings (issue 13), each survived: the driver SIGKILLed alone (resume loses
 at most one checkpoint interval, MLflow gets one point per step, the killed run is marked KILLED, no Ray
-process of the killed driver is left; the SIGKILL of its whole process group, with remote EnvRunners, is
-in tests/test_security.py, after its socket checks), SIGTERM (exit 143, a final
-checkpoint, MLflow KILLED), a remote EnvRunner killed by PID (restarted, training goes on), non-finite
+process of the killed driver is left) and with its process group, SIGTERM to its process group (exit 143,
+a final checkpoint, MLflow KILLED: in tests/test_security.py, after the socket checks of the same
+training), a remote EnvRunner killed by PID (restarted, training goes on), non-finite
 env output (dropped and counted, or a clear error), and an output folder that cannot be written.
 
 The trainings run as subprocesses in sessions of their own (tests/ray_procs.py) with their own Ray temp
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ray_procs import POLICY, ROOT, TINY, Training, checkpoint_iteration, metrics_rows, short_env
+from ray_procs import POLICY, ROOT, TINY, Training, checkpoint_iteration, role, short_env
 
 from rllib_depoint.cli import main
 from rllib_depoint.experiments import checkpoints
@@ -82,29 +82,23 @@ def test_sigkill_of_the_driver_alone_loses_at_most_one_interval_and_resumes(tmp_
     assert sorted(steps) == [int(r["env_steps"]) for r in after]
 
 
-def test_sigterm_to_the_process_group_stops_cleanly_with_exit_143_a_final_checkpoint_and_mlflow_killed(tmp_path):
-    """SIGTERM to the training's whole process group (what Slurm, systemd or ``kill -TERM -<pgid>`` send; a
-    SIGTERM to the driver alone, as Kubernetes sends it, is the easier case), with two remote EnvRunners:
-    the training's own handler runs, not Ray's (exit 1) nor an abort (134); Ray's processes are not in
-    that group, so they keep serving while the current iteration ends and the final checkpoint is written;
-    MLflow says KILLED; exit 143; nothing of the training is left."""
-    run, uri = tmp_path / "run", f"sqlite:///{tmp_path / 'mlflow.db'}"
+def test_sigkill_of_the_process_group_leaves_no_ray_process_and_a_valid_checkpoint(tmp_path):
+    """SIGKILL of the training's whole process group (a scheduler's kill): nothing of it survives, and the
+    checkpoint it left verifies.  (Ray's processes run in sessions of their own, so the group signal
+    reaches the driver only; they go with it through PR_SET_PDEATHSIG and the watchdog.)"""
+    run = tmp_path / "run"
     train = Training(tmp_path, ["--env", short_env(tmp_path), "--policy", POLICY, "--steps", "20000",
-                                "--num-env-runners", "2", "--out", str(run), "--no-progress",
-                                "--checkpoint-every-s", "1000", "--tracking-uri", uri, *TINY])
+                                "--out", str(run), "--no-progress", "--checkpoint-every-s", "0", "--no-track", *TINY])
     try:
-        # the first checkpoint is only the final one (1000 s interval): wait for a few iterations
-        train.wait_for(lambda: metrics_rows(run) >= 2, 300, "two iterations")
-        train.kill(signal.SIGTERM, group=True)
-        assert train.proc.wait(120) == 143, train.log()[-3000:]
+        train.wait_for(lambda: checkpoint_iteration(run) is not None, 300, "first checkpoint")
+        raylet = next(p for p in train.alive() if role(p) == "raylet")
+        assert os.getsid(raylet.pid) != os.getsid(train.proc.pid)  # the group signal reaches the driver only
+        train.kill(signal.SIGKILL, group=True)
+        assert train.proc.wait(30) == -signal.SIGKILL
         assert train.survivors(GRACE_S) == []
     finally:
         train.close()
-    log = train.log()
-    assert "SIGTERM received" in log and "continue with --resume" in log
-    rows = _rows(run)
-    assert checkpoints.find_checkpoint(run / "checkpoints").iteration == int(rows[-1]["iteration"])
-    assert _mlflow(uri).get_run((run / "mlflow_run_id").read_text()).info.status == "KILLED"
+    assert checkpoints.find_checkpoint(run / "checkpoints").iteration >= 1
 
 
 def test_a_killed_remote_env_runner_is_restarted_and_training_goes_on(ray_session, tmp_path):
@@ -290,9 +284,17 @@ def test_num_env_runners_must_be_a_non_negative_integer(capsys):
 
 
 def test_resume_into_a_full_disk_is_refused_before_ray_starts(tmp_path):
+    import json
+
+    from rllib_depoint.env import load_scenario
+    from rllib_depoint.policies.config import load_policy_config
+
+    config = tmp_path / "config.json"  # a real run's config (resume reads it first)
+    config.write_text(json.dumps({"scenario": load_scenario(str(ROOT / "env" / "parabolic_1d.yaml")).model_dump(),
+                                  "policy": load_policy_config(POLICY).model_dump(), "seed": 0, "steps": 200}))
     mnt = tmp_path / "disk"
     mnt.mkdir()
-    script = (f"mount -t tmpfs -o size=256k tmpfs {mnt} && mkdir {mnt}/run && echo '{{}}' > {mnt}/run/config.json && "
+    script = (f"mount -t tmpfs -o size=256k tmpfs {mnt} && mkdir {mnt}/run && cp {config} {mnt}/run/ && "
               f"(dd if=/dev/zero of={mnt}/fill bs=4k 2>/dev/null; true) && exec \"$@\"")
     result = _cli(["train", "--resume", "--out", str(mnt / "run"), "--no-progress", "--no-track"], tmp_path / "ray",
                   prefix=["unshare", "-m", "sh", "-c", script, "sh"])

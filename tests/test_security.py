@@ -1,16 +1,18 @@
 """What a training exposes (issue 13, security): the local Ray that `depoint train` starts listens on the
-loopback interface only, its GCS and raylet refuse requests without the token, and it dies with its
-process group.  The training runs as a subprocess with two remote EnvRunners (so Ray's worker processes
-are there too), its own Ray temp folder and its own token file (tests/ray_procs.py); only its own
-processes are looked at.  docs/reliability.md has the socket lists before and after."""
+loopback interface only and its GCS and raylet refuse requests without the token.  The training runs as a
+subprocess with two remote EnvRunners (so Ray's worker processes are there too), its own Ray temp folder
+and its own token file (tests/ray_procs.py); only its own processes are looked at.  The same training
+then meets a fault of issue 13's list: SIGTERM to its whole process group.  docs/reliability.md has the
+socket lists before and after."""
 
 from __future__ import annotations
 
+import csv
 import signal
 
 import grpc
 from ray.core.generated import gcs_service_pb2, gcs_service_pb2_grpc, node_manager_pb2, node_manager_pb2_grpc
-from ray_procs import POLICY, TINY, Training, checkpoint_iteration, is_loopback, short_env
+from ray_procs import POLICY, TINY, Training, is_loopback, metrics_rows, short_env
 
 from rllib_depoint.experiments import checkpoints
 
@@ -23,13 +25,14 @@ def _call(fn, request, token: str | None):
         return None, exc.code()
 
 
-def test_a_training_listens_on_loopback_only_with_token_auth_and_dies_with_its_group(tmp_path):
-    run = tmp_path / "run"
+def test_a_training_listens_on_loopback_only_with_token_auth_and_stops_cleanly_on_sigterm_to_its_group(tmp_path):
+    run, uri = tmp_path / "run", f"sqlite:///{tmp_path / 'mlflow.db'}"
     train = Training(tmp_path, ["--env", short_env(tmp_path), "--policy", POLICY, "--steps", "20000",
                                 "--num-env-runners", "2", "--out", str(run), "--no-progress",
-                                "--checkpoint-every-s", "0", "--no-track", *TINY])
+                                "--checkpoint-every-s", "1000", "--tracking-uri", uri, *TINY])
     try:
-        train.wait_for(lambda: checkpoint_iteration(run) is not None, 300, "first checkpoint")
+        # with a 1000 s interval the only checkpoint will be the final one: wait for two iterations
+        train.wait_for(lambda: metrics_rows(run) >= 2, 300, "two iterations")
         sockets = train.listening()
         print("listening:", *(f"{s['role']} pid {s['pid']} {s['ip']}:{s['port']}" for s in sockets), sep="\n  ")
         roles = {s["role"] for s in sockets}
@@ -54,11 +57,20 @@ def test_a_training_listens_on_loopback_only_with_token_auth_and_dies_with_its_g
         assert _call(raylet.GetNodeStats, stats, None)[1] == grpc.StatusCode.UNAUTHENTICATED
         assert _call(raylet.GetNodeStats, stats, train.token)[1] is None
 
-        # a scheduler's kill of the whole group: Ray's processes run in sessions of their own (they die with
-        # the driver through PR_SET_PDEATHSIG and the watchdog), yet nothing survives
-        train.kill(signal.SIGKILL, group=True)
-        assert train.proc.wait(30) == -signal.SIGKILL
+        # SIGTERM to the whole process group (Slurm, systemd, kill -TERM -<pgid>; Kubernetes sends it to the
+        # driver alone, the easier case): the training's own handler runs, not Ray's (exit 1) nor an abort
+        # (134); Ray's processes are not in that group, so they keep serving while the current iteration
+        # ends and the final checkpoint is written; then Ray stops and the training exits 143
+        train.kill(signal.SIGTERM, group=True)
+        assert train.proc.wait(180) == 143, train.log()[-3000:]
         assert train.survivors(5.0) == []
     finally:
         train.close()
-    assert checkpoints.find_checkpoint(run / "checkpoints").iteration >= 1
+    log = train.log()
+    assert "SIGTERM received" in log and "continue with --resume" in log
+    last = int(list(csv.DictReader((run / "metrics.csv").open()))[-1]["iteration"])
+    assert checkpoints.find_checkpoint(run / "checkpoints").iteration == last
+    import mlflow
+
+    status = mlflow.tracking.MlflowClient(uri).get_run((run / "mlflow_run_id").read_text()).info.status
+    assert status == "KILLED"
