@@ -385,3 +385,29 @@ def test_shipped_sweep_validates(path):
         sweep.base_policy(**sampled["policy"])
         sweep.base_scenario(**sampled["scenario"])
         study.tell(trial, 1.0)
+
+
+def test_trial_runs_end_with_their_trials(tmp_path):
+    """The driver-side Tune callback closes each trial's MLflow run: FINISHED on completion and for the trials
+    the sweep's time budget stops (Tune ends those with the experiment, without on_trial_complete), FAILED
+    on an error; a paused trial (an interrupted sweep) is left for tidy_sweep_runs / --resume."""
+    from types import SimpleNamespace
+
+    from mlflow.tracking import MlflowClient
+
+    from rllib_depoint.tune.tracking import RUN_ID_KEY, TrialRunsCallback, experiment_id
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    client = MlflowClient(uri)
+    exp = experiment_id(uri, "depoint-sweep/unit")
+    ids = [client.create_run(exp).info.run_id for _ in range(4)]
+    trials = [SimpleNamespace(status=s, last_result={RUN_ID_KEY: i, "training_iteration": n})
+              for s, i, n in zip(["TERMINATED", "TERMINATED", "ERROR", "PAUSED"], ids, [10, 3, 2, 4])]
+    cb = TrialRunsCallback(uri, iterations=10)
+    cb.on_trial_complete(0, trials, trials[0])
+    cb.on_trial_error(0, trials, trials[2])
+    cb.on_experiment_end(trials)  # trial 1: stopped by the time budget
+    runs = {i: client.get_run(i) for i in ids}
+    assert [runs[i].info.status for i in ids] == ["FINISHED", "FINISHED", "FAILED", "RUNNING"]
+    assert "depoint.stopped_early" not in runs[ids[0]].data.tags
+    assert "time budget" in runs[ids[1]].data.tags["depoint.stopped_early"]

@@ -197,11 +197,13 @@ class TrialRunsCallback(Callback):
     def __init__(self, uri: str, iterations: int):
         self.uri = uri
         self.iterations = int(iterations)
+        self._closed: set[str] = set()
 
     def _end(self, trial, status: str) -> None:
         run_id = (trial.last_result or {}).get(RUN_ID_KEY)
-        if not run_id:
+        if not run_id or run_id in self._closed:
             return
+        self._closed.add(run_id)
         client = _client(self.uri)
         iters = int((trial.last_result or {}).get("training_iteration", 0))
         if status == "FINISHED" and iters < self.iterations:
@@ -214,3 +216,9 @@ class TrialRunsCallback(Callback):
 
     def on_trial_error(self, iteration, trials, trial, **info):
         self._end(trial, "FAILED")
+
+    def on_experiment_end(self, trials, **info):
+        # the trials the sweep's time budget stopped end with the experiment, without on_trial_complete
+        for trial in trials:
+            if trial.status == "TERMINATED":
+                self._end(trial, "FINISHED")
