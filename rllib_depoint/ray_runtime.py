@@ -180,5 +180,7 @@ def ray_session(num_cpus: int = 2, address: str | None = None) -> Iterator:
         yield ray
     finally:
         if started:
-            ray.shutdown()
-            stop_watchdog(watchdog)
+            try:
+                ray.shutdown()
+            finally:
+                stop_watchdog(watchdog)
