@@ -61,6 +61,28 @@ def _assert_same(grid, fast, pos, meas, prior):
 
 # ------------------------------------------------------------------------------ same grid point
 @pytest.mark.parametrize("pattern_name", ["dish", "ura"])
+@pytest.mark.parametrize("known_offset", [False, True])
+def test_refined_estimates_equal_the_grid_searchs_bit_for_bit(pattern_name, known_offset):
+    """Sub-grid refinement from the exact costs of the best point's neighbours: the same parabolic vertex
+    as the full window's, on random formations, far starts and at the window's edge."""
+    pattern, rng = PATTERNS[pattern_name], np.random.default_rng(11)
+    kw = dict(search_halfwidth_deg=1.0, search_range_deg=5.0, known_offset=known_offset, refine=True)
+    grid, fast = PatternMatcher(pattern, **kw), FastPatternMatcher(pattern, **kw)
+    assert fast.is_fast
+    for case in (dict(), dict(offset=(3.0, -2.5), beam=0.5), dict(beam=1.4, spread=0.8)):
+        pos, meas, prior = _case(pattern, rng, 200, 3, **case)
+        _assert_same(grid, fast, pos, meas, prior)
+    # and it refines: off the grid, closer to the truth on noise-free powers
+    pos, _, prior = _case(pattern, rng, 200, 3, beam=0.6)
+    dep = rng.uniform(-0.6, 0.6, (200, 2))
+    clean = pattern.gain_db(pos, dep[:, None, :])
+    coarse = FastPatternMatcher(pattern, **{**kw, "refine": False}).estimate(pos, clean, prior)
+    fine = fast.estimate(pos, clean, prior)
+    assert np.abs(fine - dep).mean() < 0.95 * np.abs(coarse - dep).mean()
+
+
+
+@pytest.mark.parametrize("pattern_name", ["dish", "ura"])
 @pytest.mark.parametrize("n_uavs", [2, 3, 4])
 @pytest.mark.parametrize("known_offset", [False, True])
 def test_random_formations_give_the_grid_search_point(pattern_name, n_uavs, known_offset):
@@ -151,10 +173,7 @@ def test_unsupported_cases_fall_back_to_the_grid_search():
         pos = rng.uniform(-2, 2, (30, 2, 1))
         meas = pattern.gain_db(pos, np.zeros((30, 1, 1)))
         _assert_same(PatternMatcher(pattern, search_halfwidth_deg=1.0), fast, pos, meas, np.zeros((30, 1)))
-    refine = FastPatternMatcher(DISH, search_halfwidth_deg=0.5, refine=True)
-    assert not refine.is_fast  # refinement reads the neighbours' costs of the full window
     pos, meas, prior = _case(DISH, rng, 20, 3)
-    _assert_same(PatternMatcher(DISH, search_halfwidth_deg=0.5, refine=True), refine, pos, meas, prior)
     # a batch below min_envs takes the grid search (less per-call overhead), with the same answer
     grid, fast = _pair(DISH)
     _assert_same(grid, fast, pos[:1], meas[:1], prior[:1])

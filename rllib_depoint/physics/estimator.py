@@ -96,12 +96,19 @@ class PatternMatcher:
             interior = (i > 0) & (i < self._axis_len - 1)
             lo = [np.clip(j - (a == axis), 0, self._axis_len - 1) for a, j in enumerate(idx)]
             hi = [np.clip(j + (a == axis), 0, self._axis_len - 1) for a, j in enumerate(idx)]
-            c0, cm, cp = grid[(rows, *idx)], grid[(rows, *lo)], grid[(rows, *hi)]
-            denom = cm - 2.0 * c0 + cp
-            ok = interior & (denom > 1e-12)
-            delta = np.where(ok, 0.5 * (cm - cp) / np.where(ok, denom, 1.0), 0.0)
-            out[:, axis] = np.clip(delta, -0.5, 0.5) * step
+            out[:, axis] = parabolic_vertex_deg(grid[(rows, *idx)], grid[(rows, *lo)], grid[(rows, *hi)],
+                                                interior, step)
         return out
+
+
+def parabolic_vertex_deg(c0, c_minus, c_plus, interior, step_deg: float) -> np.ndarray:
+    """Offset (degrees, within half a grid step) of the vertex of the parabola through the costs of the
+    best candidate and its two neighbours along one axis; 0 at the window's edge or where the costs are
+    not convex there."""
+    denom = c_minus - 2.0 * c0 + c_plus
+    ok = interior & (denom > 1e-12)
+    delta = np.where(ok, 0.5 * (c_minus - c_plus) / np.where(ok, denom, 1.0), 0.0)
+    return np.clip(delta, -0.5, 0.5) * step_deg
 
 
 def exhaustive_match(matcher: PatternMatcher, positions_deg, measured_db, prior_deg) -> np.ndarray:

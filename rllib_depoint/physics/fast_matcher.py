@@ -21,8 +21,9 @@ no dropped candidate can be the grid search's minimum: the estimate equals the g
 not approximately. Everything is vectorised over (env, block) pairs; the only Python loop is over the
 few block sizes.
 
-Supported: the 2D parabolic dish and the 2D planar array, with an unknown or a calibrated level, without
-sub-grid refinement; anything else falls back to the full window. Batches of fewer than ``min_envs``
+Supported: the 2D parabolic dish and the 2D planar array, with an unknown or a calibrated level, with or
+without sub-grid refinement (the exact costs of the best point's four neighbours give the same parabolic
+vertex as the grid search's); anything else falls back to the full window. Batches of fewer than ``min_envs``
 envs use the full window too: there the fixed cost of the search's ~500 numpy calls exceeds the
 arithmetic it saves (about 1.5 ms per call on the project's box, against ~0.3 ms per env for the grid).
 """
@@ -34,7 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .bounds import Grid, LatticeModel, Pairs, cost_lower_bound, cost_range, lattice_model
-from .estimator import PatternMatcher
+from .estimator import PatternMatcher, parabolic_vertex_deg
 
 # a block is dropped only if its bound exceeds the best cost by more than float64 rounding could explain
 _PRUNE_REL, _PRUNE_ABS = 1e-9, 1e-9
@@ -68,8 +69,7 @@ class FastPatternMatcher(PatternMatcher):
         super().__post_init__()
         if any(a % b for a, b in zip(self.block_sizes, self.block_sizes[1:])) or self.row_width < 2:
             raise ValueError("block_sizes must each divide the previous one, and row_width must be >= 2")
-        if not self.refine:  # refinement reads the costs of the best candidate's neighbours: full window
-            self._model = lattice_model(self.pattern, self.search_range_deg + 1.0)
+        self._model = lattice_model(self.pattern, self.search_range_deg + 1.0)
         # the square patch around the best block middle whose costs tighten the first upper bound
         r = np.arange(-self.descent_radius, self.descent_radius + 1)
         self._patch = np.stack([a.ravel() for a in np.meshgrid(r, r, indexing="ij")])
@@ -196,7 +196,23 @@ class FastPatternMatcher(PatternMatcher):
             segment = np.repeat(np.arange(present.size), np.diff(np.append(starts, env.size)))
             tied = cost == np.minimum.reduceat(cost, starts)[segment]
             first[present] = np.minimum.reduceat(np.where(tied, g, size * size), starts)
-        return np.stack([az[rows, first // size], el[rows, first % size]], axis=-1)
+        est = np.stack([az[rows, first // size], el[rows, first % size]], axis=-1)
+        if self.refine:
+            est = est + self._refinement(pos, meas, az, el, first // size, first % size)
+        return est
+
+    def _refinement(self, pos, meas, az, el, i, j) -> np.ndarray:
+        """The grid search's parabolic sub-grid offset (E, 2), degrees, from the exact costs of the best
+        point (i, j) and its neighbours along each axis (clipped at the window's edge, as there)."""
+        size, e_total = self._axis_len, pos.shape[0]
+        ii = np.stack([i, i - 1, i + 1, i, i], axis=1).clip(0, size - 1)
+        jj = np.stack([j, j, j, j - 1, j + 1], axis=1).clip(0, size - 1)
+        env = np.repeat(np.arange(e_total), 5)  # env-sorted, as _exact_costs needs
+        c = self._exact_costs(pos, meas, az, el, env, ii.ravel(), jj.ravel()).reshape(e_total, 5)
+        step = self.pattern.candidate_step_deg
+        return np.stack([parabolic_vertex_deg(c[:, 0], c[:, 1], c[:, 2], (i > 0) & (i < size - 1), step),
+                         parabolic_vertex_deg(c[:, 0], c[:, 3], c[:, 4], (j > 0) & (j < size - 1), step)],
+                        axis=-1)
 
     def _children(self, env, bi, bj, level):
         """Split blocks of level ``level`` into those of the next level (or single candidates), in
