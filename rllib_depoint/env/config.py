@@ -208,10 +208,11 @@ class EstimatorConfig(StrictModel):
                                        "searches where the beam can be (acquisition); null: unclipped")
     refine: bool = Field(False, description="parabolic sub-grid refinement of the best candidate, per axis")
     matcher: Literal["fast", "grid"] = Field(
-        "fast", description="how the best candidate is found: fast -- branch and bound (physics/fast_matcher.py): "
-                            "exactly the grid search's point, evaluating a few percent of the candidates (2D "
-                            "dish and planar array, batches of 8+ envs; otherwise the full window); grid -- "
-                            "the reference: the cost of every candidate of the window")
+        "fast", description="how the best candidate is found: fast -- branch and bound "
+                            "(physics/fast_matcher.py): exactly the grid search's point, bounding blocks of "
+                            "candidates so that few are evaluated (2D dish and planar array, batches of 8+ "
+                            "envs; otherwise the full window); grid -- the reference: the cost of every "
+                            "candidate of the window")
     gain_offset: Literal["unknown", "calibrated"] = Field(
         "unknown", description="the AUT's received level (EIRP, path loss, probe gain): unknown -- matched as a "
                                "free common offset, so N probes determine N - 1 unknowns (2 probes cannot fix "

@@ -2,7 +2,8 @@
 
 ``PatternMatcher`` evaluates the least-squares cost of every candidate in its (2k+1)^2 window (1681 for
 the 2D dish and a 1 deg half-width) for every probe. ``FastPatternMatcher`` returns exactly the same grid
-point while evaluating a few percent of them (``bounds``: the lattice model of the pattern):
+point while touching a small fraction of them one by one (``bounds``: the lattice model of the
+pattern):
 
 1. the window is cut into square blocks (``block_sizes[0]`` candidates per side, the same blocks in
    every env); the approximate costs of the blocks' middle candidates and of the patch around the best of
