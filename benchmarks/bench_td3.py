@@ -2,26 +2,35 @@
 
 Both sides use the same nets (rllib_depoint.policies.nets), the same update maths (td3_math), the same
 Adam, batch size and torch thread count, and the same env class the EnvRunner runs (DepointTeamEnv).
-Runs alternate (raw, RLlib, raw, RLlib, ...) and the best of each side is kept, so a burst of load
-from another process on the shared machine hurts neither side systematically.
+
+The two sides alternate in ``--rounds`` interleaved rounds (raw then RLlib, RLlib then raw, ...); every
+round times both sides back to back, so a burst of load from another process on the shared machine hits
+the round's two sides alike.  Each round gives one RLlib/raw ratio; the figures are the **median over
+rounds** with the spread of the per-round values (p10-p90 and the interquartile range), measured in wall
+time (``perf_counter``) and in CPU time (``process_time``: every thread of this process, Ray's included;
+``thread_time``: the main thread, where both sides run with a local EnvRunner and a local Learner).  CPU
+time leaves out the time the process waits for a core, so it moves far less with the machine's load than
+wall time does.
 
 Measured:
 * gradient updates/s -- raw: one TD3 step per Python call on buffer rows; RLlib: ``TD3._run_updates``,
   i.e. ``learner_group.update`` with ``minibatches_per_update`` minibatches per call;
 * end-to-end env steps/s -- raw: act + env.step + buffer add + one update per step; RLlib:
   ``Algorithm.train()`` (EnvRunner sampling, episode->row conversion, updates, weight sync);
-* decision latency -- GRU + actor for all UAVs at batch 1 on one thread, vs one pattern match of the
-  env's windowed matcher and one exhaustive (whole test area) match.
+* decision latency -- GRU + actor for all UAVs at batch 1 on one thread, alternating in rounds with one
+  pattern match of the env's windowed matcher and one exhaustive (whole test area) match.
 
-    .venv/bin/python benchmarks/bench_td3.py [--updates 400] [--steps 600] [--repeats 2] [--quick]
+    .venv/bin/python benchmarks/bench_td3.py [--rounds 12] [--updates 100] [--steps 200] [--quick] [--json F]
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import functools
 import json
-import statistics
+import os
+import platform
 import time
 
 import numpy as np
@@ -110,26 +119,48 @@ def _row(obs, a, r, nobs, term, info, ninfo):
             "next_depointing_deg": ninfo["depointing_deg"][None]}
 
 
-def raw_updates_per_s(raw: RawTD3, buf: FlatReplayBuffer, n: int) -> float:
-    for _ in range(10):
-        raw.update(buf.sample(raw.batch))
-    t = time.perf_counter()
+def spread(values) -> dict:
+    """Median and spread (p10, p90, quartiles) of per-round values."""
+    v = np.asarray(values, float)
+    p10, q25, med, q75, p90 = np.percentile(v, [10, 25, 50, 75, 90])
+    return {"median": float(med), "p10": float(p10), "p90": float(p90), "q25": float(q25), "q75": float(q75),
+            "min": float(v.min()), "max": float(v.max()), "n": int(v.size)}
+
+
+def timed(fn) -> dict:
+    """Run ``fn`` (returns the units it did) and return its rates per wall, process-CPU and thread-CPU second."""
+    w, c, t = time.perf_counter(), time.process_time(), time.thread_time()
+    units = fn()
+    w, c, t = time.perf_counter() - w, time.process_time() - c, time.thread_time() - t
+    return {"units": units, "wall_s": w, "cpu_s": c, "thread_s": t,
+            "per_wall_s": units / w, "per_cpu_s": units / max(c, 1e-9), "per_thread_s": units / max(t, 1e-9)}
+
+
+def raw_updates(raw: RawTD3, buf: FlatReplayBuffer, n: int) -> int:
     for _ in range(n):
         raw.update(buf.sample(raw.batch))
-    return n / (time.perf_counter() - t)
+    return n
 
 
-def raw_env_steps_per_s(raw: RawTD3, buf: FlatReplayBuffer, steps: int) -> float:
-    env = DepointTeamEnv(load_scenario(SCENARIO), seed=1)
-    obs, info = env.reset(seed=1)
-    t = time.perf_counter()
-    for _ in range(steps):
-        a = raw.act(obs)
-        nobs, r, term, trunc, ninfo = env.step(a)
-        buf.add(_row(obs, a, r, nobs, term, info, ninfo))
-        raw.update(buf.sample(raw.batch))
-        obs, info = env.reset() if trunc else (nobs, ninfo)
-    return steps / (time.perf_counter() - t)
+class RawLoop:
+    """The raw side's end-to-end loop; its env keeps running across rounds like the EnvRunner's."""
+
+    def __init__(self, raw: RawTD3, buf: FlatReplayBuffer):
+        self.raw, self.buf = raw, buf
+        self.env = DepointTeamEnv(load_scenario(SCENARIO), seed=1)
+        self.obs, self.info = self.env.reset(seed=1)
+
+    def steps(self, n: int) -> int:
+        raw, buf, env = self.raw, self.buf, self.env
+        obs, info = self.obs, self.info
+        for _ in range(n):
+            a = raw.act(obs)
+            nobs, r, term, trunc, ninfo = env.step(a)
+            buf.add(_row(obs, a, r, nobs, term, info, ninfo))
+            raw.update(buf.sample(raw.batch))
+            obs, info = env.reset() if trunc else (nobs, ninfo)
+        self.obs, self.info = obs, info
+        return n
 
 
 def build_algo(use_gru: bool, steps: int):
@@ -143,22 +174,42 @@ def build_algo(use_gru: bool, steps: int):
     return algo
 
 
-def rllib_updates_per_s(algo, n: int) -> float:
-    algo._run_updates(10)
-    t = time.perf_counter()
+def rllib_updates(algo, n: int) -> int:
     algo._run_updates(n)
-    return n / (time.perf_counter() - t)
+    return n
 
 
-def rllib_env_steps_per_s(algo) -> float:
+def rllib_env_steps(algo) -> int:
     before = algo._td3["env_steps"]
-    t = time.perf_counter()
     algo.train()
-    return (algo._td3["env_steps"] - before) / (time.perf_counter() - t)
+    return algo._td3["env_steps"] - before
 
 
-def latency(algo, reps=2000):
-    """Median decision latency (µs): GRU + actor for all UAVs at batch 1, vs pattern matching."""
+def interleaved(sides: dict, rounds: int) -> dict:
+    """``sides``: name -> zero-argument function returning units.  Every round runs each side once, the
+    order alternating between rounds; returns per side the per-round ``timed`` records."""
+    names = list(sides)
+    out = {n: [] for n in names}
+    for r in range(rounds):
+        for n in (names if r % 2 == 0 else names[::-1]):
+            out[n].append(timed(sides[n]))
+    return out
+
+
+def summarise(records: dict, a: str, b: str) -> dict:
+    """Rates of both sides and the per-round ratios ``a / b`` (wall, process CPU, thread CPU)."""
+    res = {}
+    for clock in ("wall", "cpu", "thread"):
+        key = f"per_{clock}_s"
+        res[f"{a}_{clock}"] = spread([x[key] for x in records[a]])
+        res[f"{b}_{clock}"] = spread([x[key] for x in records[b]])
+        res[f"ratio_{clock}"] = spread([x[key] / y[key] for x, y in zip(records[a], records[b])])
+    return res
+
+
+def latency(algo, rounds: int, reps: int):
+    """Decision latency (µs per call) of GRU + actor for all UAVs at batch 1, alternating in rounds with
+    the env's windowed pattern match and an exhaustive match; per-round means, wall and thread CPU."""
     from rllib_depoint.env.scenario import build_scenario
     from rllib_depoint.physics.estimator import PatternMatcher
 
@@ -169,27 +220,10 @@ def latency(algo, reps=2000):
         vec = vec.env
     benv = vec.envs[0].unwrapped.batched
     obs = np.asarray(benv._history, np.float32)
-    for _ in range(50):
-        policy.act(obs)
-    ts = []
-    for _ in range(reps):
-        t = time.perf_counter()
-        policy.act(obs)
-        ts.append(time.perf_counter() - t)
     sc = build_scenario(load_scenario(SCENARIO))
     pos, pw = benv.positions, benv.last_info["powers_db"]
     full = PatternMatcher(sc.pattern, search_halfwidth_deg=sc.cfg.geometry.area_halfwidth_deg,
                           search_range_deg=sc.cfg.geometry.area_halfwidth_deg)
-
-    def timed(fn, n):
-        fn()
-        out = []
-        for _ in range(n):
-            t = time.perf_counter()
-            fn()
-            out.append(time.perf_counter() - t)
-        return statistics.median(out) * 1e6
-
     # the 2D dish, where an exhaustive search is what makes pattern matching slow
     from rllib_depoint.env import BatchedDepointEnv
 
@@ -199,33 +233,61 @@ def latency(algo, reps=2000):
     full2 = PatternMatcher(sc2.pattern, search_halfwidth_deg=sc2.cfg.geometry.area_halfwidth_deg,
                            search_range_deg=sc2.cfg.geometry.area_halfwidth_deg)
     pos2, pw2 = env2.positions, env2.last_info["powers_db"]
-    return {
-        "exhaustive_match_2d_us": timed(lambda: full2.estimate(pos2, pw2, np.zeros_like(env2.estimate)), 5),
-        "candidates_exhaustive_2d": full2.n_candidates,
-        "windowed_match_2d_us": timed(lambda: sc2.matcher.estimate(pos2, pw2, env2.estimate), 50),
-        "candidates_windowed_2d": sc2.matcher.n_candidates,
-        "policy_decision_us": statistics.median(ts) * 1e6,
-        "windowed_match_us": timed(lambda: sc.matcher.estimate(pos, pw, benv.estimate), 500),
-        "exhaustive_match_us": timed(lambda: full.estimate(pos, pw, np.zeros_like(benv.estimate)), 200),
-        "candidates_windowed": sc.matcher.n_candidates, "candidates_exhaustive": full.n_candidates,
+
+    def block(fn, n):
+        def run():
+            for _ in range(n):
+                fn()
+            return n
+        return run
+
+    calls = {
+        "policy_decision": block(lambda: policy.act(obs), reps),
+        "windowed_match": block(lambda: sc.matcher.estimate(pos, pw, benv.estimate), reps),
+        "exhaustive_match": block(lambda: full.estimate(pos, pw, np.zeros_like(benv.estimate)), max(1, reps // 2)),
+        "windowed_match_2d": block(lambda: sc2.matcher.estimate(pos2, pw2, env2.estimate), max(1, reps // 10)),
+        "exhaustive_match_2d": block(lambda: full2.estimate(pos2, pw2, np.zeros_like(env2.estimate)), 2),
     }
+    for fn in calls.values():  # warm caches
+        fn()
+    rec = interleaved(calls, rounds)
+    out = {"candidates_windowed": sc.matcher.n_candidates, "candidates_exhaustive": full.n_candidates,
+           "candidates_windowed_2d": sc2.matcher.n_candidates, "candidates_exhaustive_2d": full2.n_candidates}
+    for name, rs in rec.items():
+        out[f"{name}_us"] = spread([1e6 * x["wall_s"] / x["units"] for x in rs])
+        out[f"{name}_cpu_us"] = spread([1e6 * x["thread_s"] / x["units"] for x in rs])
+    out["decision_over_windowed_match"] = spread(
+        [p["wall_s"] / p["units"] / (m["wall_s"] / m["units"]) for p, m in zip(rec["policy_decision"],
+                                                                               rec["windowed_match"])])
+    return out
+
+
+def _fmt(s: dict, digits: int = 2) -> str:
+    return (f"{s['median']:.{digits}f} (p10-p90 {s['p10']:.{digits}f}-{s['p90']:.{digits}f}, "
+            f"IQR {s['q25']:.{digits}f}-{s['q75']:.{digits}f})")
 
 
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--updates", type=int, default=400)
-    p.add_argument("--steps", type=int, default=600)
-    p.add_argument("--repeats", type=int, default=2)
+    p.add_argument("--rounds", type=int, default=12, help="interleaved rounds per measurement (default 12)")
+    p.add_argument("--updates", type=int, default=100, help="TD3 updates per side and round (default 100)")
+    p.add_argument("--steps", type=int, default=200,
+                   help="env steps per side and round, a multiple of 50 (default 200: one train() of 200 steps)")
+    p.add_argument("--decisions", type=int, default=200, help="policy decisions per round (default 200)")
     p.add_argument("--quick", action="store_true", help="tiny run for smoke tests")
-    p.add_argument("--json", help="write the figures to this file")
+    p.add_argument("--json", help="write the figures (and every round) to this file")
     args = p.parse_args(argv)
     if args.quick:
-        args.updates, args.steps, args.repeats = 30, 60, 1
+        args.rounds, args.updates, args.steps, args.decisions = 3, 20, 50, 20
     import ray
 
     torch.set_num_threads(1)
+    load0 = os.getloadavg()
+    print(f"bench_td3: {args.rounds} interleaved rounds; {args.updates} updates and {args.steps} env steps per side "
+          f"and round; python {platform.python_version()}, torch {torch.__version__}, {os.cpu_count()} CPUs, "
+          f"load average {load0[0]:.1f} / {load0[1]:.1f} / {load0[2]:.1f} (1 / 5 / 15 min)", flush=True)
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
-    results = {}
+    results = {"args": vars(args), "load_start": load0}
     try:
         for use_gru in (True, False):
             tag = "gru" if use_gru else "no_gru"
@@ -233,34 +295,45 @@ def main(argv=None) -> dict:
             lay = algo._layout
             raw = RawTD3(lay, use_gru)
             buf = _filled_buffer(lay, n=2000)
-            ru, au, re_, ae = [], [], [], []
-            for _ in range(args.repeats):  # alternate the two sides
-                ru.append(raw_updates_per_s(raw, buf, args.updates))
-                au.append(rllib_updates_per_s(algo, args.updates))
-                re_.append(raw_env_steps_per_s(raw, buf, args.steps))
-                ae.append(rllib_env_steps_per_s(algo))
-            r = {"raw_updates_per_s": max(ru), "rllib_updates_per_s": max(au),
-                 "raw_env_steps_per_s": max(re_), "rllib_env_steps_per_s": max(ae)}
-            r["updates_ratio"] = r["rllib_updates_per_s"] / r["raw_updates_per_s"]
-            r["env_steps_ratio"] = r["rllib_env_steps_per_s"] / r["raw_env_steps_per_s"]
+            loop = RawLoop(raw, buf)
+            # one untimed round of each (allocator, caches), then the interleaved rounds
+            raw_updates(raw, buf, 10), rllib_updates(algo, 10), loop.steps(50), rllib_env_steps(algo)
+            upd = interleaved({"rllib": functools.partial(rllib_updates, algo, args.updates),
+                               "raw": functools.partial(raw_updates, raw, buf, args.updates)}, args.rounds)
+            e2e = interleaved({"rllib": functools.partial(rllib_env_steps, algo),
+                               "raw": functools.partial(loop.steps, args.steps)}, args.rounds)
+            r = {"updates": summarise(upd, "rllib", "raw"), "env_steps": summarise(e2e, "rllib", "raw"),
+                 "rounds": {"updates": upd, "env_steps": e2e}}
             if use_gru:
-                r.update(latency(algo, reps=200 if args.quick else 2000))
+                r["latency"] = latency(algo, args.rounds, args.decisions)
             algo.stop()
             results[tag] = r
-            print(f"[{tag}] updates/s raw {r['raw_updates_per_s']:.1f}  rllib {r['rllib_updates_per_s']:.1f}  "
-                  f"ratio {r['updates_ratio']:.3f} | env steps/s raw {r['raw_env_steps_per_s']:.1f}  "
-                  f"rllib {r['rllib_env_steps_per_s']:.1f}  ratio {r['env_steps_ratio']:.3f}", flush=True)
-        lat = results["gru"]
-        print(f"decision latency (GRU + actor, {lay.n_uavs} UAVs, batch 1, 1 thread): {lat['policy_decision_us']:.0f} us; "
-              f"windowed pattern match ({lat['candidates_windowed']} candidates): {lat['windowed_match_us']:.0f} us; "
-              f"exhaustive match ({lat['candidates_exhaustive']} candidates): {lat['exhaustive_match_us']:.0f} us; "
-              f"2D dish: windowed ({lat['candidates_windowed_2d']}) {lat['windowed_match_2d_us']:.0f} us, "
-              f"exhaustive ({lat['candidates_exhaustive_2d']}) {lat['exhaustive_match_2d_us']:.0f} us")
+            for what, unit in (("updates", "updates/s"), ("env_steps", "env steps/s")):
+                m = r[what]
+                print(f"[{tag}] {unit} (median of {args.rounds} rounds): raw {m['raw_wall']['median']:.1f} wall, "
+                      f"{m['raw_cpu']['median']:.1f} per CPU-s; rllib {m['rllib_wall']['median']:.1f} wall, "
+                      f"{m['rllib_cpu']['median']:.1f} per CPU-s", flush=True)
+                print(f"[{tag}]   RLlib/raw {what} ratio: wall {_fmt(m['ratio_wall'])}; CPU {_fmt(m['ratio_cpu'])}; "
+                      f"main-thread CPU {_fmt(m['ratio_thread'])}", flush=True)
+        lat = results["gru"]["latency"]
+        print(f"decision latency (GRU + actor, {lay.n_uavs} UAVs, batch 1, 1 thread), median of {args.rounds} rounds: "
+              f"{_fmt(lat['policy_decision_us'], 0)} us wall, {_fmt(lat['policy_decision_cpu_us'], 0)} us CPU", flush=True)
+        print(f"  windowed pattern match ({lat['candidates_windowed']} candidates): {lat['windowed_match_us']['median']:.0f} us "
+              f"wall, {lat['windowed_match_cpu_us']['median']:.0f} us CPU; exhaustive match "
+              f"({lat['candidates_exhaustive']} candidates): {lat['exhaustive_match_us']['median']:.0f} us wall, "
+              f"{lat['exhaustive_match_cpu_us']['median']:.0f} us CPU; decision / windowed match "
+              f"{_fmt(lat['decision_over_windowed_match'])}", flush=True)
+        print(f"  2D dish: windowed ({lat['candidates_windowed_2d']}) {lat['windowed_match_2d_us']['median']:.0f} us, "
+              f"exhaustive ({lat['candidates_exhaustive_2d']}) {lat['exhaustive_match_2d_us']['median']:.0f} us wall "
+              f"({lat['windowed_match_2d_cpu_us']['median']:.0f} / {lat['exhaustive_match_2d_cpu_us']['median']:.0f} us CPU)")
     finally:
         ray.shutdown()
+    results["load_end"] = os.getloadavg()
+    print(f"load average at the end: {results['load_end'][0]:.1f} / {results['load_end'][1]:.1f} / "
+          f"{results['load_end'][2]:.1f}")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump(results, fh, indent=2)
+            json.dump(results, fh, indent=1)
     return results
 
 
