@@ -54,35 +54,51 @@ class Row:
 
 
 #: This project's setting for the Table I rows (docs/results/README.md says why): actions place each UAV
-#: relative to the latest measured de-pointing, and the policy's GRU reads that measurement.  The paper's
-#: own setting (step actions, GRU on raw powers) is kept for the Fig. 4 ablation rows (``PAPER_SETTING``).
+#: relative to the Kalman tracker's prediction, and the policy's GRU refines the tracker's estimate.  The
+#: paper's own setting (step actions, GRU on raw powers) is kept for the Fig. 4 ablation rows.
 PROJECT_SETTING = SETTINGS["project"]
 PAPER_SETTING = SETTINGS["paper"]
 
 
+#: The Table I rows' networks and budgets (tune/network.yaml, docs/results/sweeps.md): every network the
+#: sweep tried measured the 1D dish within 0.0237-0.0247 deg on its validation episodes (the GRU refines a
+#: Kalman tracker that is near the floor already), and 64-64 with a 32-unit GRU costs 6.3 s of CPU per 1000
+#: env steps against 16.2 s for Fujimoto's 256-256 (benchmarks/bench_net_sizes.py): the reproduction trains
+#: the small nets, 12k env steps in 1D and 15k in 2D (the sweep's trials reached their validation level
+#: within 8k-20k), so that all rows x 3 seeds fit about an hour on 2 cores
+NETS = {"td3.hidden": [64, 64], "estimator.hidden": 32}
+STEPS_1D, STEPS_2D, STEPS_FIG4 = 12_000, 15_000, 30_000
+
+
+def _t1(key, condition, env, policy, n_uavs, paper_mean, paper_min, paper_max, steps=STEPS_2D, overrides=None,
+        **kw) -> Row:
+    return Row(key, condition, env, policy, n_uavs, paper_mean, paper_min, paper_max, steps,
+               overrides={**NETS, **(overrides or {})} if policy else {}, **kw)
+
+
 TABLE1 = [
-    Row("1d_uav_parabolic", "1D UAVs, Parabolic", "parabolic_1d", "centralized", 2, 0.039, 0.036, 0.124, 20_000),
-    Row("1d_static_parabolic", "1D Static Parabolic", "parabolic_1d", None, 2, 0.054, 0.0459, 0.059),
-    Row("1d_uav_ula", "1D UAVs ULA", "ula_1d", "centralized", 2, 0.060, 0.029, 0.164, 20_000),
-    Row("1d_static_ula", "1D Static ULA", "ula_1d", None, 2, 0.108, 0.048, 0.426),
-    Row("2d_2uav_rate", "2D 2UAVs (Δθ)", "parabolic_2d", "centralized", 2, 0.373, 0.204, 0.684),
+    _t1("1d_uav_parabolic", "1D UAVs, Parabolic", "parabolic_1d", "centralized", 2, 0.039, 0.036, 0.124, STEPS_1D),
+    _t1("1d_static_parabolic", "1D Static Parabolic", "parabolic_1d", None, 2, 0.054, 0.0459, 0.059),
+    _t1("1d_uav_ula", "1D UAVs ULA", "ula_1d", "centralized", 2, 0.060, 0.029, 0.164, STEPS_1D),
+    _t1("1d_static_ula", "1D Static ULA", "ula_1d", None, 2, 0.108, 0.048, 0.426),
+    _t1("2d_2uav_rate", "2D 2UAVs (Δθ)", "parabolic_2d", "centralized", 2, 0.373, 0.204, 0.684),
     # the same row with a calibrated reference level (estimator.gain_offset): with an unknown level, 2 powers
     # cannot fix a 2D de-pointing in one step (3 unknowns), a calibrated level makes the step determined
-    Row("2d_2uav_rate_cal", "2D 2UAVs (Δθ), calibrated level", "parabolic_2d", "centralized", 2, 0.373, 0.204,
+    _t1("2d_2uav_rate_cal", "2D 2UAVs (Δθ), calibrated level", "parabolic_2d", "centralized", 2, 0.373, 0.204,
         0.684, env_overrides={"estimator.gain_offset": "calibrated"}),
-    Row("2d_3uav_rate", "2D 3UAVs (Δθ)", "parabolic_2d", "centralized", 3, 0.057, 0.047, 0.377),
-    Row("2d_3uav_norate", "2D 3UAVs (no Δθ)", "parabolic_2d", "centralized", 3, 0.069, 0.049, 0.176,
+    _t1("2d_3uav_rate", "2D 3UAVs (Δθ)", "parabolic_2d", "centralized", 3, 0.057, 0.047, 0.377),
+    _t1("2d_3uav_norate", "2D 3UAVs (no Δθ)", "parabolic_2d", "centralized", 3, 0.069, 0.049, 0.176,
         overrides={"estimator.use_rate": False}),
-    Row("2d_4uav_rate", "2D 4UAVs (Δθ)", "parabolic_2d", "centralized", 4, 0.588, 0.468, 0.737),
-    Row("2d_3uav_dec", "2D 3UAVs Dec* (Δθ)", "parabolic_2d", "ctde_joint", 3, 0.105, 0.092, 0.213),
-    Row("2d_4uav_dec", "2D 4UAVs Dec* (Δθ)", "parabolic_2d", "ctde_joint", 4, 0.071, 0.065, 0.149),
-    Row("2d_4uav_dec_local", "2D 4UAVs Dec* (Δθ, ŝi)", "parabolic_2d", "ctde_local", 4, 0.060, 0.049, 0.115),
+    _t1("2d_4uav_rate", "2D 4UAVs (Δθ)", "parabolic_2d", "centralized", 4, 0.588, 0.468, 0.737),
+    _t1("2d_3uav_dec", "2D 3UAVs Dec* (Δθ)", "parabolic_2d", "ctde_joint", 3, 0.105, 0.092, 0.213),
+    _t1("2d_4uav_dec", "2D 4UAVs Dec* (Δθ)", "parabolic_2d", "ctde_joint", 4, 0.071, 0.065, 0.149),
+    _t1("2d_4uav_dec_local", "2D 4UAVs Dec* (Δθ, ŝi)", "parabolic_2d", "ctde_local", 4, 0.060, 0.049, 0.115),
     # Fig. 4's ablation (not a Table I row in the paper), in the paper's own setting: the 1D dish with
     # and without the GRU estimator
-    Row("1d_uav_parabolic_paper", "1D UAVs, Parabolic, paper setting (Fig. 4)", "parabolic_1d", "centralized",
-        2, 0.039, 0.036, 0.124, 40_000, setting="paper"),
-    Row("1d_uav_parabolic_nogru", "1D UAVs, Parabolic, paper setting, no GRU (Fig. 4)", "parabolic_1d",
-        "centralized", 2, float("nan"), float("nan"), float("nan"), 40_000, overrides={"estimator.kind": "none"},
+    _t1("1d_uav_parabolic_paper", "1D UAVs, Parabolic, paper setting (Fig. 4)", "parabolic_1d", "centralized",
+        2, 0.039, 0.036, 0.124, STEPS_FIG4, setting="paper"),
+    _t1("1d_uav_parabolic_nogru", "1D UAVs, Parabolic, paper setting, no GRU (Fig. 4)", "parabolic_1d",
+        "centralized", 2, float("nan"), float("nan"), float("nan"), STEPS_FIG4, overrides={"estimator.kind": "none"},
         setting="paper"),
 ]
 ROWS = {r.key: r for r in TABLE1}
@@ -148,11 +164,11 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
             jobs.append((row, s, run, row_steps, done and resume))
     # seed 0 of every row first: a reproduction stopped part-way has every row, not every seed of a few
     jobs.sort(key=lambda j: j[1])
-    # measured (2026-12-13, 2 cores, two trainings at a time): 57-80 env steps/s per training process
-    # (2D-1D), plus 15-340 s of evaluation per seed at 200 test episodes (seed 0 adds the baselines);
-    # round 3 announced 117 min at 45 s per evaluation and took ~138 min
-    eval_s = 0.6 * episodes
-    est = sum(j[3] for j in jobs) / 60.0 / max(1, parallel) + eval_s * len(jobs) / max(1, parallel)
+    # 64-64 nets: 6.3 s of CPU per 1000 env steps (benchmarks/bench_net_sizes.py), i.e. ~150 env steps/s
+    # per training process on a free core; evaluation ~0.3 s per test episode and seed with the fast 2D
+    # matcher (seed 0 adds the baselines)
+    eval_s = 0.3 * episodes
+    est = sum(j[3] for j in jobs) / 150.0 / max(1, parallel) + eval_s * len(jobs) / max(1, parallel)
     if not report_only:
         print(f"{len(jobs)} trainings to run, {parallel} at a time; expected about {est / 60:.0f} min")
     static_rows: dict[str, dict] = {}
