@@ -169,20 +169,29 @@ def test_build_errors_become_config_errors(tmp_path):
             DepointingMotion(step_s=1.0, natural_freq_hz=1.0)
 
 
-def test_cli_rejects_impossible_scenarios_before_ray_starts(tmp_path, capsys):
-    import ray
+def test_cli_rejects_impossible_scenarios_before_ray_starts(tmp_path, capsys, monkeypatch):
+    # Ray may already run in this test session (other tests' fixture): the check is that the CLI never
+    # reaches its Ray session, whatever the order the tests run in
+    import rllib_depoint.cli as cli
 
+    started = []
+
+    def no_ray(*a, **k):
+        started.append(a)
+        raise AssertionError("the CLI started Ray for a scenario it should have refused")
+
+    monkeypatch.setattr(cli, "ray_session", no_ray)
     out = tmp_path / "never"
     code = main(["train", "--env", P1D, "--policy", "centralized", "--env-set", "motion.natural_freq_hz=3",
                  "--out", str(out), "--no-track"])
     assert code == 2
     err = capsys.readouterr().err
     assert "natural_freq_hz * step_s" in err and "allowed" in err
-    assert not out.exists() and not ray.is_initialized()
+    assert not out.exists() and not started
     # JSON's Infinity through --env-set reaches the schema, which refuses it
     assert main(["train", "--env", P1D, "--policy", "centralized", "--env-set", "noise.peak_snr_db=Infinity",
                  "--out", str(out), "--no-track"]) == 2
     assert "finite number" in capsys.readouterr().err
     assert main(["train", "--env", P1D, "--policy", "centralized", "--set", "td3.hidden=[100000]",
                  "--out", str(out), "--no-track"]) == 2
-    assert "4096" in capsys.readouterr().err and not out.exists() and not ray.is_initialized()
+    assert "4096" in capsys.readouterr().err and not out.exists() and not started

@@ -33,10 +33,16 @@ ENV = ROOT / "env" / "parabolic_1d.yaml"
 TINY = ["--set", "td3.warmup_steps=200", "--set", "td3.hidden=[32, 32]", "--set", "estimator.hidden=16"]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def _free_ports(n: int) -> list[int]:
+    """n distinct free ports (all held open until each is known, so none is handed out twice)."""
+    socks = [socket.socket() for _ in range(n)]
+    try:
+        for s in socks:
+            s.bind(("127.0.0.1", 0))
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
 
 
 def _group_processes(pgid: int) -> list[psutil.Process]:
@@ -81,7 +87,10 @@ def ray_head(tmp_path):
     token_file = tmp_path / "ray_auth_token"
     token_file.write_text(token)
     token_file.chmod(0o600)
-    port, dashboard_port = _free_port(), _free_port()
+    # the node's own ports too: Ray's defaults (the dashboard agent's HTTP port 52365, which serves job
+    # submissions, the metrics port, ...) are taken by any other local Ray, such as this test session's own
+    # (the agent then runs without its HTTP service and the head never takes a job)
+    port, dashboard_port, agent_http, agent_grpc, runtime_env, metrics, client_port = _free_ports(7)
     env = {
         **os.environ,
         "RAY_AUTH_MODE": "token",
@@ -97,6 +106,9 @@ def ray_head(tmp_path):
     head = subprocess.Popen(
         [str(BIN / "ray"), "start", "--head", "--block", "--node-ip-address=127.0.0.1",
          "--dashboard-host=127.0.0.1", f"--port={port}", f"--dashboard-port={dashboard_port}",
+         f"--dashboard-agent-listen-port={agent_http}", f"--dashboard-agent-grpc-port={agent_grpc}",
+         f"--runtime-env-agent-port={runtime_env}", f"--metrics-export-port={metrics}",
+         f"--ray-client-server-port={client_port}",
          "--num-cpus=2", "--num-gpus=0", f"--temp-dir={temp_dir}", "--disable-usage-stats"],
         cwd=tmp_path, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     try:

@@ -118,7 +118,7 @@ def test_register_tags_and_champion_rule(run, store, capsys):
     assert str(v1.version) == "1"
     tags = v1.tags
     assert (tags["depoint.aut"], tags["depoint.dims"], tags["depoint.n_uavs"]) == ("parabolic", "1", "2")
-    assert tags["depoint.structure"] == "centralized" and tags["depoint.setting"] == "paper"
+    assert tags["depoint.structure"] == "centralized" and tags["depoint.setting"] == "project"  # every command's default setting
     assert tags["depoint.eval_episodes"] == "100" and tags["depoint.eval_seeds"].startswith("validation 20000000")
     # the tag is the standard evaluation: recomputed here on the same episodes
     with registry.downloaded_policy(CHAMP) as (folder, mv):
@@ -217,7 +217,7 @@ def test_evaluate_and_export_a_registered_model(run, store, tmp_path, capsys):
     assert pred.shape == (6, 2) and pred.dtype == np.float32
     assert np.array_equal(pred, local.act(obs).reshape(6, -1))
     sig = model.metadata.signature
-    assert list(sig.inputs.to_dict()[0]["tensor-spec"]["shape"]) == [-1, 5, 4]
+    assert list(sig.inputs.to_dict()[0]["tensor-spec"]["shape"]) == [-1, *obs.shape[1:]]
     assert model.metadata.get_input_schema() is not None
     import yaml
 
