@@ -39,6 +39,7 @@ def cmd_baseline(args) -> int:
 
 
 # the Ray a command runs on (kept importable from here: the tests and the sweeps use it)
+from .argtypes import non_negative_int, positive_int  # noqa: E402
 from .ray_runtime import ray_session  # noqa: E402
 
 
@@ -155,26 +156,6 @@ def _override(text: str) -> tuple[str, object]:
         return key, value
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
-    return value
-
-
 def _existing_file(text: str) -> str:
     if not Path(text).is_file():
         raise argparse.ArgumentTypeError(f"file {text!r} does not exist")
@@ -194,8 +175,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_setting_option(b)
     b.add_argument("--controller", nargs="+", choices=["static", "follow", "kalman", "kalman_scheduled", "random"],
                    default=["static"])
-    b.add_argument("--episodes", type=_positive_int, default=500, help="test episodes (default 500)")
-    b.add_argument("--n-uavs", type=_positive_int, default=None, help="override geometry.n_uavs")
+    b.add_argument("--episodes", type=positive_int, default=500, help="test episodes (default 500)")
+    b.add_argument("--n-uavs", type=positive_int, default=None, help="override geometry.n_uavs")
     b.add_argument("--split", choices=["test", "validation"], default="test",
                    help="episode seed range (evaluation/seeds.py): test (default; for reported tables) or "
                         "validation (for anything tuned or selected)")
@@ -206,14 +187,14 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("train", help="train GRU-TD3 with RLlib on the local Ray")
     t.add_argument("--env", type=scenario_file, help="scenario YAML (env/*.yaml) or shipped name (parabolic_1d)")
     t.add_argument("--policy", type=policy_file, help="policy-structure YAML (policies/*.yaml) or shipped name")
-    t.add_argument("--steps", type=_positive_int, default=None,
+    t.add_argument("--steps", type=positive_int, default=None,
                    help="env steps to train (default 200000; with --resume: the run's own target)")
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--n-uavs", type=_positive_int, default=None, help="override geometry.n_uavs")
+    t.add_argument("--n-uavs", type=positive_int, default=None, help="override geometry.n_uavs")
     t.add_argument("--out", default=None, help="run folder (default runs/<env>_<policy>_s<seed>)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     t.add_argument("--checkpoint-every-s", type=float, default=60.0, help="seconds between checkpoints")
-    t.add_argument("--num-env-runners", type=_non_negative_int, default=None,
+    t.add_argument("--num-env-runners", type=non_negative_int, default=None,
                    help="remote EnvRunners sampling beside the local one (default 0; with --resume: the run's "
                         "own); one that dies is restarted and training goes on")
     t.add_argument("--no-progress", action="store_true", help="no progress bar (logs, CI)")
@@ -229,7 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("evaluate", help="evaluate a trained run or checkpoint on test episodes (Table I format)")
     e.add_argument("source", help="run folder (runs/<name>), a checkpoint inside one, or models:/<name>@<alias>")
-    e.add_argument("--episodes", type=_positive_int, default=500, help="test episodes (default 500)")
+    e.add_argument("--episodes", type=positive_int, default=500, help="test episodes (default 500)")
     e.add_argument("--split", choices=["test", "validation"], default="test",
                    help="episode seed range (evaluation/seeds.py): test (default; for reported tables) or "
                         "validation (for anything tuned or selected)")
@@ -249,11 +230,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="table1: the paper's Table I (docs/results/table1.md); beyond: the scenarios beyond the "
                         "paper (docs/results/beyond_paper.md; use its own --runs, e.g. runs/beyond)")
     r.add_argument("--rows", nargs="+", default=None, help="row keys (default: all; see docs/results)")
-    r.add_argument("--seeds", type=_positive_int, default=None, help="training seeds per row (default 3; quick 1)")
+    r.add_argument("--seeds", type=positive_int, default=None, help="training seeds per row (default 3; quick 1)")
     r.add_argument("--quick", action="store_true", help="reduced budget (about 10 minutes on 2 cores)")
-    r.add_argument("--parallel", type=_positive_int, default=2, help="trainings at a time (default 2)")
-    r.add_argument("--episodes", type=_positive_int, default=None, help="test episodes (default 500, quick 50)")
-    r.add_argument("--steps", type=_positive_int, default=None, help="env steps per training (overrides the rows')")
+    r.add_argument("--parallel", type=positive_int, default=2, help="trainings at a time (default 2)")
+    r.add_argument("--episodes", type=positive_int, default=None, help="test episodes (default 500, quick 50)")
+    r.add_argument("--steps", type=positive_int, default=None, help="env steps per training (overrides the rows')")
     r.add_argument("--runs", default="runs/table1", help="folder for the training runs")
     r.add_argument("--results", default="docs/results", help="folder for table1.md/.csv")
     r.add_argument("--resume", action="store_true", help="continue a partial reproduction")
@@ -269,8 +250,8 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="the main job on embedded defaults")
     d.add_argument("--env", type=scenario_file, default=None, help="scenario YAML or shipped name (default "
                                                                    "parabolic_1d)")
-    d.add_argument("--episodes", type=_positive_int, default=100)
-    d.add_argument("--steps", type=_positive_int, default=15_000, help="env steps to train (default 15000)")
+    d.add_argument("--episodes", type=positive_int, default=100)
+    d.add_argument("--steps", type=positive_int, default=15_000, help="env steps to train (default 15000)")
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--out", default="demo_out")
     d.add_argument("--overwrite", action="store_true", help="replace an earlier demo output in --out")
@@ -278,7 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--no-progress", action="store_true")
     add_setting_option(d)
     d.set_defaults(func=cmd_demo)
-    add_config_parser(sub, _override, _positive_int)  # depoint config show|validate (config_cli.py)
+    add_config_parser(sub, _override, positive_int)  # depoint config show|validate (config_cli.py)
 
     from .tune.cli_commands import add_sweep_parser  # depoint sweep: Ray Tune + Optuna (tune/*.yaml)
 

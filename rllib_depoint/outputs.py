@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import hashlib
 import json
 import os
 import shutil
@@ -186,3 +187,12 @@ def fresh_run_folder(path: str | Path, flag: str = "--out") -> Path:
         raise UserInputError(f"{flag} {str(final)!r} is not empty and is not a depoint run; nothing was changed. "
                              f"Choose a new or empty folder")
     return check_output_target(final, flag=flag)
+
+
+def sha256_file(path: Path) -> str:
+    """Hex SHA-256 of a file, read in 1 MiB blocks (checkpoint manifests, the safe policy export)."""
+    h = hashlib.sha256()
+    with Path(path).open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()

@@ -15,7 +15,6 @@ the manifest does not list, or one whose hash differs, is refused before anythin
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import re
@@ -26,6 +25,7 @@ from pathlib import Path
 from typing import Callable
 
 from ..errors import UserInputError
+from ..outputs import sha256_file
 
 MANIFEST = "depoint_manifest.json"
 LATEST = "latest"
@@ -57,12 +57,6 @@ def _fault(point: str) -> None:
 fault = _fault
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _files(folder: Path) -> list[Path]:
@@ -98,7 +92,7 @@ def save(root: Path, iteration: int, env_steps: int, write: Callable[[Path], Non
         shutil.rmtree(partial, ignore_errors=True)
         write(partial)
         _fault("written")
-        files = {str(p.relative_to(partial)): _sha256(p) for p in _files(partial)}
+        files = {str(p.relative_to(partial)): sha256_file(p) for p in _files(partial)}
         (partial / MANIFEST).write_text(json.dumps({"format": FORMAT, "iteration": int(iteration),
                                                     "env_steps": int(env_steps), "files": files}, indent=1))
         _fsync_tree(partial)
@@ -150,7 +144,7 @@ def verify(path: Path) -> Checkpoint:
     if missing:
         raise CheckpointError(f"{str(path)!r} is truncated: {len(missing)} file(s) missing, e.g. {missing[0]}")
     for rel, digest in listed.items():
-        if _sha256(path / rel) != digest:
+        if sha256_file(path / rel) != digest:
             raise CheckpointError(f"{str(path / rel)!r} differs from the checkpoint's manifest (modified or "
                                   f"truncated); refusing to load it")
     return Checkpoint(path, iteration, env_steps)

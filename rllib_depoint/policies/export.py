@@ -23,7 +23,6 @@ the latest measurement, on the CRB formation if ``base`` is ``crb``).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from pathlib import Path
@@ -33,6 +32,7 @@ import torch
 from torch import nn
 
 from ..errors import UserInputError
+from ..outputs import sha256_file
 from .nets import Actors, GRUEstimator, StateFeaturizer
 
 FORMAT = "depoint-policy"
@@ -127,12 +127,6 @@ def scenario_summary(scenario: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def export_policy(source, folder: str | Path, *, scenario: Any = None, policy_name: str | None = None) -> Path:
@@ -179,7 +173,7 @@ def export_policy(source, folder: str | Path, *, scenario: Any = None, policy_na
         raise UserInputError(f"export_policy: {str(folder)!r} already holds a policy export")
     weights = folder / WEIGHTS_NAME
     save_file(tensors, str(weights), metadata={"format": FORMAT, "format_version": str(FORMAT_VERSION)})
-    meta["weights"] = {"file": WEIGHTS_NAME, "sha256": _sha256(weights), "tensors": len(tensors)}
+    meta["weights"] = {"file": WEIGHTS_NAME, "sha256": sha256_file(weights), "tensors": len(tensors)}
     tmp = folder / (JSON_NAME + ".tmp")
     tmp.write_text(json.dumps(meta, indent=1))
     os.replace(tmp, folder / JSON_NAME)
@@ -227,7 +221,7 @@ def load_policy(folder: str | Path, num_threads: int | None = 1):
     weights = folder / meta["weights"].get("file", WEIGHTS_NAME)
     if not weights.is_file():
         raise UserInputError(f"{str(folder)!r}: weights file {weights.name} missing")
-    if meta["weights"].get("sha256") and _sha256(weights) != meta["weights"]["sha256"]:
+    if meta["weights"].get("sha256") and sha256_file(weights) != meta["weights"]["sha256"]:
         raise UserInputError(f"{weights}: differs from the sha256 in {JSON_NAME} (modified or truncated)")
     try:
         tensors = load_file(str(weights))

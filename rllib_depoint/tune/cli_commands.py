@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..argtypes import positive_int
 from ..errors import UserInputError
 
 
@@ -14,8 +15,8 @@ def add_sweep_parser(sub) -> argparse.ArgumentParser:
                                    "its best trial and the depoint train command that reproduces it "
                                    "(--best <out>).")
     s.add_argument("sweep", nargs="?", help="sweep YAML (tune/*.yaml)")
-    s.add_argument("--trials", type=_positive_int, default=None, help="number of trials (default: the YAML's)")
-    s.add_argument("--concurrent", type=_positive_int, default=None, help="trials at a time (default: the YAML's)")
+    s.add_argument("--trials", type=positive_int, default=None, help="number of trials (default: the YAML's)")
+    s.add_argument("--concurrent", type=positive_int, default=None, help="trials at a time (default: the YAML's)")
     s.add_argument("--out", default=None, help="sweep folder (default runs/sweeps/<name>; new or empty)")
     s.add_argument("--tracking-uri", default=None,
                    help="MLflow URI (default $MLFLOW_TRACKING_URI or sqlite:///<cwd>/mlflow.db; 'none': off)")
@@ -30,14 +31,6 @@ def add_sweep_parser(sub) -> argparse.ArgumentParser:
     return s
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
 
 
 def cmd_sweep(args) -> int:
