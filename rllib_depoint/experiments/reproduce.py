@@ -67,7 +67,12 @@ PAPER_SETTING = SETTINGS["paper"]
 #: the small nets, 12k env steps in 1D and 15k in 2D (the sweep's trials reached their validation level
 #: within 8k-20k), so that all rows x 3 seeds fit about an hour on 2 cores
 NETS = {"td3.hidden": [64, 64], "estimator.hidden": 32}
-STEPS_1D, STEPS_2D, STEPS_FIG4 = 12_000, 15_000, 30_000
+STEPS_1D, STEPS_2D = 12_000, 15_000
+#: Fig. 4 (the paper's setting, where the policy must learn to track and the GRU to measure from raw powers)
+#: keeps round 1's budget and Fujimoto's nets: the sweep that found the small nets as accurate ran in the
+#: project's setting only, and round 4 trained Fig. 4 with them for 30k steps: the GRU did not learn
+#: (0.42 deg against round 1's 0.047 deg; docs/results/README.md)
+STEPS_FIG4 = 40_000
 
 
 def _t1(key, condition, env, policy, n_uavs, paper_mean, paper_min, paper_max, steps=STEPS_2D, overrides=None,
@@ -95,9 +100,9 @@ TABLE1 = [
     _t1("2d_4uav_dec_local", "2D 4UAVs Dec* (Δθ, ŝi)", "parabolic_2d", "ctde_local", 4, 0.060, 0.049, 0.115),
     # Fig. 4's ablation (not a Table I row in the paper), in the paper's own setting: the 1D dish with
     # and without the GRU estimator
-    _t1("1d_uav_parabolic_paper", "1D UAVs, Parabolic, paper setting (Fig. 4)", "parabolic_1d", "centralized",
+    Row("1d_uav_parabolic_paper", "1D UAVs, Parabolic, paper setting (Fig. 4)", "parabolic_1d", "centralized",
         2, 0.039, 0.036, 0.124, STEPS_FIG4, setting="paper"),
-    _t1("1d_uav_parabolic_nogru", "1D UAVs, Parabolic, paper setting, no GRU (Fig. 4)", "parabolic_1d",
+    Row("1d_uav_parabolic_nogru", "1D UAVs, Parabolic, paper setting, no GRU (Fig. 4)", "parabolic_1d",
         "centralized", 2, float("nan"), float("nan"), float("nan"), STEPS_FIG4, overrides={"estimator.kind": "none"},
         setting="paper"),
 ]
@@ -165,10 +170,15 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
     # seed 0 of every row first: a reproduction stopped part-way has every row, not every seed of a few
     jobs.sort(key=lambda j: j[1])
     # 64-64 nets: 6.3 s of CPU per 1000 env steps (benchmarks/bench_net_sizes.py), i.e. ~150 env steps/s
-    # per training process on a free core; evaluation ~0.3 s per test episode and seed with the fast 2D
-    # matcher (seed 0 adds the baselines)
+    # per training process on a free core, 256-256: 16.2 s, ~60/s; evaluation ~0.3 s per test episode and
+    # seed with the fast 2D matcher (seed 0 adds the baselines).  Round 4 (36 trainings, 2 at a time, the
+    # box also running the test suite) took about twice the estimate.
     eval_s = 0.3 * episodes
-    est = sum(j[3] for j in jobs) / 150.0 / max(1, parallel) + eval_s * len(jobs) / max(1, parallel)
+
+    def rate(row) -> float:
+        return 150.0 if row.overrides.get("td3.hidden") == NETS["td3.hidden"] else 60.0
+
+    est = sum(j[3] / rate(j[0]) for j in jobs) / max(1, parallel) + eval_s * len(jobs) / max(1, parallel)
     if not report_only:
         print(f"{len(jobs)} trainings to run, {parallel} at a time; expected about {est / 60:.0f} min")
     static_rows: dict[str, dict] = {}
