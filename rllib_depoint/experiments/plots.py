@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import matplotlib
@@ -80,8 +81,10 @@ def plot_learning_curves(curves: dict, path: str | Path, title: str = "", refere
             ep = np.mean([[r["episodes"] for r in rr[:n]] for rr in runs], axis=0)
             values = np.array([[r.get(key, np.nan) for r in rr[:n]] for rr in runs], float)
             if np.isfinite(values).any():
-                with np.errstate(all="ignore"):
-                    ax.plot(ep, np.nanmean(values, axis=0), color=color, ls=style, lw=2, label=label)
+                with warnings.catch_warnings():  # episodes before the first GRU value: all-NaN columns
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    mean = np.nanmean(values, axis=0)
+                ax.plot(ep, mean, color=color, ls=style, lw=2, label=label)
 
     for i, (label, runs) in enumerate(curves.items()):
         if runs and isinstance(runs[0], dict):
