@@ -33,8 +33,8 @@ def random_rmse():
     return rmse_over_episode(lambda obs, env: rng.uniform(-1, 1, (env.num_envs, env.n_uavs, env.dims)))
 
 
-def train_and_compare(structure, margin=0.5):
-    cfg = make_algorithm_config(SCENARIO, f"policies/{structure}.yaml", seed=0, **FAST)
+def train_and_compare(structure, margin=0.5, seed=0):
+    cfg = make_algorithm_config(SCENARIO, f"policies/{structure}.yaml", seed=seed, **FAST)
     algo = cfg.build_algo()
     try:
         for _ in range(ITERATIONS):
