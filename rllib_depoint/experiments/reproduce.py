@@ -71,7 +71,7 @@ STEPS_1D, STEPS_2D = 12_000, 15_000
 #: Fig. 4 (the paper's setting, where the policy must learn to track and the GRU to measure from raw powers)
 #: keeps round 1's budget and Fujimoto's nets: the sweep that found the small nets as accurate ran in the
 #: project's setting only, and round 4 trained Fig. 4 with them for 30k steps: the GRU did not learn
-#: (0.42 deg against round 1's 0.047 deg; docs/results/README.md)
+#: (0.29 deg over 3 seeds against round 1's 0.047 deg; docs/results/README.md)
 STEPS_FIG4 = 40_000
 
 
