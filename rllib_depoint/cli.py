@@ -170,7 +170,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="depoint", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    b = sub.add_parser("baseline", help="evaluate classical controllers (static, follow, random) on a scenario")
+    b = sub.add_parser("baseline", help="evaluate classical controllers (static, follow, kalman, "
+                                        "kalman_scheduled, random) on a scenario")
     b.add_argument("--env", type=scenario_file, required=True, help="scenario YAML (env/*.yaml) or shipped name")
     add_setting_option(b)
     b.add_argument("--controller", nargs="+", choices=["static", "follow", "kalman", "kalman_scheduled", "random"],
@@ -184,7 +185,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--overwrite", action="store_true", help="replace an earlier baseline output in --out")
     b.set_defaults(func=cmd_baseline)
 
-    t = sub.add_parser("train", help="train GRU-TD3 with RLlib on the local Ray")
+    t = sub.add_parser("train", help="train GRU-TD3 with RLlib on a local Ray, or on the cluster $RAY_ADDRESS names (a Ray job)")
     t.add_argument("--env", type=scenario_file, help="scenario YAML (env/*.yaml) or shipped name (parabolic_1d)")
     t.add_argument("--policy", type=policy_file, help="policy-structure YAML (policies/*.yaml) or shipped name")
     t.add_argument("--steps", type=positive_int, default=None,
