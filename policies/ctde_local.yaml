@@ -27,3 +27,7 @@ estimator:      # GRU de-pointing estimator (paper III-C, Fig. 3)
   epochs: 20              # x one episode of rows per training (~80 GRU steps of 256)
   batch_size: 256
   gate: true              # a trained GRU acts only once it measures a fresh episode better
+residual_gate:  # after training: the residual formation's scale, chosen on validation episodes (offset actions)
+  enabled: true
+  episodes: 50            # per candidate scale
+  scales: [0.0, 0.5, 1.0] # 0: the base formation (no residual), 1: the actor as trained

@@ -267,9 +267,11 @@ def build_parser() -> argparse.ArgumentParser:
     add_sweep_parser(sub)
 
     # depoint select: a scenario setting chosen on validation episodes
+    from .experiments.residual_gate import add_gate_parser
     from .experiments.select import add_select_parser
 
     add_select_parser(sub)
+    add_gate_parser(sub)  # depoint gate: the actor's residual scale chosen on validation episodes
 
     runs = sub.add_parser("runs", help="housekeeping of tracked runs")
     runs_sub = runs.add_subparsers(dest="runs_command", required=True, metavar="ACTION")

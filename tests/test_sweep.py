@@ -75,21 +75,39 @@ def _trials(out: Path) -> dict[str, list[dict]]:
     return res
 
 
-def _states(out: Path) -> dict[str, str]:
-    """{trial id: status} from the newest Tune experiment state file."""
+def _trial_data(out: Path) -> list[tuple[dict, str]]:
+    """[(trial, its run metadata as JSON)] from the newest Tune experiment state file."""
     # the newest session's file by the timestamp in its name (a restore rewrites the older ones too)
     files = sorted(glob.glob(str(out / "experiment_state-*.json")))
     if not files:
-        return {}
+        return []
     try:
         data = json.loads(Path(files[-1]).read_text())
     except ValueError:  # being rewritten
-        return {}
-    states = {}
-    for trial_json, _ in data["trial_data"]:
-        t = json.loads(trial_json)
-        states[t["trial_id"]] = t["status"]
-    return states
+        return []
+    return [(json.loads(trial_json), meta) for trial_json, meta in data["trial_data"]]
+
+
+def _states(out: Path) -> dict[str, str]:
+    """{trial id: status} from the newest Tune experiment state file."""
+    return {t["trial_id"]: t["status"] for t, _ in _trial_data(out)}
+
+
+def _recorded_checkpoints(out: Path) -> dict[str, int]:
+    """{trial id: training iteration of its latest checkpoint the driver has written into its experiment state}.
+
+    A checkpoint folder appears on disk before the driver records it (it saves its state every
+    TUNE_GLOBAL_CHECKPOINT_S); a driver killed in between restarts that trial from scratch, as Tune
+    documents, so only a recorded checkpoint can be resumed from."""
+    from ray.tune.utils.serialization import TuneFunctionDecoder
+
+    decoder = TuneFunctionDecoder(allow_cloudpickle=True)  # our own sweep's state file
+    recorded = {}
+    for t, meta in _trial_data(out):
+        latest = decoder.decode(meta)["checkpoint_manager"].latest_checkpoint_result
+        if latest is not None:
+            recorded[t["trial_id"]] = latest.metrics["training_iteration"]
+    return recorded
 
 
 def _runs(uri: str):
@@ -239,13 +257,15 @@ def test_sweep_resume_after_driver_killed(tmp_path):
     proc = subprocess.Popen(cmd + [str(sweep), "--out", str(out), "--tracking-uri", uri], cwd=tmp_path,
                             stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     try:
-        # kill once one trial has finished and another is running with a checkpoint
+        # kill once one trial has finished and another is running with a checkpoint the driver recorded
         deadline, killed_at = time.time() + 420, None  # generous: the 2 cores are shared
         while time.time() < deadline and proc.poll() is None:
             states = _states(out)
             done = [t for t, s in states.items() if s == "TERMINATED"]
-            running = [t for t, s in states.items() if s == "RUNNING"
-                       and glob.glob(str(out / f"trial_{t}" / "checkpoint_*"))]
+            running = [t for t, s in states.items() if s == "RUNNING"] if done else []
+            # ... and not at its last iteration, so that the resumed session has iterations left to run
+            recorded = _recorded_checkpoints(out) if running else {}
+            running = [t for t in running if 0 < recorded.get(t, 0) < 4]
             if done and running:
                 killed_at = (done, running, {t: len(v) for t, v in _trials(out).items()})
                 break

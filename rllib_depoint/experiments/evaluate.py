@@ -96,7 +96,6 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
     moving track acquisition from a random start takes much of an episode)."""
     if start not in ("random", "formation"):
         raise UserInputError(f"start {start!r}: allowed random, formation")
-    from ..policies import load_inference_policy
     from ..policies.export import is_policy_folder, load_policy
     from .train import read_run_config
 
@@ -107,10 +106,11 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
         if saved["scenario"] is None:
             raise UserInputError(f"{str(source)!r}: the exported policy records no scenario to evaluate it on")
     else:
+        from .residual_gate import load_run_policy
+
         ckpt, run = resolve_run(source)
         saved = read_run_config(run / "config.json")
-        # the checkpoint's safe export (safetensors + JSON) where it has one; older checkpoints unpickle
-        policy = load_policy(ckpt / "policy") if is_policy_folder(ckpt / "policy") else load_inference_policy(ckpt)
+        policy = load_run_policy(ckpt, run)  # with the run's actor gate (residual_gate.py)
     cfg = load_scenario(saved["scenario"])
     if physics_from is not None:
         other = load_scenario(physics_from)
@@ -118,6 +118,8 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
                              **{k: other.model_dump(mode="json")[k] for k in ("uav", "track", "motion")}})
     env = BatchedDepointEnv(cfg, num_envs=min(num_envs, episodes), seed=seed)
     label = f"{cfg.name} {saved['policy'].get('name', 'policy')} ({cfg.geometry.n_uavs} UAVs)"
+    if policy.residual_scale != 1.0:  # the actor gate chose a smaller residual on validation episodes
+        label += f", residual x{policy.residual_scale:g}"
     starts = None
     if start == "formation":
         from ..evaluation.limits import centred_formation_deg

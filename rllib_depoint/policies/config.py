@@ -84,6 +84,19 @@ class EstimatorSettings(StrictModel):
         return self
 
 
+class ResidualGateSettings(StrictModel):
+    """The actor's gate (experiments/residual_gate.py), the GRU gate's counterpart for the formation."""
+
+    enabled: bool = Field(True, description="after training, choose the scale of the actor's residual formation "
+                                            "on validation episodes (offset actions on a base formation only; "
+                                            "0 keeps the base formation, 1 the actor as trained); false: 1")
+    episodes: int = Field(50, ge=1, le=10_000, description="validation episodes per candidate scale, 1..10000")
+    scales: list[Annotated[float, Field(ge=0, le=1)]] = Field(
+        default_factory=lambda: [0.0, 0.5, 1.0], min_length=1, max_length=21,
+        description="candidate scales of the residual, each in [0, 1], 1..21 of them; the one with the "
+                    "lowest validation RMSE of the policy's measurement wins (ties: the larger scale)")
+
+
 class PolicyConfig(StrictModel):
     name: str = Field("policy", min_length=1, max_length=100, description="policy name (progress bar, "
                                                                           "MLflow), 1-100 chars")
@@ -94,6 +107,9 @@ class PolicyConfig(StrictModel):
     td3: TD3Settings = Field(default_factory=TD3Settings, description="TD3 (Fujimoto et al. 2018)")
     estimator: EstimatorSettings = Field(default_factory=EstimatorSettings,
                                          description="GRU de-pointing estimator (paper III-C, Fig. 3)")
+    residual_gate: ResidualGateSettings = Field(default_factory=ResidualGateSettings,
+                                                description="actor gate: the residual formation acts only as far "
+                                                            "as it measures validation episodes better")
 
 
 #: ``TD3Settings`` field -> the ``TD3Config`` attribute that holds it (the other names are the same)

@@ -166,6 +166,8 @@ def export_policy(source, folder: str | Path, *, scenario: Any = None, policy_na
         "scenario_summary": None if scenario is None else scenario_summary(scenario),
         "scenario": scenario,
         "policy": {"name": policy_name or structure, "structure": structure},
+        # the actor gate chosen on validation episodes (experiments/residual_gate.py); 1: the actor as trained
+        "residual_scale": float(getattr(source, "residual_scale", 1.0)),
         "output": "actions in [-1, 1], (E, n_uavs * dims), UAV-major; see the module docstring for degrees",
     }
     folder.mkdir(parents=True, exist_ok=True)
@@ -248,6 +250,10 @@ def load_policy(folder: str | Path, num_threads: int | None = 1):
         raise UserInputError(f"{weights}: tensors not described by {JSON_NAME}: {stray[:3]}")
     lay = modules[0].layout
     policy = InferencePolicy(modules, lay.n_uavs, lay.dims, num_threads=num_threads)
+    scale = meta.get("residual_scale", 1.0)  # older exports have no gate: the actor as trained
+    if not isinstance(scale, (int, float)) or isinstance(scale, bool) or not 0.0 <= scale <= 1.0:
+        raise UserInputError(f"{folder / JSON_NAME}: residual_scale {scale!r}: allowed a number in [0, 1]")
+    policy.residual_scale = float(scale)
     policy.meta = meta
     policy.structure = meta["structure"]
     return policy

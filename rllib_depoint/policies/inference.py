@@ -21,6 +21,9 @@ class InferencePolicy:
     def __init__(self, acting_modules: list, n_uavs: int, dims: int, num_threads: int | None = 1):
         self.modules = acting_modules  # UAV order; one module (centralized) or one per UAV
         self.n_uavs, self.dims = n_uavs, dims
+        #: the actor gate (experiments/residual_gate.py): the actions are multiplied by this, in [0, 1].
+        #: With offset actions on a base formation, 0 is the base formation itself (no residual).
+        self.residual_scale = 1.0
         for m in self.modules:
             m.eval()
         if num_threads:
@@ -52,6 +55,8 @@ class InferencePolicy:
                 state, _ = m.featurize(obs)
             outs.append(m.actor(state))
         a = torch.cat(outs, dim=-1) if len(outs) > 1 else outs[0]
+        if self.residual_scale != 1.0:
+            a = a * self.residual_scale
         return a.numpy().reshape(obs.shape[0], self.n_uavs, self.dims)
 
     @torch.no_grad()

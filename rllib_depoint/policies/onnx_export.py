@@ -28,10 +28,11 @@ METADATA_KEY = "depoint.policy"
 class PolicyGraph(nn.Module):
     """Observation block -> (actions, GRU estimate): what ``InferencePolicy.act`` / ``estimate_deg`` compute."""
 
-    def __init__(self, modules: list):
+    def __init__(self, modules: list, residual_scale: float = 1.0):
         super().__init__()
         self.acting = nn.ModuleList(modules)
         self.has_estimator = modules[0].estimator is not None
+        self.residual_scale = float(residual_scale)  # the actor gate (InferencePolicy.residual_scale)
 
     def forward(self, obs: torch.Tensor):
         outs, first_est = [], None
@@ -41,6 +42,8 @@ class PolicyGraph(nn.Module):
                 first_est = est
             outs.append(m.actor(state))
         actions = torch.cat(outs, dim=-1) if len(outs) > 1 else outs[0]
+        if self.residual_scale != 1.0:
+            actions = actions * self.residual_scale
         if self.has_estimator:
             return actions, first_est[:, -1]
         return actions
@@ -56,7 +59,7 @@ def export_onnx(policy, path: str | Path, opset: int | None = None) -> Path:
     # the exporter logs one warning per torchvision op it cannot register (torchvision is not a dependency)
     logging.getLogger("torch.onnx._internal.exporter._registration").setLevel(logging.ERROR)
     path = Path(path)
-    graph = PolicyGraph(list(policy.modules)).eval()
+    graph = PolicyGraph(list(policy.modules), getattr(policy, "residual_scale", 1.0)).eval()
     lay = policy.modules[0].layout
     example = torch.zeros(3, lay.horizon, lay.n_features)
     outputs = ["actions"] + (["estimate_deg"] if graph.has_estimator else [])

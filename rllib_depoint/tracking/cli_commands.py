@@ -45,7 +45,6 @@ def cmd_evaluate_model(args) -> int:
 def _load_source(source: str, tracking_uri: str | None, stack):
     """An InferencePolicy from a run folder, a checkpoint, an exported policy folder or a model URI."""
     from ..experiments.evaluate import resolve_run
-    from ..policies import load_inference_policy
     from ..policies.export import is_policy_folder, load_policy
 
     if is_model_uri(source):
@@ -55,10 +54,11 @@ def _load_source(source: str, tracking_uri: str | None, stack):
         return load_policy(folder)
     if is_policy_folder(source):
         return load_policy(source)
-    ckpt, _ = resolve_run(source)
-    if is_policy_folder(ckpt / "policy"):
-        return load_policy(ckpt / "policy")
-    return load_inference_policy(ckpt)  # a checkpoint from before the safe export (manifest-verified)
+    from ..experiments.residual_gate import load_run_policy
+
+    ckpt, run = resolve_run(source)
+    # the checkpoint's safe export (or, before it existed, the manifest-verified RLlib checkpoint), gated
+    return load_run_policy(ckpt, run)
 
 
 def cmd_export(args) -> int:
