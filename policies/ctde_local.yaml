@@ -8,7 +8,7 @@ td3:            # Fujimoto et al. 2018 defaults
   actor_lr: 3.0e-4
   critic_lr: 3.0e-4
   batch_size: 256
-  hidden: [256, 256]
+  hidden: [256, 256]  # Fujimoto's; as accurate here at 64-64, 2.5x faster (docs/results/sweeps.md): --set 'td3.hidden=[64, 64]'
   policy_delay: 2
   target_noise: 0.2
   target_noise_clip: 0.5

@@ -99,6 +99,9 @@ BAD_POLICIES = [
     ({"estimator.lr": 2.0}, "estimator.lr: Input should be less than or equal to 1"),
     ({"estimator.epochs": 10**5}, "estimator.epochs: Input should be less than or equal to 1000"),
     ({"estimator.batch_size": 0}, "estimator.batch_size: Input should be greater than or equal to 1"),
+    ({"residual_gate.scales": [1.5]}, "residual_gate.scales.0: Input should be less than or equal to 1"),
+    ({"residual_gate.scales": []}, "residual_gate.scales: List should have at least 1 item"),
+    ({"residual_gate.episodes": 0}, "residual_gate.episodes: Input should be greater than or equal to 1"),
 ]
 
 

@@ -66,11 +66,18 @@ def _sweep_yaml(folder: Path, trials: int = 3, iterations: int = 3, **extra) -> 
     return p
 
 
-def _trials(out: Path) -> dict[str, list[dict]]:
-    """{trial id: its results (result.json lines)}"""
+def _trials(out: Path, live: bool = False) -> dict[str, list[dict]]:
+    """{trial id: its results (result.json lines)}; ``live``: a file being written may end in half a line"""
     res = {}
     for f in glob.glob(str(out / "trial_*" / "result.json")):
-        lines = [json.loads(x) for x in Path(f).read_text().splitlines() if x.strip()]
+        text = [x for x in Path(f).read_text().splitlines() if x.strip()]
+        lines = []
+        for i, x in enumerate(text):
+            try:
+                lines.append(json.loads(x))
+            except ValueError:
+                if not (live and i == len(text) - 1):
+                    raise
         res[Path(f).parent.name[len("trial_"):]] = lines
     return res
 
@@ -263,11 +270,13 @@ def test_sweep_resume_after_driver_killed(tmp_path):
             states = _states(out)
             done = [t for t, s in states.items() if s == "TERMINATED"]
             running = [t for t, s in states.items() if s == "RUNNING"] if done else []
-            # ... and not at its last iteration, so that the resumed session has iterations left to run
+            # ... and not finished: the state file is up to TUNE_GLOBAL_CHECKPOINT_S old, so a trial it
+            # shows RUNNING may have ended since; the trial's own result.json is written as it goes
             recorded = _recorded_checkpoints(out) if running else {}
-            running = [t for t in running if 0 < recorded.get(t, 0) < 4]
+            lines = _trials(out, live=True)
+            running = [t for t in running if recorded.get(t, 0) > 0 and len(lines.get(t, [])) < 4]
             if done and running:
-                killed_at = (done, running, {t: len(v) for t, v in _trials(out).items()})
+                killed_at = (done, running, {t: len(v) for t, v in lines.items()})
                 break
             time.sleep(0.2)
     finally:
@@ -288,8 +297,11 @@ def test_sweep_resume_after_driver_killed(tmp_path):
     restored = [t for t in running if any(r["iterations_since_restore"] < r["training_iteration"] for r in results[t])]
     assert restored, {t: [(r["training_iteration"], r["iterations_since_restore"]) for r in results[t]] for t in running}
     for t in restored:
-        assert results[t][-1]["training_iteration"] == 4
-        assert results[t][-1]["num_env_steps_sampled_lifetime"] == 800
+        # to the end of its budget, or to the ASHA rung (2 iterations) that stopped it; env steps went on
+        # from the checkpoint, not from 0
+        last = results[t][-1]["training_iteration"]
+        assert last in (2, 4)
+        assert results[t][-1]["num_env_steps_sampled_lifetime"] == 200 * last
 
     # the Optuna searcher state came back: the study of the resumed session (its searcher-state file, named
     # by the session's start) is the killed one's, continued: the trials told before the kill are in it with
