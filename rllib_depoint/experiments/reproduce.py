@@ -19,6 +19,7 @@ import numpy as np
 from ..env.config import DEFAULT_SETTING, SETTINGS
 from ..errors import UserInputError
 from ..resources import resolve
+from .residual_gate import GATE_FILE
 
 
 def _scenario_file(name: str) -> str:
@@ -278,7 +279,7 @@ TABLE_COLUMNS = ["row", "condition", "paper_mean", "paper_min_max", "seeds",
                  "ours_mean", "ours_std", "ours_ci95", "ours_min", "ours_max",
                  "gru_mean", "gru_std", "gru_ci95", "policy_kalman_mean", "policy_kalman_std",
                  "kalman", "follow", "follow_kalman", "static", "static_kalman", "formation", "crb", "floor",
-                 "gru_vs_kalman"]
+                 "gru_vs_kalman", "residual_scales"]
 
 
 def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
@@ -302,11 +303,13 @@ def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
                    static=st["mean_rmse_deg"], static_kalman=by["static_kalman"]["mean_rmse_deg"],
                    crb=st["crb_rmse_deg"], floor=limits(env)["kalman_floor_deg"])
         return res
-    per_seed, floors = [], []
+    per_seed, floors, scales = [], [], []
     for s in range(seeds):
         f = out_runs / f"{row.key}_s{s}" / "eval" / "summary.json"
         if f.is_file():
             per_seed.append({r["controller"]: r for r in json.loads(f.read_text())})
+            gate = f.parent.parent / GATE_FILE
+            scales.append(f"{json.loads(gate.read_text())['scale']:g}" if gate.is_file() else "–")
             lim = f.with_name("limits.json")
             if lim.is_file():
                 floors.append(json.loads(lim.read_text())["kalman_floor_deg"])
@@ -326,7 +329,9 @@ def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
                follow_kalman=_baseline(per_seed, "follow_kalman"), static=_baseline(per_seed, "static"),
                static_kalman=_baseline(per_seed, "static_kalman"), formation=_baseline(per_seed, "formation"),
                crb=float(np.mean([p["policy"]["crb_rmse_deg"] for p in per_seed])),
-               floor=_mean(np.array(floors)), seeds=len(per_seed))
+               floor=_mean(np.array(floors)), seeds=len(per_seed),
+               # the actor gate's choice per seed (residual_gate.py; – where none applies or was chosen)
+               residual_scales="/".join(scales) if any(x != "–" for x in scales) else "–")
     # the learned measurement against the strongest classical one on the same episodes (< 1: it wins)
     best_classical = np.nanmin([res["kalman"], res["policy_kalman_mean"]])
     res["gru_vs_kalman"] = res["gru_mean"] / best_classical if best_classical == best_classical else float("nan")
@@ -362,7 +367,7 @@ def _archive_summaries(out_runs: Path, archive: Path) -> None:
         run = summary.parent.parent
         dest = archive / run.name
         dest.mkdir(parents=True, exist_ok=True)
-        for src in (run / "config.json", run / "metrics.csv", summary, run / "eval" / "summary.md"):
+        for src in (run / "config.json", run / "metrics.csv", summary, run / "eval" / "summary.md", run / GATE_FILE):
             if src.is_file():
                 shutil.copyfile(src, dest / src.name)
 
@@ -440,17 +445,20 @@ def _write_results(table: list[dict], results: Path, quick: bool, episodes: int)
              "formation-following baseline (its match; + Kalman: filtered). CRB: one step's bound at the "
              "policy's positions; floor: the Riccati floor of a tracker fed one-step-CRB matches. GRU / "
              "classical: the GRU's RMSE over the better of the two Kalman columns (< 1: the learned "
-             "measurement wins).", "",
+             "measurement wins). residual: the scale of the actor's residual formation the actor gate chose "
+             "on validation episodes, per seed (0: the Kalman controller's formation; 1: the actor as "
+             "trained; docs/algorithm.md).", "",
              "| condition | paper avg | ours: match | ours: GRU | ours: Kalman on match | Kalman controller "
-             "| follow / + Kalman | static | CRB (1 step) | floor | GRU / classical | seeds |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| follow / + Kalman | static | CRB (1 step) | floor | GRU / classical | residual | seeds |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in table:
         paper = "–" if r["paper_mean"] != r["paper_mean"] else f"{r['paper_mean']:.3f}"
         lines.append(
             f"| {r['condition']} | {paper} | {_pm(r['ours_mean'], r['ours_std'], r['ours_ci95'])} | "
             f"{_pm(r['gru_mean'], r['gru_std'], r['gru_ci95'])} | {_pm(r['policy_kalman_mean'], r['policy_kalman_std'])} | "
             f"{_num(r['kalman'])} | {_num(r['follow'])} / {_num(r['follow_kalman'])} | {_num(r['static'])} | "
-            f"{_num(r['crb'])} | {_num(r['floor'])} | {_ratio(r['gru_vs_kalman'])} | {r['seeds']} |")
+            f"{_num(r['crb'])} | {_num(r['floor'])} | {_ratio(r['gru_vs_kalman'])} | "
+            f"{r.get('residual_scales', '–') if isinstance(r.get('residual_scales'), str) else '–'} | {r['seeds']} |")
     (results / "table1.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
