@@ -279,7 +279,7 @@ TABLE_COLUMNS = ["row", "condition", "paper_mean", "paper_min_max", "seeds",
                  "ours_mean", "ours_std", "ours_ci95", "ours_min", "ours_max",
                  "gru_mean", "gru_std", "gru_ci95", "policy_kalman_mean", "policy_kalman_std",
                  "kalman", "follow", "follow_kalman", "static", "static_kalman", "formation", "crb", "floor",
-                 "gru_vs_kalman", "residual_scales"]
+                 "gru_vs_kalman", "formation_kalman", "gru_vs_same_start", "residual_scales"]
 
 
 def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
@@ -335,6 +335,12 @@ def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
     # the learned measurement against the strongest classical one on the same episodes (< 1: it wins)
     best_classical = np.nanmin([res["kalman"], res["policy_kalman_mean"]])
     res["gru_vs_kalman"] = res["gru_mean"] / best_classical if best_classical == best_classical else float("nan")
+    # ... and against the classical measurement from the policy's own (random) starts: the Kalman
+    # controller's formation flown as the zero residual from those starts, scored by the Kalman filter (the
+    # Kalman controller itself starts in formation on the nominal direction, which a random start is not)
+    res["formation_kalman"] = _baseline(per_seed, "formation_kalman")
+    same = np.nanmin([res["formation_kalman"], res["policy_kalman_mean"]])
+    res["gru_vs_same_start"] = res["gru_mean"] / same if same == same else float("nan")
     return res
 
 
@@ -445,12 +451,15 @@ def _write_results(table: list[dict], results: Path, quick: bool, episodes: int)
              "formation-following baseline (its match; + Kalman: filtered). CRB: one step's bound at the "
              "policy's positions; floor: the Riccati floor of a tracker fed one-step-CRB matches. GRU / "
              "classical: the GRU's RMSE over the better of the two Kalman columns (< 1: the learned "
-             "measurement wins). residual: the scale of the actor's residual formation the actor gate chose "
+             "measurement wins). same starts: the GRU over the better of the Kalman filter on the policy's "
+             "matches and the Kalman controller's formation flown from the policy's random starts (zero "
+             "residual, Kalman-filtered; the Kalman controller column starts in formation on the nominal "
+             "direction). residual: the scale of the actor's residual formation the actor gate chose "
              "on validation episodes, per seed (0: the Kalman controller's formation; 1: the actor as "
              "trained; docs/algorithm.md).", "",
              "| condition | paper avg | ours: match | ours: GRU | ours: Kalman on match | Kalman controller "
-             "| follow / + Kalman | static | CRB (1 step) | floor | GRU / classical | residual | seeds |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| follow / + Kalman | static | CRB (1 step) | floor | GRU / classical | same starts | residual | seeds |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in table:
         paper = "–" if r["paper_mean"] != r["paper_mean"] else f"{r['paper_mean']:.3f}"
         lines.append(
@@ -458,6 +467,7 @@ def _write_results(table: list[dict], results: Path, quick: bool, episodes: int)
             f"{_pm(r['gru_mean'], r['gru_std'], r['gru_ci95'])} | {_pm(r['policy_kalman_mean'], r['policy_kalman_std'])} | "
             f"{_num(r['kalman'])} | {_num(r['follow'])} / {_num(r['follow_kalman'])} | {_num(r['static'])} | "
             f"{_num(r['crb'])} | {_num(r['floor'])} | {_ratio(r['gru_vs_kalman'])} | "
+            f"{_ratio(r.get('gru_vs_same_start', float('nan')))} | "
             f"{r.get('residual_scales', '–') if isinstance(r.get('residual_scales'), str) else '–'} | {r['seeds']} |")
     (results / "table1.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
