@@ -443,3 +443,17 @@ def test_trial_runs_end_with_their_trials(tmp_path):
     assert [runs[i].info.status for i in ids] == ["FINISHED", "FINISHED", "FAILED", "RUNNING"]
     assert "depoint.stopped_early" not in runs[ids[0]].data.tags
     assert "time budget" in runs[ids[1]].data.tags["depoint.stopped_early"]
+
+
+def test_best_trial_is_chosen_among_trials_that_reached_the_first_rung():
+    from rllib_depoint.tune.config import load_sweep
+    from rllib_depoint.tune.sweep import best_row
+
+    sweep = load_sweep(ROOT / "tune" / "reward.yaml")  # grace period 8000 env steps
+    rows = [{"trial_id": "cut", "metric": 0.0300, "env_steps": 4000},  # the time budget stopped it early
+            {"trial_id": "full", "metric": 0.0364, "env_steps": 20000},
+            {"trial_id": "rung", "metric": 0.0366, "env_steps": 8000},
+            {"trial_id": "nan", "metric": float("nan"), "env_steps": 20000}]
+    assert best_row(rows, sweep)["trial_id"] == "full"
+    assert best_row(rows[:1], sweep)["trial_id"] == "cut"  # nothing reached the rung: every scored trial counts
+    assert best_row(rows[3:], sweep) is None

@@ -324,11 +324,16 @@ def _same(a, b) -> bool:
 
 
 def best_row(rows: list[dict], sweep: SweepConfig) -> dict | None:
-    """The best trial by its final validation metric (what Optuna was told, what ``train`` reproduces)."""
+    """The best trial by its final validation metric (what Optuna was told, what ``train`` reproduces),
+    among the trials that reached ASHA's first rung (``budget.grace_period_steps``): a trial the sweep's
+    time budget cut before it was measured at a budget no other trial was compared at (in the project
+    setting, an actor that has not yet learned flies close to the base formation and can look best).
+    Without any such trial, every scored trial is eligible."""
     scored = [r for r in rows if math.isfinite(r["metric"])]
+    full = [r for r in scored if r["env_steps"] >= sweep.budget.grace_period_steps]
     if not scored:
         return None
-    return (min if sweep.mode == "min" else max)(scored, key=lambda r: r["metric"])
+    return (min if sweep.mode == "min" else max)(full or scored, key=lambda r: r["metric"])
 
 
 def _fmt(v: Any) -> str:
@@ -414,8 +419,10 @@ def export_best(out: Path, dest: Path) -> Path:
     dest = Path(dest).resolve()
     fresh_run_folder(dest)
     dest.mkdir(parents=True, exist_ok=True)
+    from ..env.config import setting_name
+
     _write_json(dest / "config.json", {"scenario": scen.model_dump(), "policy": pol.model_dump(),
-                                       "seed": sweep.seed, "steps": best["env_steps"],
+                                       "setting": setting_name(sweep.setting), "seed": sweep.seed, "steps": best["env_steps"],
                                        "sweep": {"folder": str(out), "trial_id": best["trial_id"],
                                                  "checkpoint": best["checkpoint"]}})
     src = Path(best["checkpoint"])
