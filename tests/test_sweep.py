@@ -256,7 +256,9 @@ def _kill_session(proc: subprocess.Popen) -> None:
 
 
 def test_sweep_resume_after_driver_killed(tmp_path):
-    sweep = _sweep_yaml(tmp_path, trials=3, iterations=4)
+    # 4 trials, 2 at a time: at the kill the 4th has not been created yet, so the resumed session's
+    # searcher creates it (Tune must resolve the config's placeholders from the restored param_space)
+    sweep = _sweep_yaml(tmp_path, trials=4, iterations=4)
     out = tmp_path / "sweeps" / "tiny"
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     cmd = [sys.executable, "-m", "rllib_depoint.cli", "sweep"]
@@ -285,11 +287,13 @@ def test_sweep_resume_after_driver_killed(tmp_path):
     done, running, lines_before = killed_at
 
     resumed = subprocess.run(cmd + ["--resume", str(out)], cwd=tmp_path, capture_output=True, text=True,
-                             timeout=240, start_new_session=True)
+                             timeout=360, start_new_session=True)
     assert resumed.returncode == 0, resumed.stdout[-3000:] + resumed.stderr[-3000:]
     states = _states(out)
-    assert len(states) == 3 and set(states.values()) == {"TERMINATED"}
+    assert len(states) == 4 and set(states.values()) == {"TERMINATED"}
     results = _trials(out)
+    # the kill left a trial for the resumed session to create (as it does whenever only one had ended)
+    assert len(lines_before) < 4 or len(done) > 1
     for t in done:  # finished trials were not rerun
         assert len(results[t]) == lines_before[t]
         assert all(r["iterations_since_restore"] == i + 1 for i, r in enumerate(results[t]))
@@ -312,7 +316,7 @@ def test_sweep_resume_after_driver_killed(tmp_path):
         before = pickle.load(fh)["_ot_study"].trials
     with open(last, "rb") as fh:
         after = pickle.load(fh)["_ot_study"].trials
-    assert first != last and len(after) == 3 and all(t.state.name == "COMPLETE" for t in after)
+    assert first != last and len(after) == 4 and all(t.state.name == "COMPLETE" for t in after)
     told = [t for t in before if t.state.name == "COMPLETE"]
     assert told and all(after[t.number].value == t.value and after[t.number].params == t.params for t in told)
 
@@ -324,7 +328,7 @@ def test_sweep_resume_after_driver_killed(tmp_path):
         mine = [r for r in children if r.data.tags.get("depoint.trial_id") == t]
         assert len(mine) == 1 and mine[0].info.status == "FINISHED"
         steps = [int(m.step) for m in client.get_metric_history(mine[0].info.run_id, "validation_rmse_deg")]
-        assert steps == sorted(set(steps)) and steps[-1] == 800
+        assert steps == sorted(set(steps)) and steps[-1] == 200 * results[t][-1]["training_iteration"]
 
 
 BAD = [

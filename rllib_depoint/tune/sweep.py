@@ -246,15 +246,20 @@ def resume_sweep(out: Path) -> Path:
         raise UserInputError(f"{str(out)!r} holds no Tune experiment state yet (the driver stopped before its "
                              f"first trial): start the sweep again in a new --out")
     uri = state["tracking_uri"]
+    tracking: dict[str, Any] = {}
     if state.get("parent_run_id"):
         from .tracking import tidy_sweep_runs
 
         tidy_sweep_runs(uri, state["parent_run_id"])  # runs of the killed trial processes: KILLED until resumed
-        _tracking(sweep, out, uri, state["parent_run_id"])
+        tracking, _ = _tracking(sweep, out, uri, state["parent_run_id"])
     print(f"sweep {sweep.name}: resuming {out}", flush=True)
     _tune_env()
     with ray_session(num_cpus=max(2, sweep.concurrency)):
-        grid = tune.Tuner.restore(str(out), trainable=TD3, resume_unfinished=True, resume_errored=True).fit()
+        # the same param_space again: Tune stores the config's objects (the RLModule spec's classes, the
+        # callbacks) as placeholders and resolves them from it; without it a trial the searcher creates in
+        # the resumed session gets the bare placeholders ("`module` (('__ref_ph', ...)) must be type")
+        grid = tune.Tuner.restore(str(out), trainable=TD3, param_space=build_param_space(sweep, tracking),
+                                  resume_unfinished=True, resume_errored=True).fit()
     _finish(sweep, out, state, not grid.errors)
     print_summary(out)
     return out
