@@ -33,35 +33,11 @@ def applies(scenario) -> bool:
     return scenario.action.mode == "offset" and scenario.action.base != "none"
 
 
-class _Scaled:
-    """The policy as an evaluation controller with its actions scaled (paired: same validation episodes)."""
-
-    name = "policy"
-    own_measurement = ("gru", "GRU measurement")
-
-    def __init__(self, policy, scale: float):
-        self.policy, self.scale = policy, scale
-        if not policy.has_estimator:
-            self.estimate_deg = None
-
-    def estimate_deg(self, obs):
-        return self.policy.estimate_deg(obs)
-
-    def initial_positions_deg(self, env):
-        return None  # random starts, as the policy trained and as the test episodes start
-
-    def reset(self, env):
-        self.policy.reset(env.num_envs)
-
-    def act(self, obs, env):
-        self.policy.residual_scale = self.scale
-        return self.policy.act(obs)
-
-
 def select_scale(policy, scenario, scales, episodes: int, num_envs: int = 100) -> dict:
     """Score every candidate scale on validation episodes; returns the gate record (``scale`` the winner)."""
     from ..env import BatchedDepointEnv
     from ..evaluation.rollout import run_episodes
+    from .evaluate import PolicyController  # random starts, as the policy trained and the test episodes start
 
     first = int(seeds.VALIDATION.seeds(episodes)[0])
     env = BatchedDepointEnv(scenario, num_envs=min(num_envs, episodes), seed=first)
@@ -69,8 +45,9 @@ def select_scale(policy, scenario, scales, episodes: int, num_envs: int = 100) -
     trained = policy.residual_scale
     try:
         for s in sorted({float(x) for x in scales}):
+            policy.residual_scale = s
             # without a GRU the policy's measurement is the Kalman filter on its match (Table I's 'ours')
-            stats = run_episodes(env, _Scaled(policy, s), episodes, seed=first, with_crb=False,
+            stats = run_episodes(env, PolicyController(policy), episodes, seed=first, with_crb=False,
                                  with_kalman=not policy.has_estimator)
             score = stats.own_rmse_deg if stats.own_rmse_deg is not None else stats.kalman_rmse_deg
             rows.append({"scale": s, "rmse_deg": float(np.mean(score)), "match_rmse_deg": float(np.mean(stats.rmse_deg))})
@@ -103,6 +80,15 @@ def choose_gate(run: Path, checkpoint: Path, settings=None, quiet: bool = False)
         print(f"residual gate: scale {record['scale']:g} on {record['episodes']} validation episodes "
               f"({record['score']} RMSE deg by scale: {cands})", flush=True)
     return record
+
+
+def gate_chosen_for(run: Path, checkpoint: Path) -> bool:
+    """Whether ``<run>/residual_gate.json`` was chosen for ``checkpoint`` (a resumed run that trained on
+    has a newer checkpoint, so it is chosen again)."""
+    try:
+        return json.loads((Path(run) / GATE_FILE).read_text()).get("checkpoint") == Path(checkpoint).name
+    except (OSError, ValueError, AttributeError):
+        return False
 
 
 def read_gate(run: Path, checkpoint: Path) -> float:

@@ -202,10 +202,10 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
                 final = _loop(algo, out, ckpt_root, rows, steps, checkpoint_every_s, progress, pol.name,
                               tracker, stop, references=lambda: run_references(out, scen))
             # the actor gate (residual_gate.py): on validation episodes, once per final checkpoint
-            from .residual_gate import GATE_FILE, choose_gate
+            from .residual_gate import GATE_FILE, choose_gate, gate_chosen_for
 
             final = Path(final).resolve()
-            if not _gate_chosen_for(out, final):
+            if not gate_chosen_for(out, final):
                 choose_gate(out, final, pol.residual_gate)
             tracker.log_artifacts(out / "metrics.csv", out / "learning_curve.png", out / "config.json",
                                   out / REFERENCES_FILE, out / GATE_FILE)
@@ -218,15 +218,6 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
             tracker.close(status)
     finally:
         algo.stop()
-
-
-def _gate_chosen_for(run: Path, checkpoint: Path) -> bool:
-    from .residual_gate import GATE_FILE
-
-    try:
-        return json.loads((run / GATE_FILE).read_text()).get("checkpoint") == checkpoint.name
-    except (OSError, ValueError, AttributeError):
-        return False
 
 
 def _write_json(path: Path, data: dict) -> None:
