@@ -89,12 +89,12 @@ def test_reproduce_tiny_runs_two_seeds_as_concurrent_ray_tasks_and_writes_table(
     # the two seeds ran at the same time (as Ray tasks), each logged beside its run folder
     logs = [runs / f"1d_uav_parabolic_s{s}.log" for s in (0, 1)]
     assert all(log.is_file() for log in logs)
-    spans = []
-    for s in (0, 1):
-        rows_s = list(csv.DictReader((runs / f"1d_uav_parabolic_s{s}" / "metrics.csv").open()))
-        mtime = (runs / f"1d_uav_parabolic_s{s}" / "metrics.csv").stat().st_mtime
-        spans.append((mtime - float(rows_s[-1]["wall_s"]), mtime))
-    assert max(a for a, _ in spans) < min(b for _, b in spans)  # the training periods overlap
+    # each task's span: from its run's config.json (written once, when its training starts) to its
+    # evaluation's summary.json (the task's last write); a span of the training alone (a few seconds
+    # here) can end before the other task's worker process has even imported torch
+    spans = [((runs / f"1d_uav_parabolic_s{s}" / "config.json").stat().st_mtime,
+              (runs / f"1d_uav_parabolic_s{s}" / "eval" / "summary.json").stat().st_mtime) for s in (0, 1)]
+    assert max(a for a, _ in spans) < min(b for _, b in spans)  # the two tasks ran at the same time
     # a second call with --resume trains nothing and rewrites the same table
     assert main(["reproduce", "--rows", "1d_uav_parabolic", "--seeds", "2", "--runs", str(runs),
                  "--results", str(results), "--resume", "--report-only"]) == 0
