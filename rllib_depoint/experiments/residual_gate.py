@@ -102,9 +102,10 @@ def read_gate(run: Path, checkpoint: Path) -> float:
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise UserInputError(f"{path}: unreadable residual gate ({exc}); delete it and choose it again with "
                              f"depoint gate {run}") from None
-    if not isinstance(scale, (int, float)) or isinstance(scale, bool) or not 0.0 <= scale <= 1.0:
-        raise UserInputError(f"{path}: scale {scale!r}: allowed a number in [0, 1]")
-    return float(scale) if ckpt == Path(checkpoint).name else 1.0
+    from ..policies.inference import checked_residual_scale
+
+    scale = checked_residual_scale(scale, path, "scale")
+    return scale if ckpt == Path(checkpoint).name else 1.0
 
 
 def _load_checkpoint_policy(checkpoint: Path):

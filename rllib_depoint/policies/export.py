@@ -216,7 +216,7 @@ def load_policy(folder: str | Path, num_threads: int | None = 1):
     from safetensors import SafetensorError
     from safetensors.torch import load_file
 
-    from .inference import InferencePolicy
+    from .inference import InferencePolicy, checked_residual_scale
 
     folder = Path(folder)
     meta = read_policy_meta(folder)
@@ -250,10 +250,8 @@ def load_policy(folder: str | Path, num_threads: int | None = 1):
         raise UserInputError(f"{weights}: tensors not described by {JSON_NAME}: {stray[:3]}")
     lay = modules[0].layout
     policy = InferencePolicy(modules, lay.n_uavs, lay.dims, num_threads=num_threads)
-    scale = meta.get("residual_scale", 1.0)  # older exports have no gate: the actor as trained
-    if not isinstance(scale, (int, float)) or isinstance(scale, bool) or not 0.0 <= scale <= 1.0:
-        raise UserInputError(f"{folder / JSON_NAME}: residual_scale {scale!r}: allowed a number in [0, 1]")
-    policy.residual_scale = float(scale)
+    # older exports have no gate: the actor as trained
+    policy.residual_scale = checked_residual_scale(meta.get("residual_scale", 1.0), folder / JSON_NAME, "residual_scale")
     policy.meta = meta
     policy.structure = meta["structure"]
     return policy

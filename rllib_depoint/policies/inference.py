@@ -17,6 +17,15 @@ import torch
 from .rl_modules import TD3ActorRLModule, TD3TorchRLModule
 
 
+def checked_residual_scale(value, file, field: str) -> float:
+    """An actor-gate scale read from ``file``: a number in [0, 1] (``UserInputError`` naming file and field)."""
+    from ..errors import UserInputError
+
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not 0.0 <= value <= 1.0:
+        raise UserInputError(f"{file}: {field} {value!r}: allowed a number in [0, 1]")
+    return float(value)
+
+
 class InferencePolicy:
     def __init__(self, acting_modules: list, n_uavs: int, dims: int, num_threads: int | None = 1):
         self.modules = acting_modules  # UAV order; one module (centralized) or one per UAV
