@@ -315,3 +315,53 @@ def test_cost_range_brackets_the_cost():
             cost = (r**2).sum(axis=0)
             assert np.all(lo <= cost + 1e-12) and np.all(cost <= hi + 1e-12)
 
+
+
+@pytest.mark.parametrize("known_offset", [False, True])
+def test_compiled_dish_bounds_hold_every_candidates_cost_and_agree_with_the_numpy_bounds(known_offset):
+    """The dish's fused kernels (``dish_kernels``, what the matcher runs) bound the grid search's own costs:
+    a block's lower bound is below every candidate's cost in it, a point's cost range brackets it; and the
+    point and tight block bounds are the numpy composition's (``LatticeModel``) to rounding."""
+    from rllib_depoint.physics.bounds import LatticeModel
+
+    rng = np.random.default_rng(7)
+    model = lattice_model(DISH, 6.0)
+    e, n, size = 30, 3, 41
+    grid_m = PatternMatcher(DISH, search_halfwidth_deg=1.0, known_offset=known_offset)
+    pos, meas, prior = _case(DISH, rng, e, n, spread=2.0, beam=1.5)
+    cand = grid_m.candidates(prior)  # (E, G, 2), G = size * size, candidate g = i * size + j
+    cost = grid_m.costs(pos, meas, cand).reshape(e, size, size)  # the grid search's costs
+    c3 = cand.reshape(e, size, size, 2)
+    ctx = model.prepare(pos, c3[:, :, 0, 0], c3[:, 0, :, 1])
+    meas_t = meas.T.copy()
+    # every candidate as a point
+    env = np.repeat(np.arange(e), size * size)
+    ii, jj = np.tile(np.repeat(np.arange(size), size), e), np.tile(np.arange(size), e * size)
+    lo, hi = model.point_cost_ranges(ctx, meas_t, Pairs(e, env), ii, jj, known_offset)
+    exact = cost.reshape(-1)
+    assert np.all(lo <= exact + 1e-9) and np.all(exact <= hi + 1e-9)
+    want_lo, want_hi = LatticeModel.point_cost_ranges(model, ctx, meas_t, Pairs(e, env), ii, jj, known_offset)
+    np.testing.assert_allclose(lo, want_lo, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(hi, want_hi, rtol=1e-9, atol=1e-9)
+    # random blocks as pairs (tight) and the level-0 grid (both), against the block's cheapest candidate
+    i0, j0 = rng.integers(0, size, (2, 400))
+    i1, j1 = np.minimum(i0 + rng.integers(0, 7, 400), size - 1), np.minimum(j0 + rng.integers(0, 7, 400), size - 1)
+    benv = rng.integers(0, e, 400)
+    order = np.argsort(benv, kind="stable")
+    benv, i0, i1, j0, j1 = benv[order], i0[order], i1[order], j0[order], j1[order]
+    bound = model.block_lower_bounds(ctx, meas_t, Pairs(e, benv), i0, i1, j0, j1, known_offset)
+    cheapest = np.array([cost[k, a:b + 1, c:d + 1].min() for k, a, b, c, d in zip(benv, i0, i1, j0, j1)])
+    assert np.all(bound <= cheapest + 1e-9)
+    want = LatticeModel.block_lower_bounds(model, ctx, meas_t, Pairs(e, benv), i0, i1, j0, j1, known_offset)
+    np.testing.assert_allclose(bound, want, rtol=1e-9, atol=1e-9)
+    lo0 = np.arange(0, size, 6)
+    hi0 = np.minimum(lo0 + 6, size) - 1
+    b = lo0.size
+    for tight in (True, False):
+        g = model.block_lower_bounds(ctx, meas_t, Grid(e), lo0, hi0, lo0, hi0, known_offset, tight=tight)
+        g = g.reshape(b, b, e)
+        for bi in range(b):
+            for bj in range(b):
+                block = cost[:, lo0[bi]:hi0[bi] + 1, lo0[bj]:hi0[bj] + 1].reshape(e, -1).min(axis=1)
+                assert np.all(g[bi, bj] <= block + 1e-9)
+        assert np.median(g) > 0.0  # and they bound something: most blocks are far from the minimum

@@ -32,6 +32,7 @@ _REL, _ABS = 1e-9, 1e-9
 _FLOOR_POWER = 10.0 ** (GAIN_FLOOR_DB / 10.0)
 _NO_NODE = 1e300  # pushes the extreme of an empty node range out of a min / max
 _DEG = 180.0 / np.pi  # np.degrees(x) is exactly x * _DEG, one multiplication cheaper to call
+_NEWTON_STEPS = 2  # of cost_lower_bound's offset search (see there)
 
 
 class RangeExtrema:
@@ -86,7 +87,7 @@ def cost_range(measured_db, ref_db, half_width_db, known_offset: bool) -> tuple[
     return np.maximum(root - slack, 0.0) ** 2, (root + slack) ** 2
 
 
-def cost_lower_bound(lo: np.ndarray, hi: np.ndarray, known_offset: bool, newton_steps: int = 2) -> np.ndarray:
+def cost_lower_bound(lo: np.ndarray, hi: np.ndarray, known_offset: bool, newton_steps: int | None = None) -> np.ndarray:
     """Lower bound (P,) of the cost when residual n lies in ``[lo[n], hi[n]]`` (N, P), dB.
 
     Calibrated level (c = 0): exactly min sum_n r_n^2 = sum_n dist(0, [lo_n, hi_n])^2.
@@ -101,6 +102,7 @@ def cost_lower_bound(lo: np.ndarray, hi: np.ndarray, known_offset: bool, newton_
     if known_offset:
         gap = np.maximum(lo, 0.0) + np.maximum(-hi, 0.0)
         return np.einsum("np,np->p", gap, gap)
+    newton_steps = _NEWTON_STEPS if newton_steps is None else newton_steps
     n = lo.shape[0]
     c = (lo + hi).sum(axis=0) * (0.5 / n)
     for _ in range(newton_steps):  # a fixed few steps, each vectorised over all blocks
@@ -187,6 +189,36 @@ class LatticeModel:
         blocks, where the width comes from the block anyway)."""
         raise NotImplementedError
 
+    # The matcher asks for costs, not reference values: these compose the two steps (a model may fuse them)
+    def point_cost_ranges(self, ctx, meas_t, at: Pairs | Grid, i, j, known_offset: bool):
+        """Bounds (P,), (P,) of the match cost of candidates (az[i], el[j]) (``cost_range`` of
+        ``point_db``); meas_t (N, E) the measured powers, probe-major, dB."""
+        ref, half = self.point_db(ctx, at, i, j)
+        return cost_range(_probe_rows(at, meas_t, ref.shape[1]), ref, half, known_offset)
+
+    def block_lower_bounds(self, ctx, meas_t, at: Pairs | Grid, i_lo, i_hi, j_lo, j_hi, known_offset: bool,
+                           tight: bool = True) -> np.ndarray:
+        """Lower bound (P,) of the match cost over each block (``cost_lower_bound`` of ``interval_db``)."""
+        r_lo, r_hi = self.interval_db(ctx, at, i_lo, i_hi, j_lo, j_hi, tight=tight)
+        m = _probe_rows(at, meas_t, r_lo.shape[1])
+        return cost_lower_bound(m - r_hi, m - r_lo, known_offset)
+
+
+def _probe_rows(at: Pairs | Grid, meas_t: np.ndarray, p: int) -> np.ndarray:
+    """Per-probe values (N, E) laid out as ``at``'s flat results (N, P)."""
+    return at.probe(meas_t) if isinstance(at, Pairs) else np.tile(meas_t, (1, p // meas_t.shape[1]))
+
+
+def _as_pairs(at: Pairs | Grid, rows: tuple, cols: tuple):
+    """The (env, row indices..., column indices...) of every result of ``at``, in its flat order: a
+    ``Grid``'s blocks (bi * B + bj) * E + e expanded from its (B,) index arrays; a ``Pairs``' as given."""
+    if isinstance(at, Pairs):
+        return at.env, rows, cols
+    b, e = rows[0].size, at.n_envs
+    r = np.repeat(np.arange(b), b * e)
+    c = np.tile(np.repeat(np.arange(b), e), b)
+    return np.tile(np.arange(e), b * b), tuple(a[r] for a in rows), tuple(a[c] for a in cols)
+
 
 @dataclass
 class _DishContext:
@@ -194,9 +226,16 @@ class _DishContext:
     el: np.ndarray  # (L * E,) window elevations, degrees (layout: see ``Pairs``)
     d_az: np.ndarray  # (N, L * E) sin((az_i - az_probe) / 2): signed, non-decreasing along the window
     d_el: np.ndarray  # (N, L * E) sin((el_j - el_probe) / 2)
-    s_az: np.ndarray  # (N, L * E) d_az^2, the haversine's terms
-    s_el: np.ndarray
     c12: np.ndarray  # (N, L * E) cos(probe el) cos(window el j)
+
+    # the haversine's terms d^2 (the compiled kernels square d themselves: less memory to stream)
+    @property
+    def s_az(self) -> np.ndarray:
+        return self.d_az * self.d_az
+
+    @property
+    def s_el(self) -> np.ndarray:
+        return self.d_el * self.d_el
 
 
 class DishLattice(LatticeModel):
@@ -219,25 +258,17 @@ class DishLattice(LatticeModel):
         self._extrema = RangeExtrema(self._values)
         # the point values' allowance: the relative part taken at the table's largest magnitude
         self._point_half_db = _ABS + _REL * float(np.max(np.abs(self._values)))
+        self._half_sine = _HalfSineNodes(self._step, self._last)
 
     def prepare(self, positions_deg, az_deg, el_deg):
-        az1, el1 = positions_deg[..., 0].T, positions_deg[..., 1].T  # (N, E)
-        n = az1.shape[0]
+        # one compiled pass (``dish_kernels.dish_context``): sin((a2 - a1) / 2) by the difference formula,
+        # so the sines and cosines run per probe and per window index only. Its error, ~1e-17 (absolute),
+        # moves an angle by ~1e-15 deg: far inside the 1e-9 margins
+        from . import dish_kernels
 
-        def half_sine(a1, values):
-            # sin((a2 - a1) / 2) by the difference formula: the sines and cosines run per probe and per
-            # window index only. Its error, ~1e-17 (absolute), moves an angle by ~1e-15 deg: far inside
-            # the 1e-9 margins
-            h1 = np.radians(a1) / 2
-            s2, c2 = _axis_sin_cos(values, 0.5)
-            return (s2[None] * np.cos(h1)[:, None, :] - c2[None] * np.sin(h1)[:, None, :]).reshape(n, -1), s2
-
-        d_az, _ = half_sine(az1, az_deg)
-        d_el, s_half_el = half_sine(el1, el_deg)
-        cos1 = np.cos(np.radians(el1))
-        cos_el2 = 1.0 - 2.0 * s_half_el * s_half_el  # cos(el) from sin(el / 2)
-        c12 = (cos1[:, None, :] * cos_el2[None]).reshape(n, -1)
-        return _DishContext(cos1, el_deg.T.ravel(), d_az, d_el, d_az * d_az, d_el * d_el, c12)
+        pos = np.ascontiguousarray(positions_deg, dtype=float)
+        return _DishContext(*dish_kernels.dish_context(pos, np.ascontiguousarray(az_deg, dtype=float),
+                                                       np.ascontiguousarray(el_deg, dtype=float)))
 
     # 2 arcsin(sqrt(hav)) radians -> table node units, one product
     def _nodes(self, hav: np.ndarray) -> np.ndarray:
@@ -274,6 +305,27 @@ class DishLattice(LatticeModel):
         x_hi = _flat(self._nodes(el_far + c_max * az_far), n) * (1 + _REL) + _ABS / self._step
         return self._table_range(x_lo, x_hi, tight)
 
+    # the matcher's two questions, fused into one compiled pass each (``dish_kernels``; same bounds)
+    def point_cost_ranges(self, ctx, meas_t, at, i, j, known_offset):
+        from . import dish_kernels
+
+        env, (i,), (j,) = _as_pairs(at, (np.asarray(i),), (np.asarray(j),))
+        return dish_kernels.point_cost_ranges(ctx.d_az, ctx.d_el, ctx.c12, meas_t, env, i, j, ctx.cos1.shape[1],
+                                              self._values, self._slopes, self._step, self._point_half_db,
+                                              bool(known_offset))
+
+    def block_lower_bounds(self, ctx, meas_t, at, i_lo, i_hi, j_lo, j_hi, known_offset, tight=True):
+        from . import dish_kernels
+
+        env, (i_lo, i_hi), (j_lo, j_hi) = _as_pairs(at, (np.asarray(i_lo), np.asarray(i_hi)),
+                                                    (np.asarray(j_lo), np.asarray(j_hi)))
+        ext, nb = self._extrema, self._half_sine
+        return dish_kernels.block_lower_bounds(ctx.d_az, ctx.d_el, ctx.c12, ctx.el, ctx.cos1, meas_t, env, i_lo,
+                                               i_hi, j_lo, j_hi, ctx.cos1.shape[1], self._values, self._slopes,
+                                               ext._min, ext._max, ext._log2, ext._pow2, self._step, bool(tight),
+                                               bool(known_offset), _NEWTON_STEPS, nb.floor, nb.ceil, 1.0 / nb.ds,
+                                               nb.last_cell)
+
     def _table_range(self, x_lo, x_hi, tight: bool):
         """Bounds of the interpolated table between node positions x_lo and x_hi (angle / step).
         ``tight``: its exact range, from the values at the two ends and the nodes strictly inside; else
@@ -293,6 +345,25 @@ class DishLattice(LatticeModel):
         lo = np.minimum(np.minimum(end_lo, end_hi), mn + none)
         hi = np.maximum(np.maximum(end_lo, end_hi), mx - none)
         return lo - _ABS, hi + _ABS
+
+
+class _HalfSineNodes:
+    """Table nodes that bracket the off-axis angle of a half-angle sine s = sin(theta / 2), without the
+    arcsine: on a uniform lattice of s (cells of at most a quarter node), ``floor[q]`` is a node at or below
+    the angle of every s in cell q and ``ceil[q]`` one at or above it (theta is increasing in s), each with
+    the widening of ``DishLattice.interval_db``'s non-tight range, so the node range they give holds that
+    range. Cells past the table's end map to its last segment, as the clip to the last node does."""
+
+    def __init__(self, step_deg: float, last: int):
+        scale = 2.0 * _DEG / step_deg  # node units per radian of the half angle
+        s_end = math.sin(min(math.pi, math.radians(last * step_deg * (1 + 1e-6) + 2 * step_deg)) / 2)
+        self.ds = 0.25 * math.sqrt(max(1.0 - s_end * s_end, 1e-12)) / scale
+        self.last_cell = int(math.ceil(s_end / self.ds))
+        x = np.arcsin(np.minimum(np.arange(self.last_cell + 2) * self.ds, 1.0)) * scale
+        widen = _ABS / step_deg
+        self.floor = np.clip(np.floor(x[:-1] * (1 - _REL) - widen), 0, last - 1).astype(np.int64)
+        self.ceil = np.clip(np.ceil(x[1:] * (1 + _REL) + widen), 0, last).astype(np.int64)
+        self.floor[-1], self.ceil[-1] = last - 1, last  # beyond the table: its last segment
 
 
 class _ArrayFactorTable:

@@ -20,7 +20,11 @@ pattern):
 Every bound holds in exact arithmetic and is widened by far more than float64 rounding can move it, so
 no dropped candidate can be the grid search's minimum: the estimate equals the grid search's exactly,
 not approximately. Everything is vectorised over (env, block) pairs; the only Python loop is over the
-few block sizes.
+few block sizes. The lattice model answers in costs (``point_cost_ranges``, ``block_lower_bounds``): the
+dish's are fused compiled loops (``dish_kernels``, numba), which stream each per-axis term once instead
+of writing some sixty (N, P) temporaries, and take the non-tight range's nodes from a table in the
+half-angle sine instead of an arcsine (1.3-1.5x on the 3-UAV dish, docs/benchmarks.md); the planar
+array's compose numpy operations.
 
 Supported: the 2D parabolic dish and the 2D planar array, with an unknown or a calibrated level, with or
 without sub-grid refinement (the exact costs of the best point's four neighbours give the same parabolic
@@ -35,7 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bounds import Grid, LatticeModel, Pairs, cost_lower_bound, cost_range, lattice_model
+from .bounds import Grid, LatticeModel, Pairs, lattice_model
 from .estimator import PatternMatcher, parabolic_vertex_deg
 
 # a block is dropped only if its bound exceeds the best cost by more than float64 rounding could explain
@@ -142,9 +146,7 @@ class FastPatternMatcher(PatternMatcher):
         mid0 = (lo0 + hi0) // 2
         nb = lo0.size
         grid = Grid(e_total)
-        m_grid = np.tile(meas_t, (1, nb * nb))
-        ref, half = model.point_db(ctx, grid, mid0, mid0)
-        upper_all = cost_range(m_grid, ref, half, known)[1].reshape(nb * nb, e_total)
+        upper_all = model.point_cost_ranges(ctx, meas_t, grid, mid0, mid0, known)[1].reshape(nb * nb, e_total)
         k = np.argmin(upper_all, axis=0)
         upper = upper_all[k, rows]
         # a tighter upper bound (fewer blocks survive): the candidates around the best block middle
@@ -153,11 +155,10 @@ class FastPatternMatcher(PatternMatcher):
             ii = np.clip(at_i[:, None] + self._patch[0], 0, size - 1)
             jj = np.clip(at_j[:, None] + self._patch[1], 0, size - 1)
             pairs = Pairs(e_total, np.repeat(rows, self._patch.shape[1]))
-            ref, half = model.point_db(ctx, pairs, ii.ravel(), jj.ravel())
-            c = cost_range(pairs.probe(meas_t), ref, half, known)[1].reshape(e_total, -1)
+            c = model.point_cost_ranges(ctx, meas_t, pairs, ii.ravel(), jj.ravel(), known)[1].reshape(e_total, -1)
             upper = np.minimum(upper, c.min(axis=1))
-        r_lo, r_hi = model.interval_db(ctx, grid, lo0, hi0, lo0, hi0, tight=False)
-        bound = cost_lower_bound(m_grid - r_hi, m_grid - r_lo, known).reshape(nb * nb, e_total)
+        bound = model.block_lower_bounds(ctx, meas_t, grid, lo0, hi0, lo0, hi0, known, tight=False)
+        bound = bound.reshape(nb * nb, e_total)
         env, blk = np.nonzero((bound <= _slack(upper)[None, :]).T)  # env-major
         env, bi, bj = self._children(env, blk // nb, blk % nb, 0)
 
@@ -167,20 +168,15 @@ class FastPatternMatcher(PatternMatcher):
             lo_i, lo_j = bi * s, bj * s
             hi_i, hi_j = np.minimum(lo_i + s, size) - 1, np.minimum(lo_j + s, size) - 1
             pairs = Pairs(e_total, env)
-            m = pairs.probe(meas_t)
             if self.level_points:  # the middle candidates of the blocks left: a tighter upper bound
-                ref, half = model.point_db(ctx, pairs, (lo_i + hi_i) // 2, (lo_j + hi_j) // 2)
-                c_hi = cost_range(m, ref, half, known)[1]
+                c_hi = model.point_cost_ranges(ctx, meas_t, pairs, (lo_i + hi_i) // 2, (lo_j + hi_j) // 2, known)[1]
                 upper = np.minimum(upper, self._per_env_min(c_hi, env, e_total))
-            r_lo, r_hi = model.interval_db(ctx, pairs, lo_i, hi_i, lo_j, hi_j)
-            bound = cost_lower_bound(m - r_hi, m - r_lo, known)
+            bound = model.block_lower_bounds(ctx, meas_t, pairs, lo_i, hi_i, lo_j, hi_j, known)
             keep = bound <= _slack(upper).take(env)
             env, bi, bj = self._children(env[keep], bi[keep], bj[keep], level)
 
         # single candidates left: bounds of their costs, then the exact cost of those that may be minimal
-        pairs = Pairs(e_total, env)
-        ref, half = model.point_db(ctx, pairs, bi, bj)
-        c_lo, c_hi = cost_range(pairs.probe(meas_t), ref, half, known)
+        c_lo, c_hi = model.point_cost_ranges(ctx, meas_t, Pairs(e_total, env), bi, bj, known)
         upper = np.minimum(upper, self._per_env_min(c_hi, env, e_total))
         maybe = c_lo <= _slack(upper).take(env)
         env, bi, bj = env[maybe], bi[maybe], bj[maybe]
