@@ -101,9 +101,10 @@ def cmd_train(args) -> int:
     from .tracking import check_tracking_uri
 
     check_tracking_uri("none" if args.no_track else args.tracking_uri)
-    with ray_session(num_cpus=max(2, args.num_env_runners or 0)):  # a CPU for each remote EnvRunner
+    # a CPU for each remote EnvRunner and each Learner actor
+    with ray_session(num_cpus=max(2, (args.num_env_runners or 0) + (args.num_learners or 0))):
         ckpt = train_run(args.env, args.policy, out, args.steps, args.seed, n_uavs=args.n_uavs,
-                         num_env_runners=args.num_env_runners,
+                         num_env_runners=args.num_env_runners, num_learners=args.num_learners,
                          resume=args.resume, checkpoint_every_s=args.checkpoint_every_s,
                          progress=not args.no_progress, policy_overrides=dict(args.set),
                          env_overrides=dict(args.env_set), setting=args.setting,
@@ -198,6 +199,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--num-env-runners", type=non_negative_int, default=None,
                    help="remote EnvRunners sampling beside the local one (default 0; with --resume: the run's "
                         "own); one that dies is restarted and training goes on")
+    t.add_argument("--num-learners", type=non_negative_int, default=None,
+                   help="Learner actors (default 0: the Learner runs in the driver; with --resume: the run's "
+                        "own); 2 or more train data-parallel, each on --set td3.batch_size rows of every "
+                        "minibatch, gradients averaged")
     t.add_argument("--no-progress", action="store_true", help="no progress bar (logs, CI)")
     t.add_argument("--tracking-uri", default=None,
                    help="MLflow tracking URI (default $MLFLOW_TRACKING_URI or sqlite:///mlflow.db)")

@@ -275,12 +275,13 @@ def test_out_with_a_regular_file_in_the_way_is_refused_for_train(tmp_path, capsy
     assert blocker.read_text() == "x"
 
 
-def test_num_env_runners_must_be_a_non_negative_integer(capsys):
+@pytest.mark.parametrize("flag", ["--num-env-runners", "--num-learners"])
+def test_num_env_runners_must_be_a_non_negative_integer(capsys, flag):
     for bad in ("-1", "two", "1.5"):
         with pytest.raises(SystemExit) as exc:
-            main(["train", "--resume", "--out", "x", "--num-env-runners", bad])
+            main(["train", "--resume", "--out", "x", flag, bad])
         assert exc.value.code == 2
-        assert "--num-env-runners: expected an integer >= 0" in capsys.readouterr().err
+        assert f"{flag}: expected an integer >= 0" in capsys.readouterr().err
 
 
 def test_resume_into_a_full_disk_is_refused_before_ray_starts(tmp_path):

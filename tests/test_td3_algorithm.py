@@ -83,6 +83,55 @@ def test_ctde_shared_critic_with_remote_env_runner(ray_session):
         algo.stop()
 
 
+def test_two_data_parallel_learners_stay_identical_and_equal_one_learner_on_the_whole_minibatch(ray_session):
+    """num_learners=2 (RLlib's remote learners, a torch process group): each learner steps on its shard of
+    every minibatch with the gradients averaged over both, so the two stay identical and their update is one
+    learner's on the whole minibatch (target-smoothing noise off: it is each learner's own draw)."""
+    from ray.rllib.policy.sample_batch import MultiAgentBatch, SampleBatch
+
+    def params(learner):
+        from rllib_depoint.policies.learner import _unwrapped
+
+        return {f"{mid}/{n}": p.detach().numpy().copy() for mid in sorted(learner.module.keys())
+                for n, p in _unwrapped(learner.module[mid]).named_parameters()}
+
+    both = small_config("ctde_joint", **{"td3.target_noise": 0.0}).learners(num_learners=2)
+    one = small_config("ctde_joint", **{"td3.target_noise": 0.0, "td3.batch_size": 128})
+    algo2, algo1 = both.build_algo(), one.build_algo()
+    try:
+        algo2.train()  # warm-up rows, the normalizer and the GRU's pre-training (averaged steps already)
+        group = algo2.learner_group
+        assert not group.is_local and len(group) == 2
+        before = [r.get() for r in group.foreach_learner(params)]
+        assert all(np.array_equal(before[0][k], before[1][k]) for k in before[0])
+        algo1.learner_group.set_state(group.get_state())  # the same weights, optimizer states and counters
+        k, bs, cid = 4, 64, both.critic_module_id()
+        rows = algo2._buffer.sample(2 * k * bs)
+        group.update(batch=MultiAgentBatch({cid: SampleBatch(rows)}, env_steps=2 * k * bs))
+        # learner l's i-th minibatch is rows[l k bs + i bs :][: bs]; the single learner gets both at once
+        order = np.concatenate([np.r_[i * bs:(i + 1) * bs, (k + i) * bs:(k + i + 1) * bs] for i in range(k)])
+        algo1.learner_group.update(batch=MultiAgentBatch({cid: SampleBatch({n: v[order] for n, v in rows.items()})},
+                                                         env_steps=2 * k * bs))
+        after = [r.get() for r in group.foreach_learner(params)]
+        local = params(algo1.learner_group._learner)
+        assert all(np.array_equal(after[0][n], after[1][n]) for n in after[0])  # still identical
+        moved = [n for n in after[0] if not np.array_equal(after[0][n], before[0][n])]
+        assert any(n.startswith("shared_critic/critic") for n in moved) and any(n.startswith("uav_") for n in moved)
+        for n in after[0]:
+            np.testing.assert_allclose(after[0][n], local[n], rtol=1e-4, atol=1e-6, err_msg=n)
+        # and the live algorithm exports / acts from its remote learners' weights
+        from rllib_depoint.policies import load_inference_policy
+
+        probe = np.random.default_rng(0).normal(size=(4, 5, 4)).astype(np.float32)
+        remote, near = load_inference_policy(algo2), load_inference_policy(algo1)
+        remote.reset(4)
+        near.reset(4)
+        np.testing.assert_allclose(remote.act(probe), near.act(probe), rtol=1e-4, atol=1e-6)
+    finally:
+        algo2.stop()
+        algo1.stop()
+
+
 def _fingerprint(res, cfg):
     crit = _critic_results(res, cfg)
     er = res["env_runners"]

@@ -131,7 +131,8 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
               n_uavs: int | None = None, resume: bool = False, checkpoint_every_s: float = 60.0,
               progress: bool = True, policy_overrides: dict | None = None, torch_threads: int = 1,
               tracking_uri: str | None = None, env_overrides: dict | None = None,
-              setting: str | None = None, num_env_runners: int | None = None) -> Path:
+              setting: str | None = None, num_env_runners: int | None = None,
+              num_learners: int | None = None) -> Path:
     """Train until ``steps`` env steps; returns the final checkpoint folder.
 
     ``setting`` (a measurement-system setting: ``project``, ``paper``, a setting YAML; None: the YAML as
@@ -139,7 +140,9 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
     ``config.json`` (``"setting"``); a resumed run keeps its own.
 
     ``num_env_runners`` remote EnvRunners sample beside the local one (None: 0, or the resumed run's
-    own); one that dies is restarted and training goes on.
+    own); one that dies is restarted and training goes on. ``num_learners`` (None: 0, or the resumed run's
+    own) > 1 trains data-parallel on that many Learner actors, each with ``td3.batch_size`` rows of every
+    minibatch.
 
     Raises ``TrainingStopped`` after a clean stop on SIGTERM/SIGINT (final checkpoint written).
     """
@@ -166,6 +169,8 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
         seed, steps = saved["seed"], steps or saved["steps"]
         if num_env_runners is None:
             num_env_runners = int(saved.get("num_env_runners", 0))
+        if num_learners is None:
+            num_learners = int(saved.get("num_learners", 0))
     else:
         if env_path is None or policy_path is None:
             raise UserInputError("train needs --env and --policy (or --resume with --out of an earlier run)")
@@ -174,9 +179,9 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
         steps = steps or DEFAULT_STEPS
         fresh_run_folder(out)
     tracking_uri = check_tracking_uri(tracking_uri)  # before anything is written or Ray does any work
-    num_env_runners = int(num_env_runners or 0)
+    num_env_runners, num_learners = int(num_env_runners or 0), int(num_learners or 0)
     algo_cfg = make_algorithm_config(scen, pol, seed=seed, torch_num_threads=torch_threads,
-                                     num_env_runners=num_env_runners)
+                                     num_env_runners=num_env_runners, num_learners=num_learners)
     algo = algo_cfg.build_algo()
     try:
         rows: list[dict] = []
@@ -190,7 +195,8 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
             out.mkdir(parents=True, exist_ok=True)
             _write_json(out / "config.json", {"scenario": scen.model_dump(), "policy": pol.model_dump(),
                                               "setting": setting_name(setting),
-                                              "seed": seed, "steps": steps, "num_env_runners": num_env_runners})
+                                              "seed": seed, "steps": steps, "num_env_runners": num_env_runners,
+                                              "num_learners": num_learners})
         tracker = RunTracker(tracking_uri, out, experiment=f"depoint/{scen.name}",
                              params={"scenario": scen.model_dump(), "policy": pol.model_dump(),
                                      "setting": saved.get("setting", "unrecorded") if resume else setting_name(setting),

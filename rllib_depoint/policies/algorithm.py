@@ -266,9 +266,6 @@ class TD3Config(AlgorithmConfig):
             self._value_error("TD3 is implemented for framework='torch' only")
         if self.torch_compile_learner:
             self._value_error("TD3's learner runs its own multi-minibatch loop; torch_compile_learner is unsupported")
-        if self.num_learners > 1:
-            # The TD3 loop in TD3TorchLearner._update steps optimizers directly (no DDP all-reduce).
-            self._value_error("TD3 supports num_learners <= 1")
         if self.minibatches_per_update < 1:
             self._value_error("minibatches_per_update must be >= 1")
         try:
@@ -421,7 +418,10 @@ class TD3(Algorithm):
                                window=1)
 
     def _run_updates(self, n_updates: int) -> None:
-        bs = int(self.config.train_batch_size_per_learner)
+        # RLlib's convention: train_batch_size_per_learner rows per learner, so a minibatch of the whole
+        # update is that times the learners; the LearnerGroup hands each learner a contiguous shard of the
+        # rows, i.e. k minibatches of its own (uniform draws, so any split is as random as another)
+        bs = int(self.config.train_batch_size_per_learner) * max(1, int(self.config.num_learners))
         while n_updates > 0:
             k = min(n_updates, int(self.config.minibatches_per_update))
             rows = self._buffer.sample(k * bs)

@@ -72,14 +72,11 @@ class ActingModule(nn.Module):
 
 def _acting_modules(source) -> tuple[list, str]:
     """(acting modules in UAV order, structure) of a live TD3 algorithm or an ``InferencePolicy``."""
-    from .inference import InferencePolicy, _acting
+    from .inference import InferencePolicy, _acting, learner_modules
     from .rl_modules import TD3TorchRLModule
 
     if hasattr(source, "learner_group"):  # a live algorithm: the learner's current modules
-        if not source.learner_group.is_local:
-            raise ValueError("export_policy(algo) needs a local learner (num_learners=0)")
-        mrm = source.learner_group._learner.module
-        return _acting({k: mrm[k] for k in mrm.keys()}), str(source.config.structure)
+        return _acting(learner_modules(source)), str(source.config.structure)
     if isinstance(source, InferencePolicy):
         mods = list(source.modules)
         structure = getattr(source, "structure", None)

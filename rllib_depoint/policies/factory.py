@@ -16,6 +16,7 @@ def make_algorithm_config(
     *,
     n_uavs: int | None = None,
     num_env_runners: int = 0,
+    num_learners: int = 0,
     num_envs_per_env_runner: int = 1,
     rollout_fragment_length: int = 50,
     env_steps_per_iteration: int | None = None,
@@ -26,6 +27,7 @@ def make_algorithm_config(
     """Build a ``TD3Config`` for one scenario and one policy structure.
 
     ``policy_overrides`` are dotted keys of the policy YAML (``**{"td3.warmup_steps": 500}``).
+    ``num_learners`` > 0 puts the Learner in Ray actors; > 1 trains data-parallel (learner.py).
     ``env_steps_per_iteration`` defaults to one episode per env.  The scenario travels as a dict in
     ``env_config`` so remote EnvRunners need no access to the YAML file.
     """
@@ -42,7 +44,7 @@ def make_algorithm_config(
                      env_config={"scenario": scen.model_dump(), "seed": seed})
         .env_runners(num_env_runners=num_env_runners, num_envs_per_env_runner=num_envs_per_env_runner,
                      rollout_fragment_length=rollout_fragment_length)
-        .learners(num_learners=0)
+        .learners(num_learners=num_learners)
         .training(
             **_policy_training_fields(pol, scen), env_steps_per_iteration=per_iter,
             minibatches_per_update=minibatches_per_update, torch_num_threads=torch_num_threads,

@@ -88,13 +88,29 @@ def _acting(modules: dict) -> list:
     return [modules[k] for k in ids]
 
 
+def learner_modules(algo) -> dict:
+    """A live TD3 algorithm's learner modules by id: the local Learner's own, or with remote learners
+    (num_learners >= 1) a local copy built from the algorithm's module spec with the first learner's
+    weights (all learners hold the same ones)."""
+    from ray.rllib.core import COMPONENT_LEARNER, COMPONENT_RL_MODULE
+
+    from .learner import _unwrapped
+
+    group = algo.learner_group
+    if group.is_local:
+        mrm = group._learner.module
+        return {k: _unwrapped(mrm[k]) for k in mrm.keys()}
+    spec = algo.config.get_multi_rl_module_spec(spaces=algo.env_runner_group.get_spaces(), inference_only=False)
+    mrm = spec.build()
+    state = group.get_state(components=f"{COMPONENT_LEARNER}/{COMPONENT_RL_MODULE}")
+    mrm.set_state(state[COMPONENT_LEARNER][COMPONENT_RL_MODULE])
+    return {k: mrm[k] for k in mrm.keys()}
+
+
 def load_inference_policy(source, num_threads: int | None = 1) -> InferencePolicy:
     """From a ``TD3`` algorithm object or a checkpoint directory written by ``algo.save_to_path``."""
     if hasattr(source, "learner_group"):  # a live algorithm: use the learner's (full) modules
-        mrm = source.learner_group._learner.module if source.learner_group.is_local else None
-        if mrm is None:
-            raise ValueError("load_inference_policy(algo) needs a local learner; pass a checkpoint path")
-        modules = {k: mrm[k] for k in mrm.keys()}
+        modules = learner_modules(source)
     else:
         from ray.rllib.core.rl_module.multi_rl_module import MultiRLModule
 

@@ -9,6 +9,14 @@ effectively K times smaller.
 
 The same Learner drives both structures through a "team view": the joint actor (one centralized actor,
 or the concatenation of the per-UAV actors in UAV order), the one twin critic and the one GRU.
+
+Several learners (``num_learners > 1``) train data-parallel, as RLlib's DDP learners do: each takes its
+shard of every minibatch (``train_batch_size_per_learner`` rows of it), and before every optimizer step
+the gradients (and the loss, so every learner takes the same skip decision on a non-finite one) are
+averaged over the learners' process group. The learners start from rank 0's weights (RLlib wraps the
+modules in DDP, which broadcasts them) and step on the same averaged gradients, so they stay identical:
+the update equals one learner's on the whole minibatch, apart from each learner drawing its own
+target-smoothing noise.
 """
 
 from __future__ import annotations
@@ -18,6 +26,7 @@ from typing import Any, Dict
 
 import numpy as np
 import torch
+import torch.distributed as dist
 from ray.rllib.core.learner.torch.torch_learner import TorchLearner
 from ray.rllib.utils.annotations import override
 from ray.rllib.utils.metrics import ALL_MODULES
@@ -44,11 +53,16 @@ TEAM_CRITIC_ID = "shared_critic"
 _WITH_TARGETS = (TD3TorchRLModule, TD3ActorRLModule, TeamCriticRLModule)
 
 
+def _unwrapped(m):
+    """The RLModule inside RLlib's DDP wrapper (num_learners > 1), or ``m`` itself."""
+    return m.unwrapped() if hasattr(m, "unwrapped") else m
+
+
 class _TeamView:
     """The team's nets regardless of structure (centralized module, or per-UAV actors + shared critic)."""
 
     def __init__(self, module):
-        mods = {mid: module[mid].unwrapped() if hasattr(module[mid], "unwrapped") else module[mid] for mid in module.keys()}
+        mods = {mid: _unwrapped(module[mid]) for mid in module.keys()}
         central = [m for m in mods.values() if isinstance(m, TD3TorchRLModule)]
         if central:
             self.critic_id = next(mid for mid, m in mods.items() if m is central[0])
@@ -109,10 +123,13 @@ class TD3TorchLearner(TorchLearner):
         if getattr(self.config, "torch_num_threads", None):
             torch.set_num_threads(int(self.config.torch_num_threads))
         super().build()
-        # the target nets live on the Learner only (EnvRunners build inference-only views without them)
+        # the target nets live on the Learner only (EnvRunners build inference-only views without them);
+        # with num_learners > 1 RLlib has wrapped each module in DDP (after broadcasting rank 0's weights)
         self.module.foreach_module(
-            lambda mid, m: m.make_target_networks() if isinstance(m, _WITH_TARGETS) else None
+            lambda mid, m: _unwrapped(m).make_target_networks() if isinstance(_unwrapped(m), _WITH_TARGETS)
+            else None
         )
+        self._world = dist.get_world_size() if dist.is_available() and dist.is_initialized() else 1
         self._team = _TeamView(self.module)
         # RLlib's grad_clip / grad_clip_by, applied per optimizer step to the parameters that step updates
         # (the critic; each actor module; the training GRU), as RLlib clips per module
@@ -130,8 +147,7 @@ class TD3TorchLearner(TorchLearner):
     @override(TorchLearner)
     def configure_optimizers_for_module(self, module_id, config=None) -> None:
         cfg = config or self.config
-        m = self._module[module_id]
-        m = m.unwrapped() if hasattr(m, "unwrapped") else m
+        m = _unwrapped(self._module[module_id])
         if isinstance(m, (TD3TorchRLModule, TD3ActorRLModule)):
             p = list(m.actor.parameters())
             self.register_optimizer(module_id=module_id, optimizer_name="actor",
@@ -186,6 +202,7 @@ class TD3TorchLearner(TorchLearner):
             lc = td3_math.critic_loss(q1, q2, y)
             critic_opt.zero_grad(set_to_none=True)
             lc.backward()
+            lc = self._average_over_learners(self._clip_critic, lc)
             if self._finite(lc):
                 self._clip_gradients(self._clip_critic)
                 critic_opt.step()
@@ -198,6 +215,7 @@ class TD3TorchLearner(TorchLearner):
                 for o in actor_opts:
                     o.zero_grad(set_to_none=True)
                 la.backward()
+                la = self._average_over_learners(team.actor_params, la)
                 if self._finite(la):
                     for params in self._clip_actors:
                         self._clip_gradients(params)
@@ -241,6 +259,21 @@ class TD3TorchLearner(TorchLearner):
             total = torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g) for g in grads]))
             torch._foreach_mul_(grads, torch.clamp(c / (total + 1e-6), max=1.0))
 
+    def _average_over_learners(self, params, loss: torch.Tensor) -> torch.Tensor:
+        """Data-parallel learners: the gradients of ``params`` and ``loss`` averaged over all learners in
+        one all-reduce (what DDP's backward hooks would do); returns the averaged loss. One learner: as is."""
+        if self._world <= 1:
+            return loss
+        grads = [p.grad if p.grad is not None else torch.zeros_like(p) for p in params]
+        flat = torch.cat([g.reshape(-1) for g in grads] + [loss.detach().reshape(1)])
+        dist.all_reduce(flat)
+        flat /= self._world
+        offset = 0
+        for p, g in zip(params, grads):
+            p.grad = flat[offset:offset + g.numel()].view_as(p).clone()
+            offset += g.numel()
+        return flat[-1]
+
     def _finite(self, loss: torch.Tensor) -> bool:
         # RLlib's torch_skip_nan_gradients=True *applies* NaN gradients; skip such a step here instead.
         if torch.isfinite(loss):
@@ -258,6 +291,7 @@ class TD3TorchLearner(TorchLearner):
             loss = loss + torch.nn.functional.mse_loss(est[:, -2] / scale, dep_prev / scale)
         opt.zero_grad(set_to_none=True)
         loss.backward()
+        loss = self._average_over_learners(self._clip_estimator, loss)
         if self._finite(loss):
             self._clip_gradients(self._clip_estimator)
             opt.step()
