@@ -283,6 +283,9 @@ def print_matcher_section(quick: bool) -> list[dict]:
         runs = [("random", 50, 8), ("follow", 50, 10)]
     print("\nfast 2D matcher vs full-window grid search (estimator.matcher fast / grid, same run, same inputs; "
           "CPU time of this process)")
+    # untimed warm-up: the fast matcher's compiled dish kernels are built (or loaded from numba's cache)
+    # once per process, which is not the per-step cost being compared
+    bench_matchers("parabolic_2d", 3, {}, 16, 2, "follow")
     out = []
     for controller, e, steps in runs:
         print(f"\n{controller} episodes: E = {e}, {steps} steps, from {'random starts' if controller == 'random' else 'the CRB formation'}")
