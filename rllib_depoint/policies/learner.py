@@ -53,6 +53,12 @@ TEAM_CRITIC_ID = "shared_critic"
 _WITH_TARGETS = (TD3TorchRLModule, TD3ActorRLModule, TeamCriticRLModule)
 
 
+def _tensor(a) -> torch.Tensor:
+    """A tensor of rows handed to the Learner: a copy, since rows sent to a remote Learner arrive as read-only
+    arrays (torch warns on those and could not own them)."""
+    return torch.tensor(np.asarray(a))
+
+
 def _unwrapped(m):
     """The RLModule inside RLlib's DDP wrapper (num_learners > 1), or ``m`` itself."""
     return m.unwrapped() if hasattr(m, "unwrapped") else m
@@ -316,11 +322,11 @@ class TD3TorchLearner(TorchLearner):
     def fit_normalizer(self, obs_block: np.ndarray, dep: np.ndarray, dep_next: np.ndarray) -> None:
         """Freeze input/target scales fitted on warm-up data into the estimator and featurizer buffers."""
         team = self._team
-        obs, dep = torch.as_tensor(obs_block), torch.as_tensor(dep)
+        obs, dep = _tensor(obs_block), _tensor(dep)
         if team.estimator is not None:
             team.candidate.fit_normalizer(obs, dep)
             team.estimator.load_state_dict(team.candidate.state_dict())  # untrained: exactly the anchor
-        team.featurizer.fit_normalizer(obs, torch.as_tensor(dep_next) - dep)
+        team.featurizer.fit_normalizer(obs, _tensor(dep_next) - dep)
         team.broadcast_estimator()
 
     @torch.no_grad()
@@ -334,8 +340,8 @@ class TD3TorchLearner(TorchLearner):
         team = self._team
         if team.estimator is None:
             return {}
-        obs = torch.as_tensor(rows[NEXT_OBS])
-        dep = torch.as_tensor(rows[DEP_NEXT])
+        obs = _tensor(rows[NEXT_OBS])
+        dep = _tensor(rows[DEP_NEXT])
 
         def rmse(est) -> float:
             return float((est[:, -1] - dep).pow(2).sum(-1).mean().sqrt())
@@ -359,9 +365,9 @@ class TD3TorchLearner(TorchLearner):
         if team.estimator is None:
             return float("nan")
         opt = self.get_optimizer(team.critic_id, "estimator")
-        obs = torch.as_tensor(rows[NEXT_OBS])
-        dep_last = torch.as_tensor(rows[DEP_NEXT])
-        dep_prev = torch.as_tensor(rows[DEP])
+        obs = _tensor(rows[NEXT_OBS])
+        dep_last = _tensor(rows[DEP_NEXT])
+        dep_prev = _tensor(rows[DEP])
         with torch.no_grad():
             rmse_before = float((team.candidate(obs)[:, -1] - dep_last).pow(2).sum(-1).mean().sqrt())
         gen = torch.Generator().manual_seed(int(seed))
