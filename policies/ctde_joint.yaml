@@ -29,5 +29,6 @@ estimator:      # GRU de-pointing estimator (paper III-C, Fig. 3)
   gate: true              # a trained GRU acts only once it measures a fresh episode better
 residual_gate:  # after training: the residual formation's scale, chosen on validation episodes (offset actions)
   enabled: true
-  episodes: 50            # per candidate scale
+  episodes: 200           # per candidate scale and start protocol (random, formation)
   scales: [0.0, 0.5, 1.0] # 0: the base formation (no residual), 1: the actor as trained
+  rule: one_se            # the smallest scale within one paired standard error of the best; or: best

@@ -129,7 +129,7 @@ def cmd_evaluate(args) -> int:
     check_output_target(out, overwrite=args.overwrite)
     with output_dir(out, "evaluate", overwrite=args.overwrite) as tmp:
         evaluate_policy(args.source, episodes=args.episodes, out=tmp, baselines=tuple(args.baselines),
-                        split=args.split)
+                        split=args.split, start=args.start)
     print(f"wrote {out}/")
     return 0
 
@@ -141,7 +141,7 @@ def cmd_reproduce(args) -> int:
     reproduce(args.rows, seeds, args.quick, Path(args.runs), Path(args.results), args.parallel,
               args.episodes or (50 if args.quick else 500), args.resume, steps=args.steps,
               report_only=args.report_only, address=args.address, tracking_uri=args.tracking_uri,
-              setting=args.setting, table=args.table)
+              setting=args.setting, table=args.table, reevaluate=args.reevaluate)
     return 0
 
 
@@ -225,6 +225,10 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--baselines", nargs="*", choices=["static", "follow", "kalman"],
                    default=["static", "follow", "kalman"],
                    help="classical baselines evaluated on the same episodes (default: static follow kalman)")
+    e.add_argument("--start", choices=["random", "formation"], default="random",
+                   help="where the policy's UAVs start: random (the paper's, default) or formation (in the "
+                        "classical controllers' CRB formation on the nominal direction, where they start); "
+                        "a run's actor gate is chosen for each")
     e.set_defaults(func=cmd_evaluate)
     from .tracking import cli_commands  # register, export, evaluate models:/...
 
@@ -248,6 +252,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Ray cluster to run the trainings on (default $RAY_ADDRESS, else a local Ray)")
     r.add_argument("--tracking-uri", default=None,
                    help="MLflow tracking URI (default $MLFLOW_TRACKING_URI or sqlite:///mlflow.db)")
+    r.add_argument("--reevaluate", action="store_true",
+                   help="train nothing: evaluate every finished training of --runs again (its actor gate "
+                        "chosen again where it predates the per-start gates), then rewrite the table")
     r.add_argument("--report-only", action="store_true",
                    help="only rewrite table1.md/.csv and the plots from the runs that exist")
     add_setting_option(r, "each Table I row (the Fig. 4 rows keep the paper's)")

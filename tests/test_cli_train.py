@@ -98,6 +98,17 @@ def test_reproduce_tiny_runs_two_seeds_as_concurrent_ray_tasks_and_writes_table(
     # a second call with --resume trains nothing and rewrites the same table
     assert main(["reproduce", "--rows", "1d_uav_parabolic", "--seeds", "2", "--runs", str(runs),
                  "--results", str(results), "--resume", "--report-only"]) == 0
+    # both start protocols, each paired: the formation-start evaluation with the run's formation-start gate
+    assert float(trained["gru_formation_start"]) > 0 and float(trained["gru_vs_kalman_formation_start"]) > 0
+    assert len(trained["residual_scales_formation_start"].split("/")) == 2
+    # --reevaluate trains nothing and evaluates every finished training again
+    run0 = runs / "1d_uav_parabolic_s0"
+    trained_at = (run0 / "metrics.csv").stat().st_mtime
+    evaluated_at = (run0 / "eval_formation" / "summary.json").stat().st_mtime
+    assert main(["reproduce", "--rows", "1d_uav_parabolic", "--seeds", "2", "--episodes", "2", "--runs", str(runs),
+                 "--results", str(results), "--quick", "--reevaluate", "--parallel", "1", "--tracking-uri", uri]) == 0
+    assert (run0 / "metrics.csv").stat().st_mtime == trained_at
+    assert (run0 / "eval_formation" / "summary.json").stat().st_mtime > evaluated_at
 
 
 def test_train_and_evaluate_in_the_project_setting(tmp_path, ray_session):

@@ -17,7 +17,14 @@ from rllib_depoint.errors import UserInputError
 from rllib_depoint.evaluation import seeds
 from rllib_depoint.evaluation.controllers import ZeroResidualController
 from rllib_depoint.evaluation.rollout import run_episodes
-from rllib_depoint.experiments.residual_gate import GATE_FILE, load_run_policy, read_gate, select_scale
+from rllib_depoint.experiments.residual_gate import (
+    EPISODES_FILE,
+    GATE_FILE,
+    choose_by_rule,
+    load_run_policy,
+    read_gate,
+    select_scale,
+)
 from rllib_depoint.policies import make_algorithm_config
 from rllib_depoint.policies.export import export_policy, load_policy
 from rllib_depoint.policies.inference import _acting
@@ -60,7 +67,8 @@ def test_the_gate_closes_on_a_residual_that_hurts_and_scores_on_validation_episo
     assert list(by) == [0.0, 0.5, 1.0] and record["scale"] == 0.0
     assert by[0.0] < by[1.0]
     assert record["split"] == "validation" and record["first_episode_seed"] in seeds.VALIDATION
-    assert record["score"] == "kalman_on_match"  # no GRU: the Kalman filter on its match, Table I's 'ours'
+    # no GRU: the only measurement is the Kalman filter on its match (Table I's 'ours')
+    assert {c["measurement"] for c in record["candidates"]} == {"kalman"} and record["measurement"] == "kalman"
     assert policy.residual_scale == 1.0  # choosing does not change the policy
     # scale 0 is the zero-residual controller exactly: the same formation on the same validation episodes
     first = record["first_episode_seed"]
@@ -69,7 +77,28 @@ def test_the_gate_closes_on_a_residual_that_hurts_and_scores_on_validation_episo
     assert by[0.0] == pytest.approx(float(ref.kalman_rmse_deg.mean()), rel=1e-12)
 
 
-def test_ties_keep_the_actor_as_trained(random_residual_policy):
+def test_the_one_standard_error_rule_keeps_the_base_formation_unless_the_residual_is_clearly_better():
+    rng = np.random.default_rng(0)
+    base = rng.normal(0.04, 0.004, size=200)
+    noise = rng.normal(0.0, 0.002, size=(2, 200))
+    noise -= noise.mean(axis=1, keepdims=True)  # paired differences of std 0.002 deg: one SE is 0.00014 deg
+    # the residual better by 0.0001 / 0.00005 deg on the mean, within one paired standard error: the base
+    slightly = np.stack([base, base - 0.0001 + noise[0], base - 0.00005 + noise[1]])
+    assert choose_by_rule([0.0, 0.5, 1.0], slightly, "best") != 0  # the lowest mean is a residual ...
+    assert choose_by_rule([0.0, 0.5, 1.0], slightly, "one_se") == 0  # ... but not by more than validation tells
+    # better by 0.002 deg (5 %) with the same noise: the residual is kept; of two residuals within one SE of
+    # each other the smaller one
+    clearly = np.stack([base, base - 0.002 + noise[0], base - 0.00205 + noise[1]])
+    assert choose_by_rule([0.0, 0.5, 1.0], clearly, "best") == 2
+    assert choose_by_rule([0.0, 0.5, 1.0], clearly, "one_se") == 1
+    # exact ties: one_se keeps the base formation, best the actor as trained
+    ties = np.stack([base, base])
+    assert choose_by_rule([0.0, 1.0], ties, "one_se") == 0 and choose_by_rule([0.0, 1.0], ties, "best") == 1
+    with pytest.raises(UserInputError, match="allowed one_se, best"):
+        choose_by_rule([0.0, 1.0], ties, "median")
+
+
+def test_ties_keep_the_actor_as_trained_under_the_best_rule(random_residual_policy):
     policy, scen = random_residual_policy
     actor = policy.modules[0].actor
     saved = {k: v.clone() for k, v in actor.state_dict().items()}
@@ -77,9 +106,10 @@ def test_ties_keep_the_actor_as_trained(random_residual_policy):
         with torch.no_grad():
             for p in actor.parameters():
                 p.zero_()  # a zero actor: every scale flies the same formation
-        record = select_scale(policy, scen, [0.0, 1.0], episodes=2)
+        record = select_scale(policy, scen, [0.0, 1.0], episodes=2, rule="best")
         assert record["candidates"][0]["rmse_deg"] == record["candidates"][1]["rmse_deg"]
         assert record["scale"] == 1.0
+        assert select_scale(policy, scen, [0.0, 1.0], episodes=2)["scale"] == 0.0  # one_se: the base formation
     finally:
         actor.load_state_dict(saved)
 
@@ -120,18 +150,57 @@ def test_train_chooses_the_gate_and_evaluate_applies_it(tmp_path, ray_session, c
     record = json.loads((run / GATE_FILE).read_text())
     latest = (run / "checkpoints" / "latest").resolve()
     assert record["checkpoint"] == latest.name and record["episodes"] == 4 and record["split"] == "validation"
-    assert [c["scale"] for c in record["candidates"]] == [0.0, 0.5, 1.0]
-    assert "residual gate: scale" in capsys.readouterr().out
+    assert record["rule"] == "one_se" and set(record["by_start"]) == {"random", "formation"}
+    for start, rec in record["by_start"].items():  # one gate per start protocol, on the same validation episodes
+        # every scale with both measurements, the classical one first (the order of simplicity)
+        assert rec["start"] == start and [(c["scale"], c["measurement"]) for c in rec["candidates"]] == [
+            (0.0, "kalman"), (0.0, "gru"), (0.5, "kalman"), (0.5, "gru"), (1.0, "kalman"), (1.0, "gru")]
+        assert rec["first_episode_seed"] == seeds.VALIDATION.start
+        assert read_gate(run, latest, start) == rec["scale"]
+    assert record["scale"] == record["by_start"]["random"]["scale"]
+    lines = (run / EPISODES_FILE).read_text().splitlines()
+    assert lines[0] == "start,scale,measurement,episode_seed,rmse_deg" and len(lines) == 1 + 2 * 6 * 4
+    assert "residual gate (random starts): scale" in capsys.readouterr().out
     assert read_gate(run, latest) == record["scale"]
     assert read_gate(run, latest.parent / "ckpt-999999") == 1.0  # another checkpoint: not gated
 
     # closed by hand: the policy then flies the zero-residual formation on the same test episodes
     assert main(["gate", str(run), "--scales", "0", "--episodes", "2"]) == 0
     assert load_run_policy(latest, run).residual_scale == 0.0
+    # the measurement gate: with the GRU's correction scaled by 0 the policy reports the tracker's estimate,
+    # which is the Kalman filter on its own matches; export and the ONNX graph carry it
+    policy = load_run_policy(latest, run)
+    policy.estimate_scale = 0.0
+    scen = load_scenario(json.loads((run / "config.json").read_text())["scenario"])
+    first = seeds.VALIDATION.start
+    from rllib_depoint.experiments.evaluate import PolicyController
+
+    stats = run_episodes(BatchedDepointEnv(scen, num_envs=3, seed=first), PolicyController(policy), 3, seed=first,
+                         with_crb=False)
+    np.testing.assert_allclose(stats.own_rmse_deg, stats.kalman_rmse_deg, rtol=1e-6)
+    again = load_policy(export_policy(policy, tmp_path / "kalman_measured"))
+    assert again.estimate_scale == 0.0
+    lay = again.modules[0].layout
+    blocks = np.random.default_rng(1).normal(size=(2, lay.horizon, lay.n_features)).astype(np.float32)
+    anchor = again.modules[0].estimator.anchor(torch.as_tensor(blocks))[:, -1].numpy()
+    np.testing.assert_allclose(again.estimate_deg(blocks), anchor, atol=1e-6)
+    import onnxruntime as ort
+
+    from rllib_depoint.policies.onnx_export import export_onnx
+
+    sess = ort.InferenceSession(str(export_onnx(again, tmp_path / "kalman_measured.onnx")))
+    np.testing.assert_allclose(sess.run(None, {sess.get_inputs()[0].name: blocks})[1], anchor, atol=1e-5)
     assert main(["evaluate", str(run), "--episodes", "4", "--baselines", "static", "--overwrite"]) == 0
     rows = {r["controller"]: r for r in json.loads((run / "eval" / "summary.json").read_text())}
     assert rows["policy"]["condition"].endswith("residual x0")
     assert rows["policy"]["mean_rmse_deg"] == rows["formation"]["mean_rmse_deg"]
+    # from the formation start with its own (closed) gate: the policy flies the Kalman controller's formation
+    # (to float rounding: the offset actions are scaled and clipped)
+    assert main(["evaluate", str(run), "--episodes", "4", "--baselines", "kalman", "--start", "formation",
+                 "--out", str(tmp_path / "eval_formation")]) == 0
+    rows = {r["controller"]: r for r in json.loads((tmp_path / "eval_formation" / "summary.json").read_text())}
+    assert rows["policy"]["mean_rmse_deg"] == rows["formation"]["mean_rmse_deg"]
+    assert rows["policy_kalman"]["mean_rmse_deg"] == pytest.approx(rows["kalman_filtered"]["mean_rmse_deg"], rel=1e-4)
 
     (run / GATE_FILE).write_text("{not json")
     assert main(["evaluate", str(run), "--episodes", "2", "--baselines", "static", "--overwrite"]) == 2

@@ -110,7 +110,7 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
 
         ckpt, run = resolve_run(source)
         saved = read_run_config(run / "config.json")
-        policy = load_run_policy(ckpt, run)  # with the run's actor gate (residual_gate.py)
+        policy = load_run_policy(ckpt, run, start)  # with the run's actor gate for this start (residual_gate.py)
     cfg = load_scenario(saved["scenario"])
     if physics_from is not None:
         other = load_scenario(physics_from)
@@ -120,6 +120,8 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
     label = f"{cfg.name} {saved['policy'].get('name', 'policy')} ({cfg.geometry.n_uavs} UAVs)"
     if policy.residual_scale != 1.0:  # the actor gate chose a smaller residual on validation episodes
         label += f", residual x{policy.residual_scale:g}"
+    if getattr(policy, "estimate_scale", 1.0) != 1.0 and policy.has_estimator:  # the measurement gate
+        label += ", tracker's estimate" if policy.estimate_scale == 0 else f", GRU correction x{policy.estimate_scale:g}"
     starts = None
     if start == "formation":
         from ..evaluation.limits import centred_formation_deg
@@ -133,7 +135,8 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
         base_env = BatchedDepointEnv(with_step_actions(cfg), num_envs=env.num_envs, seed=seed)
     conditions += classical_conditions(base_env, baselines)
     if cfg.action.mode == "offset" and cfg.action.base != "none":
-        # the residual policy's own starting point, in its own action space and from random starts
+        # the residual policy's own starting point, in its own action space and from the policy's starts: the
+        # Kalman controller's formation flown from them (the paired classical controller of a random start)
         conditions.append(Condition("formation", f"{cfg.name} zero residual ({cfg.geometry.n_uavs} UAVs, "
                                                  f"{cfg.action.base} formation)", ZeroResidualController(starts),
                                  env))

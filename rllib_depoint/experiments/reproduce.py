@@ -74,6 +74,8 @@ STEPS_1D, STEPS_2D = 12_000, 15_000
 #: project's setting only, and round 4 trained Fig. 4 with them for 30k steps: the GRU did not learn
 #: (0.29 deg over 3 seeds against round 1's 0.047 deg; docs/results/README.md)
 STEPS_FIG4 = 40_000
+#: ``--quick``: validation episodes per candidate of the actor gate (the policy YAMLs' 200 otherwise)
+QUICK_GATE_EPISODES = 20
 
 
 def _t1(key, condition, env, policy, n_uavs, paper_mean, paper_min, paper_max, steps=STEPS_2D, overrides=None,
@@ -138,10 +140,12 @@ TABLES = {"table1": (ROWS, "table1"), "beyond": (BEYOND_ROWS, "beyond_paper")}
 def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, results: Path, parallel: int,
               episodes: int, resume: bool, steps: int | None = None, report_only: bool = False,
               address: str | None = None, tracking_uri: str | None = None,
-              setting: str | None = DEFAULT_SETTING, table: str = "table1") -> list[dict]:
+              setting: str | None = DEFAULT_SETTING, table: str = "table1", reevaluate: bool = False) -> list[dict]:
     """``setting``: the measurement-system setting of every row that does not fix its own (the Fig. 4
     rows run the paper's); None or ``none``: the scenario YAMLs as written.  ``table``: ``table1`` (the
-    paper's Table I) or ``beyond`` (the scenarios beyond the paper, docs/results/beyond_paper.md)."""
+    paper's Table I) or ``beyond`` (the scenarios beyond the paper, docs/results/beyond_paper.md).
+    ``reevaluate``: train nothing; every finished training's actor gate is chosen again where its file
+    predates the per-start gates, and its test evaluations are run again (e.g. after an evaluation change)."""
     from ..env.config import setting_name
 
     if table not in TABLES:
@@ -152,6 +156,9 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
         raise UserInputError(f"--rows: unknown row(s) {unknown}; allowed: {', '.join(all_rows)}")
     setting = setting or "none"
     selected = [replace(all_rows[k], setting=all_rows[k].setting or setting) for k in (rows or all_rows)]
+    if quick:  # the actor gate on fewer validation episodes (the full budget's 200 x 2 starts x 3 scales)
+        selected = [replace(r, overrides={**r.overrides, "residual_gate.episodes": QUICK_GATE_EPISODES})
+                    if r.policy else r for r in selected]
     fixed = sorted({f"{r.key}: {r.setting}" for r in selected if all_rows[r.key].setting})
     print(f"reproduce: {len(selected)} rows, setting {setting_name(setting)}"
           + (f" ({'; '.join(fixed)})" if fixed else ""), flush=True)
@@ -164,9 +171,13 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
         row_steps = steps or (row.quick_steps if quick else row.steps)
         for s in range(seeds):
             run = out_runs / f"{row.key}_s{s}"
+            done = (run / "checkpoints" / "latest").exists()
+            if reevaluate:
+                if done:
+                    jobs.append((row, s, run, row_steps, "evaluate"))
+                continue
             if (run / "eval" / "summary.json").is_file():
                 continue
-            done = (run / "checkpoints" / "latest").exists()
             jobs.append((row, s, run, row_steps, done and resume))
     # seed 0 of every row first: a reproduction stopped part-way has every row, not every seed of a few
     jobs.sort(key=lambda j: j[1])
@@ -179,9 +190,11 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
     def rate(row) -> float:
         return 150.0 if row.overrides.get("td3.hidden") == NETS["td3.hidden"] else 60.0
 
-    est = sum(j[3] / rate(j[0]) for j in jobs) / max(1, parallel) + eval_s * len(jobs) / max(1, parallel)
+    est = (sum(j[3] / rate(j[0]) for j in jobs if j[4] != "evaluate") / max(1, parallel)
+           + eval_s * len(jobs) / max(1, parallel))
     if not report_only:
-        print(f"{len(jobs)} trainings to run, {parallel} at a time; expected about {est / 60:.0f} min")
+        what = "evaluations" if reevaluate else "trainings"
+        print(f"{len(jobs)} {what} to run, {parallel} at a time; expected about {est / 60:.0f} min")
     static_rows: dict[str, dict] = {}
 
     def write_table() -> list[dict]:
@@ -222,14 +235,13 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
     return write_table()
 
 
-def _train_and_evaluate(row: dict, seed: int, run: str, steps: int, resume: bool, episodes: int,
+def _train_and_evaluate(row: dict, seed: int, run: str, steps: int, resume: bool | str, episodes: int,
                         with_baselines: bool, tracking_uri: str) -> str:
     """One (row, seed) job: ``depoint train`` then ``depoint evaluate`` in this process (a Ray task),
-    its console output in ``<run>.log`` beside the run folder.  Returns the run folder."""
+    its console output in ``<run>.log`` beside the run folder; ``resume="evaluate"``: no training (the
+    gate chosen again only where it predates the per-start gates).  Returns the run folder."""
     import contextlib
 
-    from ..outputs import output_dir
-    from .evaluate import evaluate_policy
     from .train import train_run
 
     run_path = Path(run)
@@ -237,15 +249,42 @@ def _train_and_evaluate(row: dict, seed: int, run: str, steps: int, resume: bool
     with (run_path.parent / f"{run_path.name}.log").open("a") as log, contextlib.redirect_stdout(log), \
             contextlib.redirect_stderr(log):
         r = Row(**row)
-        train_run(_scenario_file(r.env), _policy_file(r.policy), run_path,
-                  steps, seed, n_uavs=r.n_uavs, resume=resume, progress=False, policy_overrides=dict(r.overrides),
-                  env_overrides=dict(r.env_overrides), tracking_uri=tracking_uri, setting=r.setting)
-        # baselines do not depend on the training seed: seed 0 evaluates them for the row
-        baselines = ("static", "follow", "kalman") if with_baselines else ()
-        with output_dir(run_path / "eval", "evaluate", overwrite=True) as tmp:
-            evaluate_policy(run_path, episodes=episodes, out=tmp, baselines=baselines,
-                            physics_from=_scenario_file(r.eval_env) if r.eval_env else None, start=r.start)
+        if resume == "evaluate":
+            from .evaluate import resolve_run
+            from .residual_gate import ensure_gate
+
+            ensure_gate(run_path, resolve_run(run_path)[0])
+        else:
+            train_run(_scenario_file(r.env), _policy_file(r.policy), run_path, steps, seed, n_uavs=r.n_uavs,
+                      resume=bool(resume), progress=False, policy_overrides=dict(r.overrides),
+                      env_overrides=dict(r.env_overrides), tracking_uri=tracking_uri, setting=r.setting)
+        evaluate_row_run(r, run_path, episodes, with_baselines)
     return run
+
+
+#: the second evaluation of a random-start row: the policy (and its zero residual) from the classical
+#: controllers' formation start, with the run's formation-start gate; the Kalman controller starts there
+#: in ``eval/`` already, on the same test episodes
+FORMATION_EVAL = "eval_formation"
+
+
+def evaluate_row_run(r: Row, run_path: Path, episodes: int, with_baselines: bool) -> None:
+    """A row's test evaluations of one trained run: ``eval/`` from the row's start (seed 0 with the
+    classical baselines, which do not depend on the training seed), and for a gated random-start row also
+    ``eval_formation/`` (every condition paired, starts included, in both protocols)."""
+    from ..outputs import output_dir
+    from .evaluate import evaluate_policy
+    from .residual_gate import GATE_FILE
+
+    physics = _scenario_file(r.eval_env) if r.eval_env else None
+    baselines = ("static", "follow", "kalman") if with_baselines else ()
+    with output_dir(run_path / "eval", "evaluate", overwrite=True) as tmp:
+        evaluate_policy(run_path, episodes=episodes, out=tmp, baselines=baselines, physics_from=physics,
+                        start=r.start)
+    if r.start == "random" and (run_path / GATE_FILE).is_file():
+        with output_dir(run_path / FORMATION_EVAL, "evaluate", overwrite=True) as tmp:
+            evaluate_policy(run_path, episodes=episodes, out=tmp, baselines=(), physics_from=physics,
+                            start="formation")
 
 
 def _run_on_ray(jobs, parallel: int, episodes: int, tracking_uri: str, on_done=None) -> None:
@@ -279,7 +318,10 @@ TABLE_COLUMNS = ["row", "condition", "paper_mean", "paper_min_max", "seeds",
                  "ours_mean", "ours_std", "ours_ci95", "ours_min", "ours_max",
                  "gru_mean", "gru_std", "gru_ci95", "policy_kalman_mean", "policy_kalman_std",
                  "kalman", "follow", "follow_kalman", "static", "static_kalman", "formation", "crb", "floor",
-                 "gru_vs_kalman", "formation_kalman", "gru_vs_same_start", "residual_scales"]
+                 "gru_vs_kalman", "formation_kalman", "gru_vs_same_start", "residual_scales",
+                 # the formation-start protocol (eval_formation/): the policy from where the Kalman controller starts
+                 "gru_formation_start", "gru_formation_start_std", "policy_kalman_formation_start",
+                 "gru_vs_kalman_formation_start", "residual_scales_formation_start"]
 
 
 def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
@@ -303,13 +345,18 @@ def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
                    static=st["mean_rmse_deg"], static_kalman=by["static_kalman"]["mean_rmse_deg"],
                    crb=st["crb_rmse_deg"], floor=limits(env)["kalman_floor_deg"])
         return res
-    per_seed, floors, scales = [], [], []
+    per_seed, floors, scales, formation_seeds, formation_scales = [], [], [], [], []
     for s in range(seeds):
         f = out_runs / f"{row.key}_s{s}" / "eval" / "summary.json"
         if f.is_file():
             per_seed.append({r["controller"]: r for r in json.loads(f.read_text())})
             gate = f.parent.parent / GATE_FILE
-            scales.append(f"{json.loads(gate.read_text())['scale']:g}" if gate.is_file() else "–")
+            record = json.loads(gate.read_text()) if gate.is_file() else None
+            scales.append(_gate_scale(record, row.start))
+            ff = f.parent.parent / FORMATION_EVAL / "summary.json"
+            if ff.is_file():
+                formation_seeds.append({r["controller"]: r for r in json.loads(ff.read_text())})
+                formation_scales.append(_gate_scale(record, "formation"))
             lim = f.with_name("limits.json")
             if lim.is_file():
                 floors.append(json.loads(lim.read_text())["kalman_floor_deg"])
@@ -341,7 +388,26 @@ def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
     res["formation_kalman"] = _baseline(per_seed, "formation_kalman")
     same = np.nanmin([res["formation_kalman"], res["policy_kalman_mean"]])
     res["gru_vs_same_start"] = res["gru_mean"] / same if same == same else float("nan")
+    if formation_seeds:  # both protocols paired in everything, the starts included
+        def fcol(key: str) -> np.ndarray:
+            return np.array([p[key]["mean_rmse_deg"] for p in formation_seeds if key in p])
+
+        gf = fcol("policy_gru") if "policy_gru" in formation_seeds[0] else fcol("policy_kalman")
+        res.update(gru_formation_start=_mean(gf), gru_formation_start_std=seed_std(gf),
+                   policy_kalman_formation_start=_mean(fcol("policy_kalman")),
+                   residual_scales_formation_start="/".join(formation_scales))
+        best_f = np.nanmin([res["kalman"], res["policy_kalman_formation_start"]])
+        res["gru_vs_kalman_formation_start"] = res["gru_formation_start"] / best_f if best_f == best_f else float("nan")
     return res
+
+
+def _gate_scale(record: dict | None, start: str) -> str:
+    """The gate's choice for a start protocol as the table prints it: the residual scale, and K where the
+    tracker's estimate was kept as the measurement (G: the GRU's); – where none was chosen."""
+    if record is None:
+        return "–"
+    chosen = record.get("by_start", {}).get(start, record)
+    return f"{chosen['scale']:g}" + {"kalman": "K", "gru": "G"}.get(chosen.get("measurement"), "")
 
 
 def _mean(values: np.ndarray) -> float:
@@ -449,26 +515,36 @@ def _write_results(table: list[dict], results: Path, quick: bool, episodes: int)
              "variance) on the policy's matches. Kalman controller: the CRB formation on the filter's "
              "prediction, scored by its filter: the strongest classical measurement. follow: the classical "
              "formation-following baseline (its match; + Kalman: filtered). CRB: one step's bound at the "
-             "policy's positions; floor: the Riccati floor of a tracker fed one-step-CRB matches. GRU / "
-             "classical: the GRU's RMSE over the better of the two Kalman columns (< 1: the learned "
-             "measurement wins). same starts: the GRU over the better of the Kalman filter on the policy's "
-             "matches and the Kalman controller's formation flown from the policy's random starts (zero "
-             "residual, Kalman-filtered; the Kalman controller column starts in formation on the nominal "
-             "direction). residual: the scale of the actor's residual formation the actor gate chose "
-             "on validation episodes, per seed (0: the Kalman controller's formation; 1: the actor as "
-             "trained; docs/algorithm.md).", "",
-             "| condition | paper avg | ours: match | ours: GRU | ours: Kalman on match | Kalman controller "
-             "| follow / + Kalman | static | CRB (1 step) | floor | GRU / classical | same starts | residual | seeds |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "policy's positions; floor: the Riccati floor of a tracker fed one-step-CRB matches.", "",
+             "Two start protocols, each paired in everything (the de-pointing, the noise and the UAV starts): "
+             "**random starts** (the paper's: every UAV starts at random in the test area; the 'ours' columns) "
+             "and **formation starts** (every UAV starts in the CRB formation on the nominal direction). Kalman "
+             "controller, random starts: its formation flown from the policy's random starts (the policy's "
+             "action space with a zero residual), scored by the filter; formation start: where it starts by "
+             "design. GRU / classical: the GRU's RMSE over the better classical measurement of the same "
+             "protocol (the Kalman filter on the policy's matches, the Kalman controller); < 1: the learned "
+             "measurement wins. gate: what the gate chose on validation episodes per seed and protocol "
+             "(docs/algorithm.md): the scale of the actor's residual formation (0: the Kalman controller's "
+             "formation; 1: the actor as trained) and the measurement (G: the GRU; K: the Kalman tracker's "
+             "estimate the GRU refines, kept where the GRU did not measure validation episodes better by more "
+             "than their standard error); the GRU column is that gated measurement.", "",
+             "| condition | paper avg | ours: match | ours: GRU | ours: Kalman on match | Kalman controller, "
+             "random starts / formation start | follow / + Kalman | static | CRB (1 step) | floor | "
+             "GRU / classical | gate | formation starts: GRU | GRU / classical | gate | seeds |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in table:
         paper = "–" if r["paper_mean"] != r["paper_mean"] else f"{r['paper_mean']:.3f}"
+        scales = {k: r.get(k) if isinstance(r.get(k), str) else "–"
+                  for k in ("residual_scales", "residual_scales_formation_start")}
         lines.append(
             f"| {r['condition']} | {paper} | {_pm(r['ours_mean'], r['ours_std'], r['ours_ci95'])} | "
             f"{_pm(r['gru_mean'], r['gru_std'], r['gru_ci95'])} | {_pm(r['policy_kalman_mean'], r['policy_kalman_std'])} | "
-            f"{_num(r['kalman'])} | {_num(r['follow'])} / {_num(r['follow_kalman'])} | {_num(r['static'])} | "
-            f"{_num(r['crb'])} | {_num(r['floor'])} | {_ratio(r['gru_vs_kalman'])} | "
-            f"{_ratio(r.get('gru_vs_same_start', float('nan')))} | "
-            f"{r.get('residual_scales', '–') if isinstance(r.get('residual_scales'), str) else '–'} | {r['seeds']} |")
+            f"{_num(r['formation_kalman'])} / {_num(r['kalman'])} | {_num(r['follow'])} / {_num(r['follow_kalman'])} | "
+            f"{_num(r['static'])} | {_num(r['crb'])} | {_num(r['floor'])} | "
+            f"{_ratio(r.get('gru_vs_same_start', float('nan')))} | {scales['residual_scales']} | "
+            f"{_pm(r['gru_formation_start'], r['gru_formation_start_std'])} | "
+            f"{_ratio(r['gru_vs_kalman_formation_start'])} | {scales['residual_scales_formation_start']} | "
+            f"{r['seeds']} |")
     (results / "table1.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

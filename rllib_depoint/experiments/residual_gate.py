@@ -6,11 +6,16 @@ Kalman controller's formation, the strongest classical measurement; a residual t
 reward can still make the measurement worse than that (Table I round 4: 1.02-1.16x the Kalman controller on
 8 of 9 rows).  The GRU already has a gate (it replaces the acting estimator only where it measures held-out
 episodes better); this is the same rule for the formation: after training, the residual is scaled by each
-candidate of ``residual_gate.scales`` on the same **validation** episodes, and the scale whose episodes the
-policy measures best (its GRU measurement, or the Kalman filter on its match without a GRU) is kept.
+candidate of ``residual_gate.scales`` on the same **validation** episodes, and the policy's measurement (its
+GRU, or the Kalman filter on its match without a GRU) picks the scale by the one-standard-error rule: the
+smallest scale whose mean RMSE is within one paired standard error of the best candidate's, so that the
+classical formation is kept unless the residual measures better by more than the validation episodes can
+tell (50 episodes and "the lowest mean" picked 0.5 on 4 of 18 seeds that then lost 1-4 % on test, round 5).
+It is chosen for both start protocols (``STARTS``: the paper's random starts, and in formation).
 
 The choice is written to ``<run>/residual_gate.json`` with the checkpoint it was made for, and applied by
-every loader of a run's policy (``load_run_policy``: evaluate, export, register).  Test episodes are never
+every loader of a run's policy (``load_run_policy``: evaluate, export, register; export and register carry
+the random-start gate, the protocol the policy trained in).  Test episodes are never
 touched.  A run trained on for longer has another checkpoint, so its gate is chosen again.
 """
 
@@ -33,33 +38,99 @@ def applies(scenario) -> bool:
     return scenario.action.mode == "offset" and scenario.action.base != "none"
 
 
-def select_scale(policy, scenario, scales, episodes: int, num_envs: int = 100) -> dict:
-    """Score every candidate scale on validation episodes; returns the gate record (``scale`` the winner)."""
-    from ..env import BatchedDepointEnv
-    from ..evaluation.rollout import run_episodes
-    from .evaluate import PolicyController  # random starts, as the policy trained and the test episodes start
+#: where the UAVs start in the gated episodes: the paper's random starts (the Table I protocol, how the
+#: policy trained) or in the CRB formation on the nominal direction (where the classical controllers start;
+#: ``depoint evaluate --start formation``).  Each protocol has its own gate: a residual that helps the
+#: acquisition from a random start can cost a formation that is already in place.
+STARTS = ("random", "formation")
+#: how the winner is picked from the paired validation scores: ``one_se`` the simplest candidate whose mean
+#: is within one paired standard error of the best (the one-standard-error rule: the classical formation and
+#: measurement unless the learned one is better by more than validation can tell); ``best`` the lowest mean
+#: (ties: the more learned candidate)
+RULES = ("one_se", "best")
+#: the policy's measurement: ``gru`` its GRU, ``kalman`` the Kalman tracker's estimate the GRU refines (the
+#: GRU's correction scaled by 0: ``InferencePolicy.estimate_scale``; the same as the Kalman filter on the
+#: policy's matches, which is how it is scored)
+MEASUREMENTS = ("kalman", "gru")
+EPISODES_FILE = "residual_gate_episodes.csv"
 
-    first = int(seeds.VALIDATION.seeds(episodes)[0])
+
+def choose_by_rule(candidates, scores, rule: str = "one_se") -> int:
+    """Index of the chosen candidate; ``candidates`` in order of simplicity (the classical one first),
+    ``scores`` (n_candidates, n_episodes) the per-episode RMSEs of the same (paired) episodes."""
+    scores = np.asarray(scores, float)
+    means = scores.mean(axis=1)
+    # the lowest mean; among exact ties the later candidate (the actor as trained)
+    best = max(range(len(candidates)), key=lambda i: (-means[i], i))
+    if rule == "best":
+        return best
+    if rule != "one_se":
+        raise UserInputError(f"residual_gate.rule {rule!r}: allowed {', '.join(RULES)}")
+    n = scores.shape[1]
+    for i in range(len(candidates)):  # the simplest (closest to the classical controller) first
+        diff = scores[i] - scores[best]
+        se = float(diff.std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0
+        if means[i] - means[best] <= se:
+            return i
+    return best
+
+
+def score_scales(policy, scenario, scales, episodes: int, num_envs: int = 100, start: str = "random",
+                 offset: int = 0) -> tuple[list[tuple[float, str]], np.ndarray, np.ndarray, int]:
+    """Fly every candidate scale on the same validation episodes (``offset`` into the validation range) and
+    score both measurements of each (``MEASUREMENTS``; the no-GRU ablation has only the tracker's).
+    Returns (candidates (scale, measurement) in order of simplicity, their per-episode RMSE (n, episodes),
+    the per-episode RMSE of each candidate's match, the first episode seed)."""
+    from ..env import BatchedDepointEnv
+    from ..evaluation.limits import centred_formation_deg
+    from ..evaluation.rollout import run_episodes
+    from .evaluate import PolicyController
+
+    if start not in STARTS:
+        raise UserInputError(f"start {start!r}: allowed {', '.join(STARTS)}")
+    first = int(seeds.VALIDATION.seeds(episodes, offset)[0])
     env = BatchedDepointEnv(scenario, num_envs=min(num_envs, episodes), seed=first)
-    rows = []
-    trained = policy.residual_scale
+    starts = centred_formation_deg(env) if start == "formation" else None  # None: random, as in training
+    candidates, own, match = [], [], []
+    trained = policy.residual_scale, policy.estimate_scale
     try:
+        policy.estimate_scale = 1.0
         for s in sorted({float(x) for x in scales}):
             policy.residual_scale = s
-            # without a GRU the policy's measurement is the Kalman filter on its match (Table I's 'ours')
-            stats = run_episodes(env, PolicyController(policy), episodes, seed=first, with_crb=False,
-                                 with_kalman=not policy.has_estimator)
-            score = stats.own_rmse_deg if stats.own_rmse_deg is not None else stats.kalman_rmse_deg
-            rows.append({"scale": s, "rmse_deg": float(np.mean(score)), "match_rmse_deg": float(np.mean(stats.rmse_deg))})
+            stats = run_episodes(env, PolicyController(policy, starts), episodes, seed=first, with_crb=False,
+                                 with_kalman=True)
+            for m, score in (("kalman", stats.kalman_rmse_deg), ("gru", stats.own_rmse_deg)):
+                if score is not None:
+                    candidates.append((s, m))
+                    own.append(score)
+                    match.append(stats.rmse_deg)
     finally:
-        policy.residual_scale = trained
-    best = min(rows, key=lambda r: (r["rmse_deg"], -r["scale"]))  # ties: the larger residual, the actor as trained
-    return {"scale": best["scale"], "split": "validation", "first_episode_seed": first, "episodes": episodes,
-            "score": "gru" if policy.has_estimator else "kalman_on_match", "candidates": rows}
+        policy.residual_scale, policy.estimate_scale = trained
+    return candidates, np.asarray(own), np.asarray(match), first
+
+
+def select_scale(policy, scenario, scales, episodes: int, num_envs: int = 100, start: str = "random",
+                 rule: str = "one_se", offset: int = 0, scores=None) -> dict:
+    """Score every candidate (scale, measurement) on validation episodes; returns the gate record (``scale``
+    and ``measurement`` the winner's).  ``scores``: the output of ``score_scales`` where it ran already."""
+    candidates, own, match, first = scores or score_scales(policy, scenario, scales, episodes, num_envs, start,
+                                                           offset)
+    pick = choose_by_rule(candidates, own, rule)
+    n = own.shape[1]
+    rows = []
+    for i, (s, m) in enumerate(candidates):
+        diff = own[i] - own[pick]
+        rows.append({"scale": s, "measurement": m, "rmse_deg": float(own[i].mean()),
+                     "match_rmse_deg": float(match[i].mean()),
+                     # the paired standard error of this candidate's difference from the chosen one
+                     "paired_se_deg": float(diff.std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0})
+    return {"scale": candidates[pick][0], "measurement": candidates[pick][1], "start": start, "rule": rule,
+            "split": "validation", "first_episode_seed": first, "episodes": episodes, "candidates": rows}
 
 
 def choose_gate(run: Path, checkpoint: Path, settings=None, quiet: bool = False) -> dict | None:
-    """Choose and write ``<run>/residual_gate.json`` for ``checkpoint``; None where no gate applies."""
+    """Choose and write ``<run>/residual_gate.json`` for ``checkpoint``, one gate per start protocol
+    (``STARTS``); None where no gate applies.  The per-episode scores go to ``residual_gate_episodes.csv``."""
     from ..env import load_scenario
     from ..policies import load_policy_config
     from .train import read_run_config
@@ -71,15 +142,36 @@ def choose_gate(run: Path, checkpoint: Path, settings=None, quiet: bool = False)
     if not settings.enabled or not applies(scenario):
         return None
     policy = _load_checkpoint_policy(checkpoint)
-    record = {**select_scale(policy, scenario, settings.scales, settings.episodes), "checkpoint": checkpoint.name}
-    tmp = run / (GATE_FILE + ".tmp")
-    tmp.write_text(json.dumps(record, indent=2))
-    os.replace(tmp, run / GATE_FILE)  # never a half-written gate
+    by_start, lines = {}, [EPISODES_HEADER]
+    for start in STARTS:
+        scores = score_scales(policy, scenario, settings.scales, settings.episodes, start=start)
+        by_start[start] = select_scale(policy, scenario, settings.scales, settings.episodes, start=start,
+                                       rule=settings.rule, scores=scores)
+        lines += episode_lines(start, scores)
+    # the top-level scale is the random-start one (the Table I protocol; files from before by_start hold only it)
+    record = {"scale": by_start["random"]["scale"], "measurement": by_start["random"]["measurement"],
+              "checkpoint": checkpoint.name, "rule": settings.rule, "episodes": settings.episodes,
+              "split": "validation", "by_start": by_start}
+    for path, text in ((run / EPISODES_FILE, "\n".join(lines) + "\n"), (run / GATE_FILE, json.dumps(record, indent=2))):
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(text)
+        os.replace(tmp, path)  # never a half-written gate
     if not quiet:
-        cands = ", ".join(f"{r['scale']:g}: {r['rmse_deg']:.4f}" for r in record["candidates"])
-        print(f"residual gate: scale {record['scale']:g} on {record['episodes']} validation episodes "
-              f"({record['score']} RMSE deg by scale: {cands})", flush=True)
+        for start, rec in by_start.items():
+            cands = ", ".join(f"{r['scale']:g} {r['measurement']}: {r['rmse_deg']:.4f}" for r in rec["candidates"])
+            print(f"residual gate ({start} starts): scale {rec['scale']:g}, {rec['measurement']} measurement on "
+                  f"{rec['episodes']} validation episodes, rule {rec['rule']} (RMSE deg: {cands})", flush=True)
     return record
+
+
+EPISODES_HEADER = "start,scale,measurement,episode_seed,rmse_deg"
+
+
+def episode_lines(start: str, scores) -> list[str]:
+    """``residual_gate_episodes.csv`` rows of one start protocol's ``score_scales`` output."""
+    candidates, own, _, first = scores
+    return [f"{start},{s:g},{m},{first + j},{own[i, j]:.7f}" for i, (s, m) in enumerate(candidates)
+            for j in range(own.shape[1])]
 
 
 def gate_chosen_for(run: Path, checkpoint: Path) -> bool:
@@ -91,21 +183,45 @@ def gate_chosen_for(run: Path, checkpoint: Path) -> bool:
         return False
 
 
-def read_gate(run: Path, checkpoint: Path) -> float:
-    """The residual scale chosen for ``checkpoint`` of ``run`` (1.0: none chosen, or for another checkpoint)."""
+def ensure_gate(run: Path, checkpoint: Path) -> dict | None:
+    """The run's gate for ``checkpoint``, chosen (again) where none was, or where its file predates the
+    per-start measurement gates; None where no gate applies."""
+    if gate_chosen_for(run, checkpoint):
+        record = json.loads((Path(run) / GATE_FILE).read_text())
+        if all("measurement" in r for r in record.get("by_start", {"random": {}}).values()):
+            return record
+    return choose_gate(run, checkpoint)
+
+
+def read_gate(run: Path, checkpoint: Path, start: str = "random") -> float:
+    """The residual scale chosen for ``checkpoint`` of ``run`` and the ``start`` protocol (1.0: none chosen,
+    or for another checkpoint; a gate file from before the per-start gates holds one scale for both)."""
+    return read_gate_choice(run, checkpoint, start)[0]
+
+
+def read_gate_choice(run: Path, checkpoint: Path, start: str = "random") -> tuple[float, float]:
+    """(residual scale, estimate scale) chosen for ``checkpoint`` and ``start``: the estimate scale is 0 where
+    the gate kept the Kalman tracker's estimate as the measurement, 1 for the GRU (and for files from before
+    the measurement gate); (1, 1) where none was chosen or it was chosen for another checkpoint."""
     path = Path(run) / GATE_FILE
     if not path.is_file():
-        return 1.0
+        return 1.0, 1.0
     try:
         record = json.loads(path.read_text())
-        scale, ckpt = record["scale"], record["checkpoint"]
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+        ckpt = record["checkpoint"]
+        chosen = record.get("by_start", {}).get(start, record)
+        scale, measurement = chosen["scale"], chosen.get("measurement", "gru")
+        if measurement not in MEASUREMENTS:
+            raise ValueError(f"measurement {measurement!r}: allowed {', '.join(MEASUREMENTS)}")
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         raise UserInputError(f"{path}: unreadable residual gate ({exc}); delete it and choose it again with "
                              f"depoint gate {run}") from None
     from ..policies.inference import checked_residual_scale
 
     scale = checked_residual_scale(scale, path, "scale")
-    return scale if ckpt == Path(checkpoint).name else 1.0
+    if ckpt != Path(checkpoint).name:
+        return 1.0, 1.0
+    return scale, 0.0 if measurement == "kalman" else 1.0
 
 
 def _load_checkpoint_policy(checkpoint: Path):
@@ -117,10 +233,10 @@ def _load_checkpoint_policy(checkpoint: Path):
     return load_policy(checkpoint / "policy") if is_policy_folder(checkpoint / "policy") else load_inference_policy(checkpoint)
 
 
-def load_run_policy(checkpoint: Path, run: Path):
-    """A run's policy as it measures: the checkpoint's actor with the run's residual gate applied."""
+def load_run_policy(checkpoint: Path, run: Path, start: str = "random"):
+    """A run's policy as it measures: the checkpoint's actor with the run's residual gate for ``start``."""
     policy = _load_checkpoint_policy(checkpoint)
-    policy.residual_scale = read_gate(run, checkpoint)
+    policy.residual_scale, policy.estimate_scale = read_gate_choice(run, checkpoint, start)
     return policy
 
 
@@ -134,7 +250,8 @@ def cmd_gate(args) -> int:
 
     ckpt, run = resolve_run(args.run)
     settings = load_policy_config(read_run_config(run / "config.json")["policy"]).residual_gate
-    changes = {k: v for k, v in (("episodes", args.episodes), ("scales", args.scales)) if v is not None}
+    changes = {k: v for k, v in (("episodes", args.episodes), ("scales", args.scales), ("rule", args.rule))
+               if v is not None}
     settings = validate(ResidualGateSettings, {**settings.model_dump(), **changes, "enabled": True},
                         "depoint gate")
     if choose_gate(run, ckpt, settings) is None:
@@ -153,4 +270,7 @@ def add_gate_parser(sub) -> None:
                    help="validation episodes per candidate (default: the policy's residual_gate.episodes)")
     g.add_argument("--scales", type=float, nargs="+", default=None,
                    help="candidate scales in [0, 1] (default: the policy's residual_gate.scales)")
+    g.add_argument("--rule", choices=RULES, default=None,
+                   help="how the scale is picked (default: the policy's residual_gate.rule): one_se the smallest "
+                        "scale within one paired standard error of the best, best the lowest mean")
     g.set_defaults(func=cmd_gate)

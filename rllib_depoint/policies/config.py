@@ -90,11 +90,16 @@ class ResidualGateSettings(StrictModel):
     enabled: bool = Field(True, description="after training, choose the scale of the actor's residual formation "
                                             "on validation episodes (offset actions on a base formation only; "
                                             "0 keeps the base formation, 1 the actor as trained); false: 1")
-    episodes: int = Field(50, ge=1, le=10_000, description="validation episodes per candidate scale, 1..10000")
+    episodes: int = Field(200, ge=1, le=10_000, description="validation episodes per candidate scale and start "
+                                                            "protocol (random, formation), 1..10000")
     scales: list[Annotated[float, Field(ge=0, le=1)]] = Field(
         default_factory=lambda: [0.0, 0.5, 1.0], min_length=1, max_length=21,
-        description="candidate scales of the residual, each in [0, 1], 1..21 of them; the one with the "
-                    "lowest validation RMSE of the policy's measurement wins (ties: the larger scale)")
+        description="candidate scales of the residual, each in [0, 1], 1..21 of them, scored by the validation "
+                    "RMSE of the policy's measurement")
+    rule: Literal["one_se", "best"] = Field(
+        "one_se", description="how the scale is picked: one_se (the smallest scale within one paired standard "
+                              "error of the best: the base formation unless the residual is clearly better) or "
+                              "best (the lowest mean; ties: the larger scale)")
 
 
 class PolicyConfig(StrictModel):

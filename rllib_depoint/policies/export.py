@@ -165,6 +165,8 @@ def export_policy(source, folder: str | Path, *, scenario: Any = None, policy_na
         "policy": {"name": policy_name or structure, "structure": structure},
         # the actor gate chosen on validation episodes (experiments/residual_gate.py); 1: the actor as trained
         "residual_scale": float(getattr(source, "residual_scale", 1.0)),
+        # the measurement gate: 0 reports the Kalman tracker's estimate the GRU refines, 1 the GRU's
+        "estimate_scale": float(getattr(source, "estimate_scale", 1.0)),
         "output": "actions in [-1, 1], (E, n_uavs * dims), UAV-major; see the module docstring for degrees",
     }
     folder.mkdir(parents=True, exist_ok=True)
@@ -249,6 +251,7 @@ def load_policy(folder: str | Path, num_threads: int | None = 1):
     policy = InferencePolicy(modules, lay.n_uavs, lay.dims, num_threads=num_threads)
     # older exports have no gate: the actor as trained
     policy.residual_scale = checked_residual_scale(meta.get("residual_scale", 1.0), folder / JSON_NAME, "residual_scale")
+    policy.estimate_scale = checked_residual_scale(meta.get("estimate_scale", 1.0), folder / JSON_NAME, "estimate_scale")
     policy.meta = meta
     policy.structure = meta["structure"]
     return policy

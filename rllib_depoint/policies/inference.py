@@ -33,6 +33,11 @@ class InferencePolicy:
         #: the actor gate (experiments/residual_gate.py): the actions are multiplied by this, in [0, 1].
         #: With offset actions on a base formation, 0 is the base formation itself (no residual).
         self.residual_scale = 1.0
+        #: the measurement gate (residual_gate.py): the GRU's correction to the measurement it refines (its
+        #: anchor, the Kalman tracker's estimate in the project setting) is multiplied by this, in [0, 1];
+        #: 0 reports the tracker's estimate itself.  Only the reported measurement: the actor still reads
+        #: the GRU's own output, so the formation does not change with it.
+        self.estimate_scale = 1.0
         for m in self.modules:
             m.eval()
         if num_threads:
@@ -75,9 +80,14 @@ class InferencePolicy:
         if m.estimator is None:
             return None
         obs = torch.as_tensor(np.asarray(obs_blocks, np.float32))
-        est = m.estimator(obs if obs.ndim == 3 else obs[None])
+        obs = obs if obs.ndim == 3 else obs[None]
+        est = m.estimator(obs)
         self._last_estimate = (obs_blocks, est)
-        return est[:, -1].numpy()
+        out = est[:, -1]
+        if self.estimate_scale != 1.0 and m.estimator.layout.anchor_at is not None:
+            anchor = m.estimator.anchor(obs)[:, -1]
+            out = anchor + self.estimate_scale * (out - anchor)
+        return out.numpy()
 
 
 def _acting(modules: dict) -> list:

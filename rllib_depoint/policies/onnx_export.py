@@ -28,11 +28,12 @@ METADATA_KEY = "depoint.policy"
 class PolicyGraph(nn.Module):
     """Observation block -> (actions, GRU estimate): what ``InferencePolicy.act`` / ``estimate_deg`` compute."""
 
-    def __init__(self, modules: list, residual_scale: float = 1.0):
+    def __init__(self, modules: list, residual_scale: float = 1.0, estimate_scale: float = 1.0):
         super().__init__()
         self.acting = nn.ModuleList(modules)
         self.has_estimator = modules[0].estimator is not None
         self.residual_scale = float(residual_scale)  # the actor gate (InferencePolicy.residual_scale)
+        self.estimate_scale = float(estimate_scale)  # the measurement gate (InferencePolicy.estimate_scale)
 
     def forward(self, obs: torch.Tensor):
         outs, first_est = [], None
@@ -45,7 +46,12 @@ class PolicyGraph(nn.Module):
         if self.residual_scale != 1.0:
             actions = actions * self.residual_scale
         if self.has_estimator:
-            return actions, first_est[:, -1]
+            est = first_est[:, -1]
+            estimator = self.acting[0].estimator
+            if self.estimate_scale != 1.0 and estimator.layout.anchor_at is not None:
+                anchor = estimator.anchor(obs)[:, -1]
+                est = anchor + self.estimate_scale * (est - anchor)
+            return actions, est
         return actions
 
 
@@ -59,7 +65,8 @@ def export_onnx(policy, path: str | Path, opset: int | None = None) -> Path:
     # the exporter logs one warning per torchvision op it cannot register (torchvision is not a dependency)
     logging.getLogger("torch.onnx._internal.exporter._registration").setLevel(logging.ERROR)
     path = Path(path)
-    graph = PolicyGraph(list(policy.modules), getattr(policy, "residual_scale", 1.0)).eval()
+    graph = PolicyGraph(list(policy.modules), getattr(policy, "residual_scale", 1.0),
+                        getattr(policy, "estimate_scale", 1.0)).eval()
     lay = policy.modules[0].layout
     example = torch.zeros(3, lay.horizon, lay.n_features)
     outputs = ["actions"] + (["estimate_deg"] if graph.has_estimator else [])

@@ -37,7 +37,7 @@ def cmd_evaluate_model(args) -> int:
         print(f"{args.source} -> {mv.name} version {mv.version}")
         with output_dir(out, "evaluate", overwrite=args.overwrite) as tmp:
             evaluate_policy(folder, episodes=args.episodes, out=tmp, baselines=tuple(args.baselines),
-                            split=getattr(args, "split", "test"))
+                            split=getattr(args, "split", "test"), start=getattr(args, "start", "random"))
     print(f"wrote {out}/")
     return 0
 

@@ -218,7 +218,7 @@ def _run_policy_folder(run: str | Path, work: Path) -> tuple[Path, Path, Path, d
     """(policy export folder, checkpoint, run folder, run config) of a run; a checkpoint written before the
     safe export existed is exported from its (manifest-verified) RLlib checkpoint once, into ``work``."""
     from ..experiments.evaluate import resolve_run
-    from ..experiments.residual_gate import load_run_policy, read_gate
+    from ..experiments.residual_gate import load_run_policy, read_gate_choice
     from ..experiments.train import read_run_config
     from ..policies.export import export_policy, is_policy_folder
 
@@ -226,7 +226,7 @@ def _run_policy_folder(run: str | Path, work: Path) -> tuple[Path, Path, Path, d
     saved = read_run_config(run_dir / "config.json")
     folder = ckpt / "policy"
     # a gated actor (residual_gate.py) or a checkpoint from before the safe export: exported once into work
-    if not is_policy_folder(folder) or read_gate(run_dir, ckpt) != 1.0:
+    if not is_policy_folder(folder) or read_gate_choice(run_dir, ckpt) != (1.0, 1.0):
         folder = export_policy(load_run_policy(ckpt, run_dir), work / "policy", scenario=saved["scenario"],
                                policy_name=saved["policy"].get("name"))
     return folder, ckpt, run_dir, saved
