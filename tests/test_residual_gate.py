@@ -94,6 +94,9 @@ def test_the_one_standard_error_rule_keeps_the_base_formation_unless_the_residua
     # exact ties: one_se keeps the base formation, best the actor as trained
     ties = np.stack([base, base])
     assert choose_by_rule([0.0, 1.0], ties, "one_se") == 0 and choose_by_rule([0.0, 1.0], ties, "best") == 1
+    # a GRU that learned nothing reports its anchor to float32 rounding: a tie, not a win
+    rounding = np.stack([base, base - 1e-9 * (1 + rng.random(200))])
+    assert choose_by_rule([0.0, 1.0], rounding, "one_se") == 0
     with pytest.raises(UserInputError, match="allowed one_se, best"):
         choose_by_rule([0.0, 1.0], ties, "median")
 
@@ -164,6 +167,12 @@ def test_train_chooses_the_gate_and_evaluate_applies_it(tmp_path, ray_session, c
     assert read_gate(run, latest) == record["scale"]
     assert read_gate(run, latest.parent / "ckpt-999999") == 1.0  # another checkpoint: not gated
 
+    # the rule applied again to the stored validation scores, without flying
+    assert main(["gate", str(run), "--from-scores", "--rule", "best"]) == 0
+    again = json.loads((run / GATE_FILE).read_text())
+    assert again["rule"] == "best" and all(r["rule"] == "best" for r in again["by_start"].values())
+    assert [c["rmse_deg"] for c in again["by_start"]["random"]["candidates"]] == pytest.approx(
+        [c["rmse_deg"] for c in record["by_start"]["random"]["candidates"]], abs=1e-7)
     # closed by hand: the policy then flies the zero-residual formation on the same test episodes
     assert main(["gate", str(run), "--scales", "0", "--episodes", "2"]) == 0
     assert load_run_policy(latest, run).residual_scale == 0.0
@@ -192,7 +201,7 @@ def test_train_chooses_the_gate_and_evaluate_applies_it(tmp_path, ray_session, c
     np.testing.assert_allclose(sess.run(None, {sess.get_inputs()[0].name: blocks})[1], anchor, atol=1e-5)
     assert main(["evaluate", str(run), "--episodes", "4", "--baselines", "static", "--overwrite"]) == 0
     rows = {r["controller"]: r for r in json.loads((run / "eval" / "summary.json").read_text())}
-    assert rows["policy"]["condition"].endswith("residual x0")
+    assert "residual x0" in rows["policy"]["condition"]
     assert rows["policy"]["mean_rmse_deg"] == rows["formation"]["mean_rmse_deg"]
     # from the formation start with its own (closed) gate: the policy flies the Kalman controller's formation
     # (to float rounding: the offset actions are scaled and clipped)

@@ -53,6 +53,9 @@ RULES = ("one_se", "best")
 #: policy's matches, which is how it is scored)
 MEASUREMENTS = ("kalman", "gru")
 EPISODES_FILE = "residual_gate_episodes.csv"
+#: mean RMSEs closer than this (deg) are a tie: a GRU that learned nothing reports its anchor, the tracker's
+#: estimate, to float32 rounding, and the two must not be told apart by rounding noise
+TIE_DEG = 1e-6
 
 
 def choose_by_rule(candidates, scores, rule: str = "one_se") -> int:
@@ -60,8 +63,9 @@ def choose_by_rule(candidates, scores, rule: str = "one_se") -> int:
     ``scores`` (n_candidates, n_episodes) the per-episode RMSEs of the same (paired) episodes."""
     scores = np.asarray(scores, float)
     means = scores.mean(axis=1)
-    # the lowest mean; among exact ties the later candidate (the actor as trained)
-    best = max(range(len(candidates)), key=lambda i: (-means[i], i))
+    # the lowest mean; among ties (TIE_DEG) the later candidate (the actor as trained)
+    low = means.min()
+    best = max(i for i in range(len(candidates)) if means[i] - low <= TIE_DEG)
     if rule == "best":
         return best
     if rule != "one_se":
@@ -70,7 +74,7 @@ def choose_by_rule(candidates, scores, rule: str = "one_se") -> int:
     for i in range(len(candidates)):  # the simplest (closest to the classical controller) first
         diff = scores[i] - scores[best]
         se = float(diff.std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0
-        if means[i] - means[best] <= se:
+        if means[i] - means[best] <= se + TIE_DEG:
             return i
     return best
 
@@ -121,11 +125,57 @@ def select_scale(policy, scenario, scales, episodes: int, num_envs: int = 100, s
     for i, (s, m) in enumerate(candidates):
         diff = own[i] - own[pick]
         rows.append({"scale": s, "measurement": m, "rmse_deg": float(own[i].mean()),
-                     "match_rmse_deg": float(match[i].mean()),
+                     "match_rmse_deg": float(np.mean(match[i])),
                      # the paired standard error of this candidate's difference from the chosen one
                      "paired_se_deg": float(diff.std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0})
     return {"scale": candidates[pick][0], "measurement": candidates[pick][1], "start": start, "rule": rule,
             "split": "validation", "first_episode_seed": first, "episodes": episodes, "candidates": rows}
+
+
+def _write_gate(run: Path, record: dict, lines: list[str] | None, quiet: bool) -> None:
+    files = [(run / GATE_FILE, json.dumps(record, indent=2))]
+    if lines is not None:
+        files.insert(0, (run / EPISODES_FILE, "\n".join(lines) + "\n"))
+    for path, text in files:
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(text)
+        os.replace(tmp, path)  # never a half-written gate
+    if not quiet:
+        for start, rec in record["by_start"].items():
+            cands = ", ".join(f"{r['scale']:g} {r['measurement']}: {r['rmse_deg']:.4f}" for r in rec["candidates"])
+            print(f"residual gate ({start} starts): scale {rec['scale']:g}, {rec['measurement']} measurement on "
+                  f"{rec['episodes']} validation episodes, rule {rec['rule']} (RMSE deg: {cands})", flush=True)
+
+
+def rechoose_from_scores(run: Path, checkpoint: Path, rule: str, quiet: bool = False) -> dict:
+    """Apply ``rule`` again to the per-episode validation scores the run's gate was chosen from
+    (``residual_gate_episodes.csv``, RMSEs to 1e-7 deg), without flying anything; rewrites the gate."""
+    import csv
+
+    run = Path(run)
+    try:
+        record = json.loads((run / GATE_FILE).read_text())
+        if record.get("checkpoint") != Path(checkpoint).name or "by_start" not in record:
+            raise ValueError("chosen for another checkpoint, or before the per-start gates")
+        by: dict[str, dict[tuple[float, str], list[tuple[int, float]]]] = {}
+        with (run / EPISODES_FILE).open() as fh:
+            for r in csv.DictReader(fh):  # the file's order: the candidates' order of simplicity
+                by.setdefault(r["start"], {}).setdefault((float(r["scale"]), r["measurement"]), []).append(
+                    (int(r["episode_seed"]), float(r["rmse_deg"])))
+        for start, old in record["by_start"].items():
+            cands = list(by[start])
+            own = np.array([[v for _, v in by[start][c]] for c in cands])
+            match = {(c["scale"], c["measurement"]): c["match_rmse_deg"] for c in old["candidates"]}
+            first = min(seed for seed, _ in by[start][cands[0]])
+            record["by_start"][start] = select_scale(None, None, [], own.shape[1], start=start, rule=rule,
+                                                     scores=(cands, own, np.array([match[c] for c in cands]), first))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise UserInputError(f"{run}: no stored gate scores to choose from ({exc}); choose the gate by flying the "
+                             f"candidates: depoint gate {run}") from None
+    record.update(scale=record["by_start"]["random"]["scale"], measurement=record["by_start"]["random"]["measurement"],
+                  rule=rule)
+    _write_gate(run, record, None, quiet)
+    return record
 
 
 def choose_gate(run: Path, checkpoint: Path, settings=None, quiet: bool = False) -> dict | None:
@@ -152,15 +202,7 @@ def choose_gate(run: Path, checkpoint: Path, settings=None, quiet: bool = False)
     record = {"scale": by_start["random"]["scale"], "measurement": by_start["random"]["measurement"],
               "checkpoint": checkpoint.name, "rule": settings.rule, "episodes": settings.episodes,
               "split": "validation", "by_start": by_start}
-    for path, text in ((run / EPISODES_FILE, "\n".join(lines) + "\n"), (run / GATE_FILE, json.dumps(record, indent=2))):
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(text)
-        os.replace(tmp, path)  # never a half-written gate
-    if not quiet:
-        for start, rec in by_start.items():
-            cands = ", ".join(f"{r['scale']:g} {r['measurement']}: {r['rmse_deg']:.4f}" for r in rec["candidates"])
-            print(f"residual gate ({start} starts): scale {rec['scale']:g}, {rec['measurement']} measurement on "
-                  f"{rec['episodes']} validation episodes, rule {rec['rule']} (RMSE deg: {cands})", flush=True)
+    _write_gate(run, record, lines, quiet)
     return record
 
 
@@ -249,6 +291,9 @@ def cmd_gate(args) -> int:
     from .train import read_run_config
 
     ckpt, run = resolve_run(args.run)
+    if args.from_scores:
+        rechoose_from_scores(run, ckpt, args.rule or "one_se")
+        return 0
     settings = load_policy_config(read_run_config(run / "config.json")["policy"]).residual_gate
     changes = {k: v for k, v in (("episodes", args.episodes), ("scales", args.scales), ("rule", args.rule))
                if v is not None}
@@ -273,4 +318,7 @@ def add_gate_parser(sub) -> None:
     g.add_argument("--rule", choices=RULES, default=None,
                    help="how the scale is picked (default: the policy's residual_gate.rule): one_se the smallest "
                         "scale within one paired standard error of the best, best the lowest mean")
+    g.add_argument("--from-scores", action="store_true",
+                   help="fly nothing: apply --rule again to the validation scores the run's gate was chosen from "
+                        "(residual_gate_episodes.csv)")
     g.set_defaults(func=cmd_gate)
