@@ -186,11 +186,14 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
     # seed with the fast 2D matcher (seed 0 adds the baselines).  Round 4 (36 trainings, 2 at a time, the
     # box also running the test suite) took about twice the estimate.
     eval_s = 0.3 * episodes
+    # the gate after each training: 3 scales x 2 start protocols on its validation episodes, ~0.08 s each
+    # (round 7: 25 s for a 1D run, 150 s for a 2D 4-UAV run at 200 episodes)
+    gate_s = 0.08 * 6 * (QUICK_GATE_EPISODES if quick else 200)
 
     def rate(row) -> float:
         return 150.0 if row.overrides.get("td3.hidden") == NETS["td3.hidden"] else 60.0
 
-    est = (sum(j[3] / rate(j[0]) for j in jobs if j[4] != "evaluate") / max(1, parallel)
+    est = (sum(j[3] / rate(j[0]) + gate_s for j in jobs if j[4] != "evaluate") / max(1, parallel)
            + eval_s * len(jobs) / max(1, parallel))
     if not report_only:
         what = "evaluations" if reevaluate else "trainings"
@@ -442,6 +445,10 @@ def _archive_summaries(out_runs: Path, archive: Path) -> None:
         for src in (run / "config.json", run / "metrics.csv", summary, run / "eval" / "summary.md", run / GATE_FILE):
             if src.is_file():
                 shutil.copyfile(src, dest / src.name)
+        for name in ("summary.json", "summary.md"):  # the formation-start protocol's evaluation
+            src = run / FORMATION_EVAL / name
+            if src.is_file():
+                shutil.copyfile(src, dest / f"formation_start_{name}")
 
 
 def _write_plots(rows: list[Row], seeds: int, out_runs: Path, results: Path) -> None:
