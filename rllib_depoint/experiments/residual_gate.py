@@ -6,12 +6,14 @@ Kalman controller's formation, the strongest classical measurement; a residual t
 reward can still make the measurement worse than that (Table I round 4: 1.02-1.16x the Kalman controller on
 8 of 9 rows).  The GRU already has a gate (it replaces the acting estimator only where it measures held-out
 episodes better); this is the same rule for the formation: after training, the residual is scaled by each
-candidate of ``residual_gate.scales`` on the same **validation** episodes, and the policy's measurement (its
-GRU, or the Kalman filter on its match without a GRU) picks the scale by the one-standard-error rule: the
-smallest scale whose mean RMSE is within one paired standard error of the best candidate's, so that the
-classical formation is kept unless the residual measures better by more than the validation episodes can
-tell (50 episodes and "the lowest mean" picked 0.5 on 4 of 18 seeds that then lost 1-4 % on test, round 5).
-It is chosen for both start protocols (``STARTS``: the paper's random starts, and in formation).
+candidate of ``residual_gate.scales`` on the same **validation** episodes, each flight is scored with two
+measurements (the GRU's, and the Kalman tracker's estimate it refines), and the one-standard-error rule
+picks among these candidates: the simplest one whose mean RMSE is within one paired standard error of the
+best candidate's, so that the Kalman controller (scale 0, the tracker's estimate) is kept unless the
+learned formation or measurement is better by more than the validation episodes can tell (50 episodes and
+"the lowest mean" picked 0.5 on 4 of 18 seeds that then lost 1-4 % on test, round 5; the rules compared
+on a second validation block: ``benchmarks/gate_rule_holdout.py``).  It is chosen for both start protocols
+(``STARTS``: the paper's random starts, and in formation).
 
 The choice is written to ``<run>/residual_gate.json`` with the checkpoint it was made for, and applied by
 every loader of a run's policy (``load_run_policy``: evaluate, export, register; export and register carry
