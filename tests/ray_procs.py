@@ -25,7 +25,8 @@ import psutil
 
 ROOT = Path(__file__).resolve().parents[1]
 POLICY = str(ROOT / "policies" / "centralized.yaml")
-TINY = ["--set", "td3.warmup_steps=200", "--set", "td3.hidden=[32, 32]", "--set", "estimator.hidden=16"]
+TINY = ["--set", "td3.warmup_steps=200", "--set", "td3.hidden=[32, 32]", "--set", "estimator.hidden=16",
+        "--set", "residual_gate.episodes=4"]  # the gate has its own tests (test_residual_gate.py)
 
 
 def short_env(folder: Path, length: int = 200) -> str:

@@ -13,7 +13,8 @@ ROOT = Path(__file__).resolve().parents[1]
 ENV = str(ROOT / "env" / "parabolic_1d.yaml")
 POLICY = str(ROOT / "policies" / "centralized.yaml")
 # tiny and fast: short episodes, small nets, short warm-up
-TINY = ["--set", "td3.warmup_steps=200", "--set", "td3.hidden=[32, 32]", "--set", "estimator.hidden=16"]
+TINY = ["--set", "td3.warmup_steps=200", "--set", "td3.hidden=[32, 32]", "--set", "estimator.hidden=16",
+        "--set", "residual_gate.episodes=4"]  # the gate has its own tests (test_residual_gate.py)
 
 
 def _short_env(tmp_path: Path) -> str:

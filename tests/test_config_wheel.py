@@ -83,7 +83,8 @@ def test_wheel_installs_and_runs_outside_the_checkout(tmp_path):
     # into the shipped folder and a policy by bare name
     res = _run([depoint, "train", "--env", "env/parabolic_1d.yaml", "--policy", "centralized", "--steps", "200",
                 "--env-set", "episode.length=100", "--set", "td3.warmup_steps=100", "--set", "td3.hidden=[16]",
-                "--set", "estimator.hidden=8", "--set", "estimator.epochs=1", "--no-progress", "--no-track",
+                "--set", "estimator.hidden=8", "--set", "estimator.epochs=1", "--set", "residual_gate.episodes=4",
+                "--no-progress", "--no-track",
                 "--out", "run"], cwd=work, env=env, timeout=900)
     assert res.stdout.splitlines()[0].startswith("train: centralized (centralized) on parabolic_1d, setting project")
     saved = json.loads((work / "run" / "config.json").read_text())

@@ -223,7 +223,7 @@ def _cli(args: list[str], ray_tmp: Path, prefix: list[str] | None = None) -> sub
 
 def _train_cli(out: str, ray_tmp: Path, prefix: list[str] | None = None) -> subprocess.CompletedProcess:
     return _cli(["train", "--env", str(ROOT / "env" / "parabolic_1d.yaml"), "--policy", POLICY, "--steps", "200",
-                 "--out", out, "--no-progress", "--no-track"], ray_tmp, prefix)
+                 "--out", out, "--no-progress", "--no-track", "--set", "residual_gate.episodes=4"], ray_tmp, prefix)
 
 
 def _refused_before_ray(result: subprocess.CompletedProcess, ray_tmp: Path) -> None:

@@ -30,7 +30,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent  # the venv's bin: ray, depoint, python
 ENV = ROOT / "env" / "parabolic_1d.yaml"
-TINY = ["--set", "td3.warmup_steps=200", "--set", "td3.hidden=[32, 32]", "--set", "estimator.hidden=16"]
+TINY = ["--set", "td3.warmup_steps=200", "--set", "td3.hidden=[32, 32]", "--set", "estimator.hidden=16",
+        "--set", "residual_gate.episodes=4"]  # the gate has its own tests (test_residual_gate.py)
 
 
 def _free_ports(n: int) -> list[int]:

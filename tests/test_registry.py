@@ -31,7 +31,8 @@ from rllib_depoint.tracking import registry
 
 ROOT = Path(__file__).resolve().parents[1]
 POLICY = str(ROOT / "policies" / "centralized.yaml")
-TINY = ["--set", "td3.warmup_steps=200", "--set", "td3.hidden=[32, 32]", "--set", "estimator.hidden=16"]
+TINY = ["--set", "td3.warmup_steps=200", "--set", "td3.hidden=[32, 32]", "--set", "estimator.hidden=16",
+        "--set", "residual_gate.episodes=4"]  # the gate has its own tests (test_residual_gate.py)
 NAME = "depoint-parabolic-1d-2uav"
 CHAMP = f"models:/{NAME}@champion"
 
@@ -80,6 +81,13 @@ def _obs(policy, n, seed=20_000_123):
     for _ in range(7):  # a few steps in: blocks with history
         obs, *_ = env.step(policy.act(obs))
     return np.asarray(obs, np.float32)
+
+
+def _gated(run: Path):
+    """The run's policy as it is registered: its checkpoint with the run's gate (residual_gate.py) applied."""
+    from rllib_depoint.experiments.residual_gate import load_run_policy
+
+    return load_run_policy(checkpoints.find_checkpoint(run / "checkpoints").path, run)
 
 
 def test_checkpoint_holds_the_safe_export_and_evaluate_uses_it(run, monkeypatch):
@@ -211,7 +219,7 @@ def test_evaluate_and_export_a_registered_model(run, store, tmp_path, capsys):
     import mlflow
 
     model = mlflow.pyfunc.load_model(CHAMP)
-    local = load_policy(checkpoints.find_checkpoint(run / "checkpoints").path / "policy")
+    local = _gated(run)
     obs = _obs(local, 6)
     pred = model.predict(obs)
     assert pred.shape == (6, 2) and pred.dtype == np.float32
@@ -303,7 +311,7 @@ def test_mlflow_models_serve_returns_the_policy_actions(run, store, tmp_path):
                 pass
             assert time.monotonic() < deadline, "server did not come up"
             time.sleep(0.5)
-        local = load_policy(checkpoints.find_checkpoint(run / "checkpoints").path / "policy")
+        local = _gated(run)
         obs = _obs(local, 5)
         req = urllib.request.Request(f"http://127.0.0.1:{port}/invocations",
                                      data=json.dumps({"inputs": obs.tolist()}).encode(),
