@@ -83,11 +83,7 @@ class InferencePolicy:
         obs = obs if obs.ndim == 3 else obs[None]
         est = m.estimator(obs)
         self._last_estimate = (obs_blocks, est)
-        out = est[:, -1]
-        if self.estimate_scale != 1.0 and m.estimator.layout.anchor_at is not None:
-            anchor = m.estimator.anchor(obs)[:, -1]
-            out = anchor + self.estimate_scale * (out - anchor)
-        return out.numpy()
+        return m.estimator.scaled_correction(obs, est[:, -1], self.estimate_scale).numpy()
 
 
 def _acting(modules: dict) -> list:

@@ -105,6 +105,15 @@ class GRUEstimator(nn.Module):
         """The measurement the GRU refines (B, H, d), degrees (``ObsLayout.anchor_at``)."""
         return self._columns(obs_block, self.layout.anchor_at)
 
+    def scaled_correction(self, obs_block: torch.Tensor, current: torch.Tensor, scale: float) -> torch.Tensor:
+        """The current estimate (B, d) with the GRU's correction to its anchor multiplied by ``scale`` (the
+        measurement gate, ``InferencePolicy.estimate_scale``; 0: the anchor itself); unchanged at scale 1 or
+        without an anchor."""
+        if scale == 1.0 or self.layout.anchor_at is None:
+            return current
+        anchor = self.anchor(obs_block)[:, -1]
+        return anchor + scale * (current - anchor)
+
     def _inputs(self, obs_block: torch.Tensor) -> torch.Tensor:
         """The rows the GRU reads.  With a measurement in the block, positions and measured angles are
         taken relative to the latest anchor (which is appended on its own): the residual to learn is

@@ -46,12 +46,7 @@ class PolicyGraph(nn.Module):
         if self.residual_scale != 1.0:
             actions = actions * self.residual_scale
         if self.has_estimator:
-            est = first_est[:, -1]
-            estimator = self.acting[0].estimator
-            if self.estimate_scale != 1.0 and estimator.layout.anchor_at is not None:
-                anchor = estimator.anchor(obs)[:, -1]
-                est = anchor + self.estimate_scale * (est - anchor)
-            return actions, est
+            return actions, self.acting[0].estimator.scaled_correction(obs, first_est[:, -1], self.estimate_scale)
         return actions
 
 
