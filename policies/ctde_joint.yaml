@@ -31,4 +31,4 @@ residual_gate:  # after training: the residual formation's scale, chosen on vali
   enabled: true
   episodes: 200           # per candidate scale and start protocol (random, formation)
   scales: [0.0, 0.5, 1.0] # 0: the base formation (no residual), 1: the actor as trained
-  rule: one_se            # the smallest scale within one paired standard error of the best; or: best
+  rule: one_se            # the simplest (scale, measurement) within one paired SE of the best; or: best

@@ -318,8 +318,9 @@ def add_gate_parser(sub) -> None:
     g.add_argument("--scales", type=float, nargs="+", default=None,
                    help="candidate scales in [0, 1] (default: the policy's residual_gate.scales)")
     g.add_argument("--rule", choices=RULES, default=None,
-                   help="how the scale is picked (default: the policy's residual_gate.rule): one_se the smallest "
-                        "scale within one paired standard error of the best, best the lowest mean")
+                   help="how the (scale, measurement) candidate is picked (default: the policy's "
+                        "residual_gate.rule): one_se the simplest within one paired standard error of the best, "
+                        "best the lowest mean")
     g.add_argument("--from-scores", action="store_true",
                    help="fly nothing: apply --rule again to the validation scores the run's gate was chosen from "
                         "(residual_gate_episodes.csv)")

@@ -97,9 +97,10 @@ class ResidualGateSettings(StrictModel):
         description="candidate scales of the residual, each in [0, 1], 1..21 of them, scored by the validation "
                     "RMSE of the policy's measurement")
     rule: Literal["one_se", "best"] = Field(
-        "one_se", description="how the scale is picked: one_se (the smallest scale within one paired standard "
-                              "error of the best: the base formation unless the residual is clearly better) or "
-                              "best (the lowest mean; ties: the larger scale)")
+        "one_se", description="how the (scale, measurement) candidate is picked: one_se (the simplest within one "
+                              "paired standard error of the best: the base formation and the tracker's estimate "
+                              "unless a learned candidate is clearly better) or best (the lowest mean; ties: the "
+                              "more learned candidate)")
 
 
 class PolicyConfig(StrictModel):
