@@ -3,8 +3,9 @@
 * Every RayCluster and RayJob is valid against KubeRay's CRD schema (``ray.io/v1``
   ``openAPIV3Schema`` as JSON Schema Draft 7, with the Kubernetes extensions translated and
   ``additionalProperties: false`` on every object that lists its properties, so an unknown field is an
-  error, as ``kubectl apply --validate=strict`` makes it). The CRDs are the unmodified KubeRay files in
-  ``../shared/kuberay-crds/`` beside the repository (CI's clone has that folder beside it too).
+  error, as ``kubectl apply --validate=strict`` makes it). The CRDs are KubeRay's, vendored in
+  ``tests/data/kuberay-crds/`` (its README says the version, the licence and what was stripped), so the
+  suite needs nothing beside the repository.
 * The core objects (PersistentVolumeClaim, Deployment, Service, NetworkPolicy) are valid against the
   Kubernetes API schemas that ``kubernetes-validate`` ships, strictly. (That package can't check custom
   resources: it passes them silently, hence the CRD validation above.)
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import json
 import re
 import shlex
 from pathlib import Path
@@ -33,9 +35,8 @@ except ModuleNotFoundError:  # Python 3.10
 
 ROOT = Path(__file__).resolve().parents[1]
 K8S = ROOT / "k8s"
-CRDS = Path(__file__).resolve().parents[2] / "shared" / "kuberay-crds"
-CRD_FILES = {"RayCluster": "ray.io_rayclusters.yaml", "RayJob": "ray.io_rayjobs.yaml",
-             "RayService": "ray.io_rayservices.yaml"}
+CRDS = Path(__file__).resolve().parent / "data" / "kuberay-crds"
+CRD_FILES = {"RayCluster": "ray.io_rayclusters.json", "RayJob": "ray.io_rayjobs.json"}
 CORE_KINDS = {"PersistentVolumeClaim", "Deployment", "Service", "NetworkPolicy"}
 K8S_VERSION = "1.33.0"  # the Kubernetes API the core objects are checked against
 
@@ -86,9 +87,7 @@ def _strict(node):
 
 @functools.cache
 def _crd_validator(kind: str) -> jsonschema.Draft7Validator:
-    assert CRDS.is_dir(), (f"the KubeRay CRDs are expected in {CRDS} (shared/kuberay-crds/ beside the "
-                           f"repository)")
-    crd = yaml.load((CRDS / CRD_FILES[kind]).read_text(), Loader=yaml.CSafeLoader)
+    crd = json.loads((CRDS / CRD_FILES[kind]).read_text())
     assert crd["spec"]["group"] == "ray.io" and crd["spec"]["names"]["kind"] == kind
     (version,) = [v for v in crd["spec"]["versions"] if v["name"] == "v1"]
     schema = _strict(version["schema"]["openAPIV3Schema"])
