@@ -127,8 +127,10 @@ class BatchedDepointEnv:
         self._kalman = None
         if self.cfg.observation.include_kalman:
             from ..physics.kalman import DepointingKalmanFilter
+            from ..physics.trackers import MatchTracker
 
-            self._kalman = DepointingKalmanFilter(self.scenario.motion, self.num_envs)
+            self._kalman = MatchTracker(DepointingKalmanFilter(self.scenario.motion, self.num_envs),
+                                        self.scenario.noise, self.scenario.matcher)
         self._base_offsets = np.zeros((self.n_uavs, self.dims))
         self._base_centre = np.zeros(self.dims)
         if self.cfg.action.mode == "offset" and self.cfg.action.base == "crb":
@@ -297,11 +299,7 @@ class BatchedDepointEnv:
 
     def _filter_match(self) -> None:
         """The Kalman tracker takes this step's match, weighted by its CRB at the formation that made it."""
-        from ..physics.kalman import match_variance_deg2
-
-        sc, kf = self.scenario, self._kalman
-        var = match_variance_deg2(self.pattern, sc.noise, sc.matcher, self.positions, kf.prior_angle_deg)
-        kf.update(self.estimate, var)
+        self._kalman.take(self.estimate, self.positions, self.pattern)
 
     @property
     def kalman_deg(self) -> np.ndarray | None:

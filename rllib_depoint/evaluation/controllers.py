@@ -11,6 +11,7 @@ import numpy as np
 from ..env.batched import BatchedDepointEnv
 from ..env.scenario import Scenario, crb_formation_deg
 from ..physics.kalman import GATE_PROBABILITY, DepointingKalmanFilter, match_variance_deg2
+from ..physics.trackers import MatchTracker
 
 
 def crb_optimal_formation(env: BatchedDepointEnv, prior_rms_deg: float | None = None) -> np.ndarray:
@@ -143,12 +144,17 @@ class KalmanController:
     name = "kalman"
     own_measurement = ("filtered", "Kalman filter (its own)")
 
-    def __init__(self, env: BatchedDepointEnv, gate_probability: float | None = GATE_PROBABILITY):
+    def __init__(self, env: BatchedDepointEnv, gate_probability: float | None = GATE_PROBABILITY, tracker=None):
+        """``tracker``: any tracker of ``physics.trackers`` for ``env.num_envs`` envs (default: the Kalman
+        filter of the scenario's motion model), so that only the estimator differs between baselines."""
         if env.cfg.action.mode != "step":
             raise ValueError("KalmanController commands displacements: run it on an env with action.mode "
                              "'step' (config.with_step_actions)")
         self.offsets = _centred_offsets(env)
-        self.filter = DepointingKalmanFilter(env.scenario.motion, env.num_envs, gate_probability)
+        if tracker is None:
+            tracker = DepointingKalmanFilter(env.scenario.motion, env.num_envs, gate_probability)
+        self.filter = tracker
+        self._feed = MatchTracker(tracker, env.scenario.noise, env.scenario.matcher)
         self._env: BatchedDepointEnv | None = None
         self._seen = -1
 
@@ -168,11 +174,12 @@ class KalmanController:
             raise RuntimeError("KalmanController.reset(env) must be called before act / estimate_deg")
         if env.step_index == self._seen:
             return  # this match is in the filter already
-        info = env.last_info
-        var = scenario_match_variance_deg2(env.scenario, info["positions_deg"], self.filter.prior_angle_deg,
-                                           env.pattern)
-        self.filter.update(info["estimate_deg"], var)
+        self._take(env.last_info, env)
         self._seen = env.step_index
+
+    def _take(self, info: dict, env: BatchedDepointEnv) -> None:
+        """This step's measurement into the tracker: the match with its CRB variance."""
+        self._feed.take(info["estimate_deg"], info["positions_deg"], env.pattern)
 
     def act(self, obs, env):
         self._take_match()
@@ -192,10 +199,8 @@ def kalman_filter_matches(scenario: Scenario | BatchedDepointEnv, matches_deg, p
     prior.  Returns the filtered de-pointing (T, E, d), degrees.  (``run_episodes`` traces are (E, T, ...):
     swap the first two axes.)"""
     sc = scenario.scenario if isinstance(scenario, BatchedDepointEnv) else scenario
-    positions_deg = np.asarray(positions_deg, float)
     kf = DepointingKalmanFilter(sc.motion, np.shape(matches_deg)[1], gate_probability)
-    return kf.filter_sequence(matches_deg,
-                              lambda t, prior: scenario_match_variance_deg2(sc, positions_deg[t], prior))
+    return MatchTracker(kf, sc.noise, sc.matcher).filter_sequence(matches_deg, positions_deg, sc.pattern)
 
 
 class ScheduledKalmanController(KalmanController):

@@ -7,7 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..env.batched import BatchedDepointEnv
-from ..physics.kalman import DepointingKalmanFilter, match_variance_deg2
+from ..physics.kalman import DepointingKalmanFilter
+from ..physics.trackers import MatchTracker
 from .seeds import TEST
 
 #: test episodes use seeds from here on (``seeds.TEST``), disjoint from training and validation seeds
@@ -69,12 +70,11 @@ def run_episodes(env: BatchedDepointEnv, controller, n_episodes: int, seed: int 
     sc = env.scenario
     start = env.cfg.reward.start_step
     rmse, crb, coll, rew, traces, own, kal = [], [], [], [], [], [], []
-    kf = DepointingKalmanFilter(sc.motion, env.num_envs) if with_kalman else None
+    kf = MatchTracker(DepointingKalmanFilter(sc.motion, env.num_envs), sc.noise, sc.matcher) if with_kalman else None
 
     def filter_match(info) -> np.ndarray:
         # env.pattern: the pattern of this step (a steered array's current steering; else the scenario's)
-        var = match_variance_deg2(env.pattern, sc.noise, sc.matcher, info["positions_deg"], kf.prior_angle_deg)
-        kf.update(info["estimate_deg"], var)
+        kf.take(info["estimate_deg"], info["positions_deg"], env.pattern)
         return np.linalg.norm(kf.angle_deg - info["depointing_deg"], axis=-1)
 
     estimates = getattr(controller, "estimate_deg", None)  # a controller's own measurement, if any
