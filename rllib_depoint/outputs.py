@@ -25,6 +25,7 @@ import json
 import os
 import shutil
 import tempfile
+import warnings
 from pathlib import Path
 from typing import Iterator
 
@@ -44,8 +45,7 @@ def _apply_umask(path: Path) -> None:
     path.chmod(0o777 & ~_umask())
 
 
-def _own_files(folder: Path) -> list[str] | None:
-    """Files the marker of ``folder`` lists (relative paths), or None where the folder has no marker."""
+def _read_marker(folder: Path) -> dict | None:
     marker = folder / MARKER
     if not marker.is_file():
         return None
@@ -54,10 +54,45 @@ def _own_files(folder: Path) -> list[str] | None:
         files = data["files"]
         if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
             raise ValueError("files must be a list of paths")
+        if not isinstance(data.get("sha256", {}), dict):
+            raise ValueError("sha256 must map paths to hashes")
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise UserInputError(f"{folder / MARKER}: unreadable output marker ({exc}); move the folder aside or "
                              f"choose another --out") from None
-    return files
+    return data
+
+
+def _inside(folder: Path, rel: str) -> bool:
+    """``rel`` names a regular file inside ``folder``: relative, no ``..``, no symlink on the way out."""
+    p = Path(rel)
+    if not rel or p.is_absolute() or ".." in p.parts or rel != p.as_posix():
+        return False
+    path = folder / p
+    try:
+        path.resolve(strict=True).relative_to(folder.resolve(strict=True))
+    except (OSError, ValueError):  # missing, a loop, or resolving outside the folder
+        return False
+    return path.is_file() and not path.is_symlink()
+
+
+def _own_files(folder: Path) -> list[str] | None:
+    """Files of ``folder`` the command wrote, by its marker (relative paths), or None where it has no marker.
+
+    An entry counts only where it is a relative path to a regular file inside the folder (no ``..``, no
+    absolute path, no symlink leading out) whose sha256 is the one the marker recorded when it was written:
+    a marker edited to list ``../victim.txt``, a file the user changed since, and a marker from before the
+    hashes are ignored with a warning, never deleted."""
+    data = _read_marker(folder)
+    if data is None:
+        return None
+    hashes, own, ignored = data.get("sha256", {}), [], []
+    for rel in data["files"]:
+        ok = _inside(folder, rel) and isinstance(hashes.get(rel), str) and sha256_file(folder / rel) == hashes[rel]
+        (own if ok else ignored).append(rel)
+    if ignored:
+        warnings.warn(f"{folder / MARKER}: {len(ignored)} listed file(s) ignored and kept (outside the folder, "
+                      f"changed since depoint wrote them, or without a recorded hash): {ignored[:5]}", stacklevel=3)
+    return own
 
 
 def _listing(folder: Path) -> list[str]:
@@ -67,7 +102,8 @@ def _listing(folder: Path) -> list[str]:
 def write_marker(folder: Path, kind: str, files: list[str] | None = None) -> None:
     """Record ``files`` (default: every file now in ``folder``) as the project's own."""
     files = sorted(f for f in (_listing(folder) if files is None else files) if f != MARKER)
-    (folder / MARKER).write_text(json.dumps({"kind": kind, "files": files}, indent=1))
+    hashes = {f: sha256_file(folder / f) for f in files if (folder / f).is_file() and not (folder / f).is_symlink()}
+    (folder / MARKER).write_text(json.dumps({"kind": kind, "files": files, "sha256": hashes}, indent=1))
 
 
 #: free space below which an output folder is refused (a full disk): a run folder with a checkpoint needs more
@@ -119,7 +155,7 @@ def check_output_target(path: str | Path, overwrite: bool = False, flag: str = "
         raise UserInputError(f"{flag} {str(final)!r}: {str(parent)!r} is not writable")
     check_writable(parent, flag, final)
     if final.is_dir() and any(final.iterdir()):
-        own = _own_files(final)
+        own = _read_marker(final)
         if own is None:
             raise UserInputError(
                 f"{flag} {str(final)!r} is not empty and was not written by depoint; nothing was changed. "
@@ -156,16 +192,22 @@ def output_dir(path: str | Path, kind: str, overwrite: bool = False, flag: str =
     # an earlier output of ours (checked above): replace our files, keep everyone else's
     old = set(_own_files(final) or [])
     new = _listing(tmp)
+    real = final.resolve()
+    for rel in new:  # a symlinked subfolder of ``final`` would carry the new files out of it: checked first
+        try:
+            (final / rel).parent.resolve().relative_to(real)
+        except ValueError:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise UserInputError(f"{flag} {str(final)!r}: {str(Path(rel).parent)!r} leads outside the folder (a "
+                                 f"symlink); nothing was changed") from None
     for rel in new:
         dest = final / rel
         dest.parent.mkdir(parents=True, exist_ok=True)
         if dest.is_dir() and not dest.is_symlink():
             shutil.rmtree(dest)
         os.replace(tmp / rel, dest)
-    for rel in sorted(old - set(new)):
-        stale = final / rel
-        if stale.is_file() or stale.is_symlink():
-            stale.unlink()
+    for rel in sorted(old - set(new)):  # checked by _own_files: inside the folder, as the command wrote it
+        (final / rel).unlink()
     _remove_empty_dirs(final)
     shutil.rmtree(tmp, ignore_errors=True)
     write_marker(final, kind, new)  # what this run wrote; files of others stay unlisted

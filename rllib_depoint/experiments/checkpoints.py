@@ -9,8 +9,11 @@ Saving writes ``ckpt-N.partial``, hashes and fsyncs every file, renames it to ``
 ``latest`` at it with a single ``rename`` of a new symlink over the old one (atomic on POSIX), and only
 then deletes older checkpoints.  Whatever point a crash interrupts, ``find_checkpoint`` finds a complete
 checkpoint: the one ``latest`` names if it is intact, otherwise the newest ``ckpt-N`` whose manifest
-verifies.  The manifest is also what loading trusts: a checkpoint is a pickle (RLlib's format), so a file
-the manifest does not list, or one whose hash differs, is refused before anything is unpickled.
+verifies.  The manifest is also what loading trusts: a file the manifest does not list, one whose hash
+differs, a checkpoint of another run configuration or policy tensors of another shape are refused
+(manifest_checks.py).  Hashes do not stop whoever can rewrite the folder, so nothing but ``train --resume``
+ever unpickles a checkpoint: policies load from the safe export in ``<checkpoint>/policy`` (safetensors +
+JSON), and ``--resume`` unpickles only a manifest signed with this user's key, or with ``--trust-pickle``.
 """
 
 from __future__ import annotations
@@ -26,10 +29,15 @@ from typing import Callable
 
 from ..errors import UserInputError
 from ..outputs import sha256_file
+from . import manifest_checks
 
 MANIFEST = "depoint_manifest.json"
+#: the safe policy export every checkpoint holds (policies/export.py), relative to the checkpoint
+POLICY_WEIGHTS = "policy/policy.safetensors"
 LATEST = "latest"
-FORMAT = 1
+#: 2: with the run's config hash, the policy export's tensor header and an HMAC (manifest_checks.py);
+#: format 1 manifests (hashes only) still verify, without those checks
+FORMAT = 2
 _NAME = re.compile(r"^ckpt-(\d{6,})$")
 #: test hook: ``DEPOINT_FAULT_AT=<point>`` kills the process with SIGKILL at that point of ``save``
 FAULT_ENV = "DEPOINT_FAULT_AT"
@@ -45,6 +53,8 @@ class Checkpoint:
     path: Path
     iteration: int
     env_steps: int
+    #: the manifest carries a valid HMAC of this user's key: written by this user's depoint
+    signed: bool = False
 
 
 def _fault(point: str) -> None:
@@ -79,6 +89,25 @@ def _fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
+def _write_manifest(folder: Path, iteration: int, env_steps: int, config_json: Path) -> None:
+    files = {str(p.relative_to(folder)): sha256_file(p) for p in _files(folder) if p != folder / MANIFEST}
+    data = {"format": FORMAT, "iteration": int(iteration), "env_steps": int(env_steps), "files": files,
+            "config_sha256": manifest_checks.run_config_hash(config_json),
+            "policy_tensors": manifest_checks.safetensors_header(folder / POLICY_WEIGHTS)}
+    tmp = folder / (MANIFEST + ".tmp")
+    tmp.write_text(json.dumps(manifest_checks.sign(data), indent=1))
+    os.replace(tmp, folder / MANIFEST)
+
+
+def reseal(path: Path) -> Checkpoint:
+    """Write the manifest of a verified checkpoint again after files were added to it on purpose
+    (``depoint export-policy --trust-pickle`` adds its safe export); returns it verified."""
+    old = verify(path, allow_extra=True)
+    _write_manifest(old.path, old.iteration, old.env_steps, old.path.parent.parent / "config.json")
+    _fsync_tree(old.path)
+    return verify(old.path)
+
+
 def save(root: Path, iteration: int, env_steps: int, write: Callable[[Path], None]) -> Checkpoint:
     """Write a new checkpoint with ``write(folder)`` and make it ``latest`` (see module docstring)."""
     root = Path(root)
@@ -92,9 +121,7 @@ def save(root: Path, iteration: int, env_steps: int, write: Callable[[Path], Non
         shutil.rmtree(partial, ignore_errors=True)
         write(partial)
         _fault("written")
-        files = {str(p.relative_to(partial)): sha256_file(p) for p in _files(partial)}
-        (partial / MANIFEST).write_text(json.dumps({"format": FORMAT, "iteration": int(iteration),
-                                                    "env_steps": int(env_steps), "files": files}, indent=1))
+        _write_manifest(partial, iteration, env_steps, root.parent / "config.json")
         _fsync_tree(partial)
         _fault("manifest")
         partial.rename(final)
@@ -121,8 +148,11 @@ def save(root: Path, iteration: int, env_steps: int, write: Callable[[Path], Non
     return Checkpoint(final, int(iteration), int(env_steps))
 
 
-def verify(path: Path) -> Checkpoint:
-    """The checkpoint at ``path`` if its manifest lists exactly its files with matching hashes."""
+def verify(path: Path, allow_extra: bool = False) -> Checkpoint:
+    """The checkpoint at ``path`` if its manifest lists exactly its files with matching hashes, and (format
+    2) was written for the run it sits in (config hash) with the policy tensors it records.
+
+    ``allow_extra``: files the manifest does not list are tolerated (only ``reseal`` uses it)."""
     path = Path(path)
     manifest = path / MANIFEST
     if not path.is_dir():
@@ -138,7 +168,7 @@ def verify(path: Path) -> Checkpoint:
         raise CheckpointError(f"{manifest}: unreadable manifest ({exc})") from None
     present = {str(p.relative_to(path)) for p in _files(path)} - {MANIFEST}
     extra = sorted(present - set(listed))
-    if extra:
+    if extra and not allow_extra:
         raise CheckpointError(f"{str(path)!r}: files not in its manifest: {extra[:5]}; refusing to load it")
     missing = sorted(set(listed) - present)
     if missing:
@@ -147,7 +177,23 @@ def verify(path: Path) -> Checkpoint:
         if sha256_file(path / rel) != digest:
             raise CheckpointError(f"{str(path / rel)!r} differs from the checkpoint's manifest (modified or "
                                   f"truncated); refusing to load it")
-    return Checkpoint(path, iteration, env_steps)
+    _check_recorded(path, data)
+    return Checkpoint(path, iteration, env_steps, signed=manifest_checks.signed_here(data))
+
+
+def _check_recorded(path: Path, data: dict) -> None:
+    """The format-2 fields: the run's config hash and the policy export's tensor header."""
+    recorded = data.get("config_sha256")
+    if recorded is not None:
+        current = manifest_checks.run_config_hash(path.parent.parent / "config.json")
+        if current is not None and current != recorded:
+            raise CheckpointError(f"{str(path)!r} was written for another run configuration than "
+                                  f"{str(path.parent.parent / 'config.json')!r} (config_sha256 differs): a checkpoint "
+                                  f"copied from another run, or an edited config.json; refusing to load it")
+    tensors = data.get("policy_tensors")
+    if tensors is not None and manifest_checks.safetensors_header(path / POLICY_WEIGHTS) != tensors:
+        raise CheckpointError(f"{str(path / POLICY_WEIGHTS)!r}: its tensors' names, dtypes or shapes differ from "
+                              f"the checkpoint's manifest (policy_tensors); refusing to load it")
 
 
 def find_checkpoint(root: Path) -> Checkpoint | None:

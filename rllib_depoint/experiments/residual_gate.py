@@ -134,8 +134,18 @@ def select_scale(policy, scenario, scales, episodes: int, num_envs: int = 100, s
             "split": "validation", "first_episode_seed": first, "episodes": episodes, "candidates": rows}
 
 
+def _check_not_folder(path: Path) -> None:
+    """A gate file that is a folder (or another non-file) would be read as "no gate" and the ungated actor
+    evaluated: refused instead."""
+    if path.exists() and not path.is_file():
+        raise UserInputError(f"{path} is not a file (a folder?): the run's residual gate cannot be read or "
+                             f"written; move it aside and choose the gate again with depoint gate {path.parent}")
+
+
 def _write_gate(run: Path, record: dict, lines: list[str] | None, quiet: bool) -> None:
     files = [(run / GATE_FILE, json.dumps(record, indent=2))]
+    for path in (run / GATE_FILE, run / EPISODES_FILE):
+        _check_not_folder(path)
     if lines is not None:
         files.insert(0, (run / EPISODES_FILE, "\n".join(lines) + "\n"))
     for path, text in files:
@@ -188,6 +198,7 @@ def choose_gate(run: Path, checkpoint: Path, settings=None, quiet: bool = False)
     from .train import read_run_config
 
     run, checkpoint = Path(run), Path(checkpoint)
+    _check_not_folder(run / GATE_FILE)  # before any episode is flown
     saved = read_run_config(run / "config.json")
     scenario = load_scenario(saved["scenario"])
     settings = settings or load_policy_config(saved["policy"]).residual_gate
@@ -230,6 +241,7 @@ def gate_chosen_for(run: Path, checkpoint: Path) -> bool:
 def ensure_gate(run: Path, checkpoint: Path) -> dict | None:
     """The run's gate for ``checkpoint``, chosen (again) where none was, or where its file predates the
     per-start measurement gates; None where no gate applies."""
+    _check_not_folder(Path(run) / GATE_FILE)
     if gate_chosen_for(run, checkpoint):
         record = json.loads((Path(run) / GATE_FILE).read_text())
         if all("measurement" in r for r in record.get("by_start", {"random": {}}).values()):
@@ -248,6 +260,7 @@ def read_gate_choice(run: Path, checkpoint: Path, start: str = "random") -> tupl
     the gate kept the Kalman tracker's estimate as the measurement, 1 for the GRU (and for files from before
     the measurement gate); (1, 1) where none was chosen or it was chosen for another checkpoint."""
     path = Path(run) / GATE_FILE
+    _check_not_folder(path)
     if not path.is_file():
         return 1.0, 1.0
     try:
@@ -269,12 +282,21 @@ def read_gate_choice(run: Path, checkpoint: Path, start: str = "random") -> tupl
 
 
 def _load_checkpoint_policy(checkpoint: Path):
-    from ..policies import load_inference_policy
+    """The checkpoint's safe export (safetensors + JSON, ``<checkpoint>/policy``): the only way a run's
+    policy is loaded.  The RLlib checkpoint beside it is a pickle, which runs whatever code the file holds,
+    and its hash manifest does not stop whoever can rewrite the folder, so it is never opened here; a
+    checkpoint without the export is refused with the command that writes it, for a checkpoint one trusts."""
     from ..policies.export import is_policy_folder, load_policy
 
     checkpoint = Path(checkpoint)
-    # the checkpoint's safe export (safetensors + JSON) where it has one; older checkpoints unpickle
-    return load_policy(checkpoint / "policy") if is_policy_folder(checkpoint / "policy") else load_inference_policy(checkpoint)
+    if not is_policy_folder(checkpoint / "policy"):
+        run = checkpoint.parent.parent
+        raise UserInputError(
+            f"{str(checkpoint)!r} has no safe policy export (policy/policy.json + policy/policy.safetensors); "
+            f"depoint loads policies only from that and never unpickles a checkpoint to get one. If you trust "
+            f"where this checkpoint comes from (you trained it), write the export once with: depoint "
+            f"export-policy {run} --trust-pickle")
+    return load_policy(checkpoint / "policy")
 
 
 def load_run_policy(checkpoint: Path, run: Path, start: str = "random"):
@@ -308,14 +330,14 @@ def cmd_gate(args) -> int:
 
 
 def add_gate_parser(sub) -> None:
-    from ..argtypes import positive_int
+    from ..argtypes import finite_float, positive_int
 
     g = sub.add_parser("gate", help="choose a trained run's residual-formation scale on validation episodes "
                                     "(train does it at the end; this redoes it, e.g. with other candidates)")
     g.add_argument("run", help="run folder (runs/<name>) or a checkpoint inside one")
     g.add_argument("--episodes", type=positive_int, default=None,
                    help="validation episodes per candidate (default: the policy's residual_gate.episodes)")
-    g.add_argument("--scales", type=float, nargs="+", default=None,
+    g.add_argument("--scales", type=finite_float(0.0, 1.0), nargs="+", default=None,
                    help="candidate scales in [0, 1] (default: the policy's residual_gate.scales)")
     g.add_argument("--rule", choices=RULES, default=None,
                    help="how the (scale, measurement) candidate is picked (default: the policy's "

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import UserInputError
-from . import checkpoints
+from . import checkpoints, manifest_checks
 from .references import REFERENCES_FILE, run_references
 
 METRIC_COLUMNS = ("iteration", "env_steps", "episodes", "wall_s", "episode_return_mean", "depointing_rmse_deg",
@@ -132,7 +132,7 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
               progress: bool = True, policy_overrides: dict | None = None, torch_threads: int = 1,
               tracking_uri: str | None = None, env_overrides: dict | None = None,
               setting: str | None = None, num_env_runners: int | None = None,
-              num_learners: int | None = None) -> Path:
+              num_learners: int | None = None, trust_pickle: bool = False) -> Path:
     """Train until ``steps`` env steps; returns the final checkpoint folder.
 
     ``setting`` (a measurement-system setting: ``project``, ``paper``, a setting YAML; None: the YAML as
@@ -144,8 +144,16 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
     own) > 1 trains data-parallel on that many Learner actors, each with ``td3.batch_size`` rows of every
     minibatch.
 
+    ``trust_pickle``: with ``resume``, restore a checkpoint whose manifest is not signed with this user's
+    key (experiments/manifest_checks.py); restoring is RLlib's ``restore_from_path``, which unpickles.
+
     Raises ``TrainingStopped`` after a clean stop on SIGTERM/SIGINT (final checkpoint written).
     """
+    import math
+
+    if not isinstance(checkpoint_every_s, (int, float)) or not math.isfinite(checkpoint_every_s) \
+            or checkpoint_every_s <= 0:  # NaN compares false: no periodic checkpoint would ever be written
+        raise UserInputError(f"--checkpoint-every-s {checkpoint_every_s!r}: expected a finite number > 0 (seconds)")
     from ..env import load_scenario
     from ..env.config import setting_name
     from ..outputs import fresh_run_folder
@@ -163,6 +171,12 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
         if latest is None:
             raise UserInputError(f"--resume: {str(out)!r} holds no checkpoint yet (the run stopped before its "
                                  f"first one); start it again without --resume in a new --out")
+        if not latest.signed and not trust_pickle:
+            raise UserInputError(
+                f"--resume: the checkpoint {str(latest.path)!r} is not signed with your key "
+                f"({manifest_checks.config_dir() / manifest_checks.KEY_NAME}): it was written on another machine "
+                f"or by another user, before signatures, or its manifest was rewritten. Resuming unpickles it, which "
+                f"runs any code it holds; pass --trust-pickle only if you trust where it comes from")
         saved = read_run_config(out / "config.json")
         scen = load_scenario(saved["scenario"])
         pol = load_policy_config(saved["policy"])
@@ -186,7 +200,14 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
     try:
         rows: list[dict] = []
         if resume:
-            algo.restore_from_path(str(latest.path))
+            try:
+                algo.restore_from_path(str(latest.path))
+            except (TypeError, ValueError, KeyError, RuntimeError, AttributeError) as exc:  # another network shape
+                raise UserInputError(
+                    f"--resume: {str(latest.path)!r} does not restore into the algorithm {str(out / 'config.json')!r} "
+                    f"describes ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); it is a "
+                    f"checkpoint of another network or configuration: resume the run it came from, or train anew"
+                ) from None
             rows = [r for r in read_metrics(out / "metrics.csv") if r["iteration"] <= latest.iteration]
             if steps != saved["steps"]:  # a longer (or shorter) target becomes the run's target
                 saved["steps"] = steps
