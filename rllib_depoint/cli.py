@@ -38,9 +38,9 @@ def cmd_baseline(args) -> int:
     return 0
 
 
-# the Ray a command runs on (kept importable from here: the tests and the sweeps use it)
+# the Ray a command runs on: ray_runtime.ray_session, looked up at call time (tests patch it there)
 from .argtypes import non_negative_int, positive_int  # noqa: E402
-from .ray_runtime import ray_session  # noqa: E402
+from . import ray_runtime  # noqa: E402
 
 
 def cmd_demo(args) -> int:
@@ -60,7 +60,7 @@ def cmd_demo(args) -> int:
     with output_dir(out, "demo", overwrite=args.overwrite) as tmp:
         print(f"demo: GRU-TD3 (centralized) on {cfg.name}, setting {setting_label(args.setting)}, {args.steps} "
               f"env steps, then {args.episodes} test episodes", flush=True)
-        with ray_session():
+        with ray_runtime.ray_session():
             train_run(args.env, policy, tmp / "run", args.steps, args.seed, progress=not args.no_progress,
                       tracking_uri=args.tracking_uri, setting=args.setting)
         evaluate_policy(tmp / "run", episodes=args.episodes, out=tmp / "run" / "eval")
@@ -102,7 +102,7 @@ def cmd_train(args) -> int:
 
     check_tracking_uri("none" if args.no_track else args.tracking_uri)
     # a CPU for each remote EnvRunner and each Learner actor
-    with ray_session(num_cpus=max(2, (args.num_env_runners or 0) + (args.num_learners or 0))):
+    with ray_runtime.ray_session(num_cpus=max(2, (args.num_env_runners or 0) + (args.num_learners or 0))):
         ckpt = train_run(args.env, args.policy, out, args.steps, args.seed, n_uavs=args.n_uavs,
                          num_env_runners=args.num_env_runners, num_learners=args.num_learners,
                          resume=args.resume, checkpoint_every_s=args.checkpoint_every_s,

@@ -175,7 +175,7 @@ def test_build_errors_become_config_errors(tmp_path):
 def test_cli_rejects_impossible_scenarios_before_ray_starts(tmp_path, capsys, monkeypatch):
     # Ray may already run in this test session (other tests' fixture): the check is that the CLI never
     # reaches its Ray session, whatever the order the tests run in
-    import rllib_depoint.cli as cli
+    import rllib_depoint.ray_runtime as ray_runtime
 
     started = []
 
@@ -183,7 +183,7 @@ def test_cli_rejects_impossible_scenarios_before_ray_starts(tmp_path, capsys, mo
         started.append(a)
         raise AssertionError("the CLI started Ray for a scenario it should have refused")
 
-    monkeypatch.setattr(cli, "ray_session", no_ray)
+    monkeypatch.setattr(ray_runtime, "ray_session", no_ray)
     out = tmp_path / "never"
     code = main(["train", "--env", P1D, "--policy", "centralized", "--env-set", "motion.natural_freq_hz=3",
                  "--out", str(out), "--no-track"])

@@ -356,12 +356,12 @@ BAD = [
 
 @pytest.mark.parametrize("change,names,says", BAD)
 def test_bad_sweep_yaml_exits_2_before_ray(tmp_path, capsys, monkeypatch, change, names, says):
-    import rllib_depoint.cli as cli
+    import rllib_depoint.ray_runtime as ray_runtime
 
     def no_ray(*a, **k):
         raise AssertionError("Ray must not start for a bad sweep file")
 
-    monkeypatch.setattr(cli, "ray_session", no_ray)
+    monkeypatch.setattr(ray_runtime, "ray_session", no_ray)
     sweep = _sweep_yaml(tmp_path, **change)
     out = tmp_path / "out"
     assert main(["sweep", str(sweep), "--out", str(out), "--tracking-uri", "none"]) == 2

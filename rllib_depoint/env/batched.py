@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..evaluation.seeds import TRAINING
+from .seeds import TRAINING
 from .config import ScenarioConfig, load_scenario
 from .layout import ObsLayout, obs_layout
 from .scenario import Scenario, build_scenario

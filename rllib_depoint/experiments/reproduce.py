@@ -218,7 +218,7 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
         return table
 
     if not report_only and jobs:
-        from ..cli import ray_session
+        from ..ray_runtime import ray_session
         from ..config_cli import load_checked_scenario
         from ..policies import load_policy_config
         from ..tracking import check_tracking_uri

@@ -26,12 +26,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from .patterns import GAIN_FLOOR_DB, ParabolicDish, Pattern, PlanarArray, _array_factor, direction_cosines
+from .tolerances import DEG_PER_RAD as _DEG
+from .tolerances import WIDEN_ABS as _ABS
+from .tolerances import WIDEN_REL as _REL
 
-# widening of angle / direction-cosine / dB values, relative and absolute: far above float64 rounding
-_REL, _ABS = 1e-9, 1e-9
 _FLOOR_POWER = 10.0 ** (GAIN_FLOOR_DB / 10.0)
 _NO_NODE = 1e300  # pushes the extreme of an empty node range out of a min / max
-_DEG = 180.0 / np.pi  # np.degrees(x) is exactly x * _DEG, one multiplication cheaper to call
 _NEWTON_STEPS = 2  # of cost_lower_bound's offset search (see there)
 
 

@@ -18,7 +18,9 @@ import math
 import numpy as np
 from numba import njit
 
-from .bounds import _ABS, _DEG, _REL  # the same widening as the numpy bounds
+from .tolerances import DEG_PER_RAD as _DEG  # the same widening as the numpy bounds (bounds.py)
+from .tolerances import WIDEN_ABS as _ABS
+from .tolerances import WIDEN_REL as _REL
 
 
 @njit(cache=True, nogil=True, inline="always")

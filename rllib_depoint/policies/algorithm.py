@@ -113,7 +113,7 @@ class TD3Config(AlgorithmConfig):
         # --- sweeps (rllib_depoint/tune) ---
         # dotted policy/scenario YAML fields (and their bases) that `validate()` resolves through
         # load_policy_config / load_scenario into the fields above: how a Tune sample reaches TD3
-        # (factory.apply_depoint_overrides has the layout); empty: the config is used as it is
+        # (overrides.apply_depoint_overrides has the layout); empty: the config is used as it is
         self.depoint_overrides: Dict[str, Any] = {}
         # MLflow settings of a sweep trial (tune/tracking.py's RLlib callback reads them); empty: untracked
         self.depoint_tracking: Dict[str, Any] = {}
@@ -255,7 +255,7 @@ class TD3Config(AlgorithmConfig):
     @override(AlgorithmConfig)
     def validate(self) -> None:
         if self.depoint_overrides and not self._is_frozen:  # sweeps: sampled YAML fields -> this config
-            from .factory import apply_depoint_overrides
+            from .overrides import apply_depoint_overrides
 
             apply_depoint_overrides(self)
         self._finalize_structure()

@@ -6,7 +6,10 @@ from pathlib import Path
 from typing import Any
 
 from .algorithm import TD3Config
-from .config import PolicyConfig, load_policy_config, td3_training_fields
+from .config import PolicyConfig, load_policy_config
+from .overrides import apply_depoint_overrides, policy_training_fields
+
+__all__ = ["apply_depoint_overrides", "make_algorithm_config"]  # the former kept importable from here
 
 
 def make_algorithm_config(
@@ -46,40 +49,10 @@ def make_algorithm_config(
                      rollout_fragment_length=rollout_fragment_length)
         .learners(num_learners=num_learners)
         .training(
-            **_policy_training_fields(pol, scen), env_steps_per_iteration=per_iter,
+            **policy_training_fields(pol, scen), env_steps_per_iteration=per_iter,
             minibatches_per_update=minibatches_per_update, torch_num_threads=torch_num_threads,
         )
         .debugging(seed=seed)
     )
     cfg._finalize_structure()
     return cfg
-
-
-def _policy_training_fields(pol: PolicyConfig, scen) -> dict[str, Any]:
-    """The ``TD3Config.training()`` fields that come from the policy YAML (and the scenario's reward start)."""
-    # the same field mapping that gives TD3Config() its defaults (policies/config.py)
-    return dict(structure=pol.structure, **td3_training_fields(pol.td3, pol.estimator),
-                metrics_start_step=scen.reward.start_step)
-
-
-# --- sweeps (rllib_depoint/tune): dotted YAML fields carried by the TD3Config itself ----------------------
-def apply_depoint_overrides(cfg: TD3Config) -> None:
-    """Resolve ``cfg.depoint_overrides`` into the config, in place (called by ``TD3Config.validate``).
-
-    ``depoint_overrides`` = ``{"scenario_base": <scenario dict or YAML path>, "policy_base": <policy dict or
-    YAML path>, "n_uavs": <int or None>, "scenario": {dotted --env-set fields}, "policy": {dotted --set
-    fields}}`` (other keys, e.g. a sweep's raw samples, are ignored).  The scenario and policy are loaded
-    through ``load_scenario`` / ``load_policy_config``, so pydantic validates every value (a Tune sample
-    included), and the env config and the policy's training fields are set from them.  Idempotent: it
-    always starts from the bases, so validating a copy of the config again gives the same result.
-    """
-    from ..env import MULTI_AGENT_ENV, TEAM_ENV, load_scenario, register_envs
-
-    ov = cfg.depoint_overrides
-    scen = load_scenario(ov["scenario_base"], n_uavs=ov.get("n_uavs"), **dict(ov.get("scenario") or {}))
-    pol = load_policy_config(ov["policy_base"], **dict(ov.get("policy") or {}))
-    register_envs()
-    team = pol.structure != "centralized"
-    seed = (cfg.env_config or {}).get("seed", cfg.seed)
-    cfg.environment(MULTI_AGENT_ENV if team else TEAM_ENV, env_config={"scenario": scen.model_dump(), "seed": seed})
-    cfg.training(**_policy_training_fields(pol, scen))

@@ -213,7 +213,7 @@ def run_sweep(sweep_path: str, out: Path | None = None, trials: int | None = Non
         raise UserInputError(f"--out {str(out)!r} already holds files (a sweep?): continue it with "
                              f"depoint sweep --resume {out}, or choose another --out")
     uri = resolve_uri(tracking_uri)
-    from ..cli import ray_session
+    from ..ray_runtime import ray_session
 
     out.mkdir(parents=True, exist_ok=True)
     state = {"sweep": sweep.model_dump(), "sweep_file": str(Path(sweep_path).resolve()), "tracking_uri": uri,
@@ -236,7 +236,7 @@ def resume_sweep(out: Path) -> Path:
     """Continue a sweep whose driver was stopped or killed (``Tuner.restore``)."""
     from ray import tune
 
-    from ..cli import ray_session
+    from ..ray_runtime import ray_session
     from ..policies import TD3
 
     out = Path(out).resolve()
