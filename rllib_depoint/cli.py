@@ -39,8 +39,8 @@ def cmd_baseline(args) -> int:
 
 
 # the Ray a command runs on: ray_runtime.ray_session, looked up at call time (tests patch it there)
-from .argtypes import non_negative_int, positive_int  # noqa: E402
 from . import ray_runtime  # noqa: E402
+from .argtypes import non_negative_int, positive_int  # noqa: E402
 
 
 def cmd_demo(args) -> int:
