@@ -1,11 +1,14 @@
-"""Known answers for the trackers of physics/trackers (IMM, constant velocity, Singer, batching)."""
+"""Known answers for the trackers of physics/trackers (IMM, constant velocity, Singer, batching, the particle
+filter)."""
 
 import numpy as np
 import pytest
 from scipy.linalg import solve_discrete_are
 
 from rllib_depoint.physics.kalman import DepointingKalmanFilter
+from rllib_depoint.physics.measurement import ProbeNoise
 from rllib_depoint.physics.motion import DepointingMotion
+from rllib_depoint.physics.patterns import ParabolicDish
 from rllib_depoint.physics.trackers import (
     IMMTracker,
     LinearKalmanTracker,
@@ -15,6 +18,7 @@ from rllib_depoint.physics.trackers import (
     switching_matrix,
 )
 from rllib_depoint.physics.trackers.models import LinearModel, singer_discrete
+from rllib_depoint.physics.trackers.particle import ParticleTracker, PowerParticleTracker
 
 
 def _simulate(model: LinearModel, e: int, t: int, r: float, rng, dims: int = 1):
@@ -150,3 +154,47 @@ def test_vectorised_over_episodes_equals_a_loop_per_episode(which):
             single.update(z[t, i:i + 1], var[t, i:i + 1])
             alone.append(single.angle_deg[0].copy())
         np.testing.assert_allclose(together[:, i], np.array(alone), atol=1e-12, rtol=0)
+
+
+def test_particle_filter_equals_the_kalman_filter_on_a_linear_gaussian_case():
+    """Direct noisy measurements of a random-acceleration angle: the particle filter's estimates equal the
+    Kalman filter's (the exact posterior) within Monte Carlo error (1000 particles: a few % of the
+    posterior standard deviation)."""
+    motion = DepointingMotion(dims=1, rms_deg=0.4)
+    model = random_acceleration(motion)
+    r = 0.005
+    truth, z = _simulate(model, 40, 150, r, np.random.default_rng(4))
+    kf, pf = LinearKalmanTracker(model, 1, 40, None), ParticleTracker(model, 1, 40, 1000, seed=0)
+    ek, ep, vk, vp = [], [], [], []
+    for zt in z:
+        kf.update(zt, r)
+        pf.update(zt, r)
+        ek.append(kf.angle_deg.copy()), ep.append(pf.angle_deg.copy())
+        vk.append(kf.angle_var_deg2.copy()), vp.append(pf.angle_var_deg2.copy())
+    ek, ep, vk, vp = map(np.array, (ek, ep, vk, vp))
+    sd = np.sqrt(vk[20:].mean())
+    assert np.sqrt(np.mean((ep[20:] - ek[20:]) ** 2)) < 0.2 * sd  # 0.06 at these seeds
+    assert abs(vp[20:].mean() / vk[20:].mean() - 1) < 0.15
+    rmse_k, rmse_p = (np.sqrt(np.mean((e[20:] - truth[20:]) ** 2)) for e in (ek, ep))
+    assert abs(rmse_p / rmse_k - 1) < 0.03
+
+
+def test_power_likelihood_peaks_at_the_true_depointing_whatever_the_level():
+    """Noiseless powers of a 2D dish with an unknown level offset (+3 dB): the marginal likelihood over a
+    grid of hypotheses is highest at the true de-pointing; with a calibrated level the offset is wrong."""
+    dish = ParabolicDish(dims=2)
+    noise = ProbeNoise(peak_snr_db=30.0)
+    motion = DepointingMotion(dims=2, rms_deg=0.5)
+    grid = np.stack(np.meshgrid(np.arange(-1, 1.01, 0.05), np.arange(-1, 1.01, 0.05), indexing="ij"), -1)
+    grid = grid.reshape(1, -1, 2)
+    probes = np.array([[[0.8, 0.3], [-0.6, 0.5], [0.1, -0.9]]])
+    truth = np.array([[0.35, -0.2]])
+    powers = dish.reference_db(probes, truth[:, None]) + 3.0
+    pf = PowerParticleTracker(random_acceleration(motion), 2, noise, known_offset=False, num_envs=1,
+                              n_particles=grid.shape[1])
+    pf.particles = np.concatenate([grid[..., None], np.zeros(grid.shape + (1,))], -1)
+    best = grid[0, np.argmax(pf.powers_log_likelihood(powers, probes, dish)[0])]
+    np.testing.assert_allclose(best, truth[0], atol=1e-9)
+    pf.known_offset = True
+    assert np.max(pf.powers_log_likelihood(powers, probes, dish)) < np.max(
+        pf.powers_log_likelihood(powers - 3.0, probes, dish)) - 10

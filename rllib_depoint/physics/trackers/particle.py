@@ -1,0 +1,168 @@
+"""Bayes (particle) filter of the de-pointing on the raw probe powers, vectorised over envs x particles.
+
+State per particle: (angle_deg, rate_deg_s, ...) per axis of a linear motion model (``models``), the axes
+jointly (in 2D the powers depend on both axes at once).  The per-step match throws information away where
+a step's powers do not fix the de-pointing (2 probes, 2 axes, an unknown received level); the filter
+instead weighs each hypothesis by the likelihood of the powers themselves and lets the motion carry it.
+
+Likelihood of one step's powers m_n (dB) at probes x_n for a de-pointing hypothesis delta: the model is
+m_n = R(x_n; delta) + c + e_n with e_n ~ N(0, sigma_n^2) in dB (``ProbeNoise.sigma_db`` at the hypothesised
+gain: the thermal noise's delta-method spread, plus the extra dB error) and c the received level's offset.
+An unknown level is a per-step nuisance handled analytically: with residuals r_n = m_n - R(x_n; delta) and
+weights w_n = 1 / sigma_n^2, the marginal likelihood over a flat prior on c is
+
+    log L = -1/2 sum_n w_n (r_n - c*)^2 - 1/2 sum_n log sigma_n^2 - 1/2 log sum_n w_n,   c* = sum w r / sum w
+
+(c* the weighted ML level); a calibrated level (``known_offset``) has c = 0.  Resampling is systematic,
+per env, when the effective sample size falls below half the particles.
+
+The filter also takes a direct measurement of the angle (``correct(match_deg, var_deg2)``, the common
+interface): that is how it is checked against the Kalman filter on a linear-Gaussian case.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..measurement import ProbeNoise
+from ..patterns import Pattern
+from .models import LinearModel
+
+#: largest per-probe spread (dB) the likelihood uses: far off the beam the delta method's spread explodes
+#: and a floored power carries (almost) no information either way
+MAX_SIGMA_DB = 20.0
+
+
+def _psd_sqrt(m: np.ndarray) -> np.ndarray:
+    """A square root L (k, r), L L^T = m, of a positive semi-definite matrix, its r columns the non-zero
+    eigen-directions only (the random-acceleration Q is rank one: one normal per particle and axis)."""
+    vals, vecs = np.linalg.eigh(0.5 * (m + m.T))
+    keep = vals > 1e-12 * max(vals.max(), 1e-300)
+    return vecs[:, keep] * np.sqrt(vals[keep])
+
+
+def _apply(x: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """x (..., j) -> x @ m.T (..., i) for a small m, as a few whole-array multiply-adds (numpy's matmul of
+    millions of 2x2 products is many times slower)."""
+    out = x[..., :1] * m[:, 0]
+    for j in range(1, m.shape[1]):
+        out = out + x[..., j:j + 1] * m[:, j]
+    return out
+
+
+class ParticleTracker:
+    """Particle filter of one linear model for E envs and d axes (all axes in each particle)."""
+
+    def __init__(self, model: LinearModel, dims: int, num_envs: int = 1, n_particles: int = 2000, seed: int = 0):
+        self.model, self.dims, self.n_particles = model, int(dims), int(n_particles)
+        self._sqrt_q, self._sqrt_p0 = _psd_sqrt(model.q), _psd_sqrt(model.p0)
+        self._seed, self._resets = int(seed), 0
+        self.reset(num_envs)
+
+    def reset(self, num_envs: int) -> None:
+        """Particles from the model's prior; a fresh random stream per reset (deterministic in ``seed``)."""
+        self.rng = np.random.default_rng([self._seed, self._resets])
+        self._resets += 1
+        e, p, d = int(num_envs), self.n_particles, self.dims
+        self.particles = _apply(self.rng.standard_normal((e, p, d, self._sqrt_p0.shape[1])), self._sqrt_p0)
+        self.log_weights = np.full((e, p), -np.log(p))
+        self._summarise(prior=True)
+        self._summarise(prior=False)
+
+    @property
+    def num_envs(self) -> int:
+        return self.particles.shape[0]
+
+    def _weights(self) -> np.ndarray:
+        w = np.exp(self.log_weights - self.log_weights.max(axis=1, keepdims=True))
+        return w / w.sum(axis=1, keepdims=True)
+
+    def _summarise(self, prior: bool) -> None:
+        w = self._weights()[:, :, None]
+        angle = self.particles[..., 0]  # (E, P, d)
+        mean = (w * angle).sum(axis=1)
+        var = (w * (angle - mean[:, None]) ** 2).sum(axis=1)
+        if prior:
+            self.prior_angle_deg, self.prior_angle_var_deg2 = mean, var
+        else:
+            self.angle_deg, self.angle_var_deg2 = mean, var
+
+    def reweight(self, log_likelihood: np.ndarray) -> None:
+        """Multiply the weights by a likelihood (E, P) given in logs; resample where they degenerate."""
+        lw = self.log_weights + np.where(np.isfinite(log_likelihood), log_likelihood, -np.inf)
+        dead = ~np.isfinite(lw.max(axis=1))  # every particle impossible: keep the old weights there
+        lw = np.where(dead[:, None], self.log_weights, lw)
+        lw = lw - lw.max(axis=1, keepdims=True)
+        lw = lw - np.log(np.exp(lw).sum(axis=1, keepdims=True))
+        self.log_weights = lw
+        self._summarise(prior=False)
+        w = np.exp(lw)
+        ess = 1.0 / (w * w).sum(axis=1)
+        low = ess < 0.5 * self.n_particles
+        if low.any():
+            self._resample(w, low)
+
+    def _resample(self, w: np.ndarray, rows: np.ndarray) -> None:
+        """Systematic resampling of the envs ``rows`` (one uniform per env), all envs in one search."""
+        e, p = w.shape
+        cdf = np.cumsum(w, axis=1)
+        cdf[:, -1] = 1.0
+        u = (self.rng.random((e, 1)) + np.arange(p)) / p
+        offset = np.arange(e)[:, None] * 2.0  # rows laid end to end, each cdf within [0, 1]
+        idx = np.searchsorted((cdf + offset).ravel(), (u + offset).ravel()).reshape(e, p) - np.arange(e)[:, None] * p
+        idx = np.clip(idx, 0, p - 1)
+        keep = np.where(rows[:, None], idx, np.arange(p)[None]) + np.arange(e)[:, None] * p
+        flat = self.particles.reshape(e * p, -1)
+        self.particles = flat[keep.ravel()].reshape(self.particles.shape)
+        self.log_weights = np.where(rows[:, None], -np.log(p), self.log_weights)
+
+    def predict(self) -> None:
+        moved = _apply(self.particles, self.model.a)
+        if self._sqrt_q.shape[1]:
+            moved += _apply(self.rng.standard_normal(self.particles.shape[:-1] + (self._sqrt_q.shape[1],)),
+                            self._sqrt_q)
+        self.particles = moved
+        self._summarise(prior=True)
+
+    def correct(self, match_deg, var_deg2) -> np.ndarray:
+        """A direct measurement of the angle (E, d), degrees, with variance (E, d) or scalar, deg^2."""
+        z = np.asarray(match_deg, float).reshape(self.num_envs, 1, self.dims)
+        r = np.broadcast_to(np.asarray(var_deg2, float), (self.num_envs, self.dims))[:, None, :]
+        resid = z - self.particles[..., 0]
+        self.reweight(np.where(np.isfinite(r), -0.5 * resid * resid / r, 0.0).sum(axis=-1))
+        return np.ones(self.num_envs, dtype=bool)
+
+    def step(self, match_deg, var_deg2) -> np.ndarray:
+        ok = self.correct(match_deg, var_deg2)
+        self.predict()
+        return ok
+
+    update = step
+
+
+class PowerParticleTracker(ParticleTracker):
+    """The particle filter on the probes' powers (module docstring); ``known_offset``: the received level
+    is calibrated (c = 0), else it is the analytic nuisance."""
+
+    def __init__(self, model: LinearModel, dims: int, noise: ProbeNoise, known_offset: bool, num_envs: int = 1,
+                 n_particles: int = 2000, seed: int = 0):
+        self.noise, self.known_offset = noise, bool(known_offset)
+        super().__init__(model, dims, num_envs, n_particles, seed)
+
+    def powers_log_likelihood(self, powers_db, positions_deg, pattern: Pattern) -> np.ndarray:
+        """log L (E, P) of powers (E, N), dB, measured at probes (E, N, d), degrees, per particle."""
+        beams = self.particles[:, :, None, :, 0]  # (E, P, 1, d)
+        ref = pattern.reference_db(np.asarray(positions_deg, float)[:, None], beams)  # (E, P, N)
+        sigma = np.minimum(self.noise.sigma_db(ref), MAX_SIGMA_DB)
+        w = 1.0 / (sigma * sigma)
+        r = np.asarray(powers_db, float)[:, None, :] - ref
+        if self.known_offset:
+            return -0.5 * (w * r * r).sum(-1) - np.log(sigma).sum(-1)
+        sw = w.sum(-1)
+        c = (w * r).sum(-1) / sw
+        return -0.5 * (w * (r - c[..., None]) ** 2).sum(-1) - np.log(sigma).sum(-1) - 0.5 * np.log(sw)
+
+    def take_powers(self, powers_db, positions_deg, pattern: Pattern) -> None:
+        """One step: the powers into the weights, then the prediction for the next step."""
+        self.reweight(self.powers_log_likelihood(powers_db, positions_deg, pattern))
+        self.predict()
