@@ -3,14 +3,20 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, TypeVar, get_args
+from typing import Annotated, Any, TypeVar, get_args
 
 import yaml
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import AllowInfNan, BaseModel, ConfigDict, ValidationError
 
 from .errors import ConfigError
 
 M = TypeVar("M", bound=BaseModel)
+
+#: The one constraint type of every float field of the scenario, policy, setting and sweep schemas: a
+#: finite float (``.inf``, ``-.inf`` and ``.nan`` in a YAML, ``nan`` from ``--env-set``, are refused by the
+#: field itself, whatever the model's config), ranged by the field's ``Field(ge=/gt=, le=/lt=)``
+#: (tests/test_reliability_r2_config.py checks that every float field has both bounds).
+Finite = Annotated[float, AllowInfNan(False)]
 
 
 class StrictModel(BaseModel):
@@ -94,11 +100,27 @@ def _fields_at(model: type[BaseModel], loc: tuple) -> list[str] | None:
 
 
 def read_yaml(path: str | Path) -> dict[str, Any]:
+    """The mapping a config YAML holds -- the one reader of every scenario, policy, setting and sweep file.
+    ``ConfigError`` (exit 2) naming the file for a missing or unreadable file, bytes that are not UTF-8
+    (with the byte offset and line of the first bad byte: a file saved as Latin-1 or UTF-16 would otherwise
+    end in a ``UnicodeDecodeError`` traceback), YAML syntax errors and a document that is not a mapping."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"config file {str(path)!r} does not exist")
     try:
-        data = yaml.safe_load(path.read_text())
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"config file {str(path)!r} cannot be read: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8-sig")  # strict UTF-8 (a leading byte-order mark is dropped), whatever the locale
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise ConfigError(
+            f"config file {str(path)!r} is not UTF-8 text: byte {exc.start} (line {line}) is "
+            f"0x{raw[exc.start]:02x}, {exc.reason}; save the file as UTF-8 (allowed: UTF-8 text, as the "
+            f"shipped YAMLs are)") from None
+    try:
+        data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ConfigError(f"config file {str(path)!r} is not valid YAML: {exc}") from None
     if not isinstance(data, dict):
@@ -136,6 +158,48 @@ def apply_dotted_overrides(data: dict[str, Any], overrides: dict[str, Any]) -> d
         cursor[parts[-1]] = value
         data = deep_update(data, section)
     return data
+
+
+def validated_as_written(model: type[M], data: dict[str, Any], where: str, layers: dict[str, dict[str, Any]],
+                         written: bool = True) -> None:
+    """Check a YAML (or dict) as written before any setting or override is applied over it, and that no
+    dotted override reaches into a section the data switches off (``uav: null``).  Without this a setting
+    silently replaces an invalid value (``estimator.refine: maybe`` under the project's
+    ``estimator.refine: true``), and ``--env-set uav.max_speed_m_s=3`` on a scenario without real UAVs
+    creates a whole default ``uav`` section.  ``layers``: ``{label: dotted overrides}``, in order;
+    ``written=False`` for data that is an already-validated config.  ``ConfigError`` names the field and
+    what is allowed."""
+    if written and any(layers.values()):
+        validate(model, data, f"{where} (as written, before {' and '.join(k for k, v in layers.items() if v)})")
+    for label, overrides in layers.items():
+        for key in overrides:
+            off = _switched_off_prefix(model, data, key)
+            if off is not None:
+                raise ConfigError(
+                    f"invalid configuration in {where}:\n  {key} ({label}): the {off} section is off in "
+                    f"{where} ({off}: null), so setting one of its fields would switch it on with defaults "
+                    f"for every other field; allowed: write the {off} section in the YAML, or give it whole "
+                    f"({label} '{off}={{\"field\": value, ...}}')")
+
+
+def _switched_off_prefix(model: type[BaseModel], data: Any, dotted: str) -> str | None:
+    """The dotted section of ``dotted`` (``uav`` of ``uav.max_speed_m_s``) that ``data`` sets to null, or
+    leaves out where the model's default is null; None where every section on the way exists."""
+    parts = dotted.split(".")
+    models: list[type[BaseModel]] = [model]
+    cursor: Any = data
+    for i, part in enumerate(parts[:-1]):
+        infos = [m.model_fields[part] for m in models if part in m.model_fields]
+        if not infos:
+            return None  # not a field: the schema names it
+        given = isinstance(cursor, dict) and part in cursor
+        value = cursor.get(part) if isinstance(cursor, dict) else None
+        if (given and value is None) or (not given and all(f.default is None and f.default_factory is None
+                                                           for f in infos)):
+            return ".".join(parts[: i + 1])
+        cursor = value if isinstance(value, dict) else {}
+        models = [m for f in infos for m in _models_in(f.annotation)]
+    return None
 
 
 def flatten(data: Any, prefix: str = "") -> dict[str, Any]:

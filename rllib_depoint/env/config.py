@@ -21,7 +21,16 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import Discriminator, Field, Tag, model_validator
 
-from ..config_utils import StrictModel, apply_dotted_overrides, deep_update, read_yaml, source_data, validate
+from ..config_utils import (
+    Finite,
+    StrictModel,
+    apply_dotted_overrides,
+    deep_update,
+    read_yaml,
+    source_data,
+    validate,
+    validated_as_written,
+)
 from ..errors import ConfigError
 from .beyond_config import LandMotionConfig, ShipMotionConfig, TrackConfig, UAVConfig
 
@@ -56,8 +65,8 @@ class ParabolicAUT(StrictModel):
     """Parabolic dish, (1 - r^2)^p aperture illumination."""
 
     kind: Literal["parabolic"] = Field("parabolic", description="AUT type: a parabolic reflector dish")
-    diameter_m: float = Field(0.6, gt=0, le=30, description="dish diameter, metres, (0, 30]")
-    frequency_hz: float = Field(14.25e9, ge=1e8, le=3e11,
+    diameter_m: Finite = Field(0.6, gt=0, le=30, description="dish diameter, metres, (0, 30]")
+    frequency_hz: Finite = Field(14.25e9, ge=1e8, le=3e11,
                                 description="carrier frequency, Hz, [1e8, 3e11] (0.1-300 GHz; Ku band 14.25e9)")
     taper_p: int = Field(1, ge=0, le=4, description="aperture illumination exponent p of (1 - r^2)^p, 0..4 "
                                                     "(0 uniform: HPBW 58.9 lambda/D deg; 1: 72.7 lambda/D)")
@@ -82,11 +91,11 @@ class ULAAUT(StrictModel):
 
     kind: Literal["ula"] = Field("ula", description="AUT type: a 1D electronically steered uniform linear array")
     n_elements: int = Field(16, ge=2, le=512, description="number of array elements, 2..512")
-    spacing_wl: float = Field(0.5, gt=0, le=4, description=_SPACING_DOC)
+    spacing_wl: Finite = Field(0.5, gt=0, le=4, description=_SPACING_DOC)
     taper: _Taper = Field("uniform", description=_TAPER_DOC)
-    taylor_sidelobe_db: float = Field(-30.0, ge=-80, le=-15, description=_SLL_DOC)
-    element_exponent_q: float = Field(1.0, ge=0, le=10, description=_Q_DOC)
-    evaluation_angle_deg: float = Field(5.0, ge=-SCAN_LIMIT_DEG, le=SCAN_LIMIT_DEG,
+    taylor_sidelobe_db: Finite = Field(-30.0, ge=-80, le=-15, description=_SLL_DOC)
+    element_exponent_q: Finite = Field(1.0, ge=0, le=10, description=_Q_DOC)
+    evaluation_angle_deg: Finite = Field(5.0, ge=-SCAN_LIMIT_DEG, le=SCAN_LIMIT_DEG,
                                         description="steering angle the array is evaluated at, degrees from "
                                                     "the array normal, [-60, 60]; the beam is steered to it "
                                                     "+ the de-pointing, which must stay inside the scan range")
@@ -98,12 +107,12 @@ class URAAUT(StrictModel):
     kind: Literal["ura"] = Field("ura", description="AUT type: a 2D electronically steered rectangular array")
     n_x: int = Field(12, ge=2, le=128, description="elements along azimuth, 2..128")
     n_y: int = Field(12, ge=2, le=128, description="elements along elevation, 2..128")
-    spacing_wl: float = Field(0.5, gt=0, le=4, description=_SPACING_DOC)
+    spacing_wl: Finite = Field(0.5, gt=0, le=4, description=_SPACING_DOC)
     taper: _Taper = Field("uniform", description=_TAPER_DOC)
-    taylor_sidelobe_db: float = Field(-30.0, ge=-80, le=-15, description=_SLL_DOC)
-    element_exponent_q: float = Field(1.0, ge=0, le=10, description=_Q_DOC)
-    evaluation_angle_deg: tuple[Annotated[float, Field(ge=-SCAN_LIMIT_DEG, le=SCAN_LIMIT_DEG)],
-                                Annotated[float, Field(ge=-SCAN_LIMIT_DEG, le=SCAN_LIMIT_DEG)]] = Field(
+    taylor_sidelobe_db: Finite = Field(-30.0, ge=-80, le=-15, description=_SLL_DOC)
+    element_exponent_q: Finite = Field(1.0, ge=0, le=10, description=_Q_DOC)
+    evaluation_angle_deg: tuple[Annotated[Finite, Field(ge=-SCAN_LIMIT_DEG, le=SCAN_LIMIT_DEG)],
+                                Annotated[Finite, Field(ge=-SCAN_LIMIT_DEG, le=SCAN_LIMIT_DEG)]] = Field(
         (0.0, 5.0), description="(azimuth, elevation) the array is evaluated at, degrees, each in [-60, 60]; "
                                 "the steered beam (+ de-pointing) must stay inside the 60 deg scan range")
 
@@ -114,7 +123,7 @@ class MeasuredAUT(StrictModel):
     kind: Literal["measured"] = Field("measured", description="AUT type: a measured pattern file")
     path: str = Field(min_length=1, description="pattern file (.csv or .npz; physics/pattern_file.py has the "
                                                 "layouts), relative to the scenario YAML's folder or absolute")
-    candidate_step_deg: float = Field(0.05, gt=0, le=1,
+    candidate_step_deg: Finite = Field(0.05, gt=0, le=1,
                                       description="spacing of the matcher's candidate de-pointings, degrees, "
                                                   "(0, 1]")
 
@@ -125,24 +134,24 @@ AUTConfig = Annotated[Union[ParabolicAUT, ULAAUT, URAAUT, MeasuredAUT], Field(di
 class GeometryConfig(StrictModel):
     dims: Literal[1, 2] = Field(1, description="angular dimensions: 1 (a 1D cut) or 2 (azimuth/elevation)")
     n_uavs: int = Field(2, ge=2, le=8, description="probe UAVs, 2..8")
-    area_halfwidth_deg: float = Field(
+    area_halfwidth_deg: Finite = Field(
         5.0, gt=0, le=30, description="UAVs stay inside [-area, area] degrees per axis around the nominal "
                                       "(evaluation) direction, (0, 30]")
-    max_step_deg: float = Field(0.1, gt=0, le=5, description="the largest displacement a UAV makes in one "
+    max_step_deg: Finite = Field(0.1, gt=0, le=5, description="the largest displacement a UAV makes in one "
                                                              "step, degrees per axis, (0, 5] and <= the area's "
                                                              "width")
-    collision_distance_deg: float = Field(
+    collision_distance_deg: Finite = Field(
         0.1, ge=0, le=10, description="UAVs closer than this count as a collision pair (paper: 0.1), degrees, "
                                       "[0, 10]; n_uavs of them must fit into the area that far apart")
 
 
 class NoiseConfig(StrictModel):
-    peak_snr_db: float = Field(30.0, ge=-20, le=100, description="SNR of a probe at the beam peak, dB, "
+    peak_snr_db: Finite = Field(30.0, ge=-20, le=100, description="SNR of a probe at the beam peak, dB, "
                                                                  "[-20, 100]")
     n_samples: int = Field(1, ge=1, le=10_000, description="power samples averaged per measurement, 1..10000")
-    extra_sigma_db: float = Field(0.0, ge=0, le=20, description="extra Gaussian measurement noise (scintillation, "
+    extra_sigma_db: Finite = Field(0.0, ge=0, le=20, description="extra Gaussian measurement noise (scintillation, "
                                                                 "calibration), dB RMS, [0, 20]")
-    position_error_deg: float = Field(0.0, ge=0, le=1, description="UAV position error (e.g. RTK), degrees RMS "
+    position_error_deg: Finite = Field(0.0, ge=0, le=1, description="UAV position error (e.g. RTK), degrees RMS "
                                                                    "per axis, [0, 1]: the probe measures at a "
                                                                    "slightly wrong place")
 
@@ -152,13 +161,13 @@ class MotionConfig(StrictModel):
         "random_acceleration", description="de-pointing model: random_acceleration (the paper's, this section); "
                                            "ship or land: driven by the vehicle through a tracking loop "
                                            "(env/beyond_config.py)")
-    step_s: float = Field(0.1, gt=0, le=10, description="time step of the simulation, seconds, (0, 10]")
-    natural_freq_hz: float = Field(0.05, gt=0, le=10, description="natural frequency of the de-pointing "
+    step_s: Finite = Field(0.1, gt=0, le=10, description="time step of the simulation, seconds, (0, 10]")
+    natural_freq_hz: Finite = Field(0.05, gt=0, le=10, description="natural frequency of the de-pointing "
                                                                   "oscillator, Hz, (0, 10]; the discretisation "
                                                                   "needs natural_freq_hz * step_s < 1/pi and "
                                                                   "below the damping's stability limit")
-    damping: float = Field(0.5, gt=0, le=10, description="damping ratio of the de-pointing oscillator, (0, 10]")
-    rms_deg: float = Field(0.6, ge=0, le=10, description="stationary RMS de-pointing per axis, degrees, [0, 10]")
+    damping: Finite = Field(0.5, gt=0, le=10, description="damping ratio of the de-pointing oscillator, (0, 10]")
+    rms_deg: Finite = Field(0.6, ge=0, le=10, description="stationary RMS de-pointing per axis, degrees, [0, 10]")
 
     def stability_limit(self) -> float:
         """The largest natural_freq_hz * step_s of a stable semi-implicit Euler step at this damping:
@@ -192,7 +201,7 @@ MotionUnion = Annotated[Union[Annotated[MotionConfig, Tag("random_acceleration")
 
 
 class EstimatorConfig(StrictModel):
-    search_halfwidth_deg: float = Field(1.5, gt=0, le=30, description="candidate window half-width around the "
+    search_halfwidth_deg: Finite = Field(1.5, gt=0, le=30, description="candidate window half-width around the "
                                                                       "prior, degrees per axis, (0, 30] and <= "
                                                                       "geometry.area_halfwidth_deg")
     prior: Literal["centre", "previous", "nominal"] = Field(
@@ -201,7 +210,7 @@ class EstimatorConfig(StrictModel):
                               "it may never come back); or the nominal direction 0 (a fixed window: it needs a "
                               "half-width of ~3x the motion RMS, and cannot be dragged away by a formation "
                               "that follows its own estimate)")
-    prior_limit_deg: float | None = Field(
+    prior_limit_deg: Finite | None = Field(
         None, gt=0, le=30, description="clip the window's centre to [-limit, limit] per axis, degrees, (0, 30] "
                                        "and <= geometry.area_halfwidth_deg: the plausible de-pointing range (a "
                                        "few motion RMS), so a formation that starts far from the beam still "
@@ -218,7 +227,7 @@ class EstimatorConfig(StrictModel):
                                "free common offset, so N probes determine N - 1 unknowns (2 probes cannot fix "
                                "a 2D de-pointing in one step); or calibrated -- measured before the test (e.g. "
                                "a pass through the beam peak), known to within calibration_error_db")
-    calibration_error_db: float = Field(0.2, ge=0, le=10, description="RMS error of a calibrated reference "
+    calibration_error_db: Finite = Field(0.2, ge=0, le=10, description="RMS error of a calibrated reference "
                                                                       "level, dB, [0, 10], drawn once per "
                                                                       "episode (gain_offset: calibrated)")
 
@@ -245,7 +254,7 @@ class ActionConfig(StrictModel):
                             "reached no faster than geometry.max_step_deg per axis and step (the paper's "
                             "'position to go in the next time step' in the frame of the measurement; needs "
                             "observation.include_estimate)")
-    offset_range_deg: float = Field(2.0, gt=0, le=10, description="offset mode: the offset of action 1, "
+    offset_range_deg: Finite = Field(2.0, gt=0, le=10, description="offset mode: the offset of action 1, "
                                                                   "degrees per axis, (0, 10] and <= the "
                                                                   "area's width")
     base: Literal["none", "crb"] = Field(
@@ -263,7 +272,7 @@ class RewardConfig(StrictModel):
     start_step: int = Field(50, ge=0, le=100_000, description="first step of an episode that is rewarded and "
                                                               "scored (the de-pointing RMSE counts steps >= "
                                                               "it), 0..100000 and < episode.length")
-    collision_penalty: float = Field(0.1, ge=0, le=100, description="reward penalty per colliding UAV pair "
+    collision_penalty: Finite = Field(0.1, ge=0, le=100, description="reward penalty per colliding UAV pair "
                                                                     "and step (degrees of error it is worth), "
                                                                     "[0, 100]")
 
@@ -408,6 +417,9 @@ class ScenarioConfig(StrictModel):
         if self.uav is not None and self.noise.position_error_deg > 0:
             raise ValueError("noise.position_error_deg: with a uav section the position error is "
                              "uav.position_error_m (metres at uav.range_m); set noise.position_error_deg: 0")
+        from .plausibility import check_beyond_plausible  # horizon, far field, formation fit (issue 22)
+
+        check_beyond_plausible(self)
         return self
 
 
@@ -532,6 +544,10 @@ def load_scenario(source: str | Path | dict[str, Any] | ScenarioConfig, *, setti
     (``{"noise": {"peak_snr_db": 20}}``), applied last.
     """
     data, where = source_data(source, ScenarioConfig)
+    flags = {f"geometry.{k}": overrides[k] for k in ("n_uavs", "dims") if overrides.get(k) is not None}
+    layers = {f"setting {setting_name(setting)}": setting_overrides(setting), "--n-uavs/dims": flags,
+              "--env-set": {k: v for k, v in overrides.items() if k not in ("n_uavs", "dims")}}
+    validated_as_written(ScenarioConfig, data, where, layers, written=not isinstance(source, ScenarioConfig))
     data = apply_dotted_overrides(data, setting_overrides(setting))
     for key in ("n_uavs", "dims"):
         if key in overrides and overrides[key] is not None:

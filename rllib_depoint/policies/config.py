@@ -16,7 +16,14 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field, model_validator
 
-from ..config_utils import StrictModel, apply_dotted_overrides, source_data, validate
+from ..config_utils import (
+    Finite,
+    StrictModel,
+    apply_dotted_overrides,
+    source_data,
+    validate,
+    validated_as_written,
+)
 
 Structure = Literal["centralized", "ctde_joint", "ctde_local"]
 
@@ -28,26 +35,26 @@ MAX_BUFFER = 10_000_000
 
 
 class TD3Settings(StrictModel):
-    gamma: float = Field(0.99, gt=0, le=1, description="discount factor, (0, 1]")
-    tau: float = Field(0.005, gt=0, le=1, description="Polyak rate of the target networks per update, (0, 1]")
-    actor_lr: float = Field(3e-4, gt=0, le=1, description="actor Adam learning rate, (0, 1]")
-    critic_lr: float = Field(3e-4, gt=0, le=1, description="critic Adam learning rate, (0, 1]")
+    gamma: Finite = Field(0.99, gt=0, le=1, description="discount factor, (0, 1]")
+    tau: Finite = Field(0.005, gt=0, le=1, description="Polyak rate of the target networks per update, (0, 1]")
+    actor_lr: Finite = Field(3e-4, gt=0, le=1, description="actor Adam learning rate, (0, 1]")
+    critic_lr: Finite = Field(3e-4, gt=0, le=1, description="critic Adam learning rate, (0, 1]")
     batch_size: int = Field(256, ge=1, le=MAX_BATCH, description=f"TD3 minibatch, rows, 1..{MAX_BATCH}")
     hidden: list[Annotated[int, Field(ge=1, le=MAX_WIDTH)]] = Field(
         default_factory=lambda: [256, 256], min_length=1, max_length=MAX_LAYERS,
         description=f"hidden layer widths of actor and critics, 1..{MAX_LAYERS} layers of 1..{MAX_WIDTH} units")
     policy_delay: int = Field(2, ge=1, le=100, description="critic updates per actor and target update, 1..100")
-    target_noise: float = Field(0.2, ge=0, le=1, description="std of the target-policy smoothing noise, in "
+    target_noise: Finite = Field(0.2, ge=0, le=1, description="std of the target-policy smoothing noise, in "
                                                              "action units ([-1, 1] per axis), [0, 1]")
-    target_noise_clip: float = Field(0.5, ge=0, le=1, description="clip of the target-policy smoothing noise, "
+    target_noise_clip: Finite = Field(0.5, ge=0, le=1, description="clip of the target-policy smoothing noise, "
                                                                   "action units, [0, 1]")
-    exploration_noise: float = Field(0.1, ge=0, le=1, description="std of the Gaussian exploration noise, "
+    exploration_noise: Finite = Field(0.1, ge=0, le=1, description="std of the Gaussian exploration noise, "
                                                                   "action units, [0, 1]")
     warmup_steps: int = Field(5000, ge=0, le=10_000_000,
                               description="env steps of uniformly random actions before the policy acts and "
                                           "learning starts (Fujimoto: 25e3 for MuJoCo; the de-pointing task is "
                                           "small, so 5000), 0..1e7")
-    updates_per_env_step: float = Field(1.0, gt=0, le=100, description="gradient updates per env step (TD3: 1), "
+    updates_per_env_step: Finite = Field(1.0, gt=0, le=100, description="gradient updates per env step (TD3: 1), "
                                                                        "(0, 100]")
     buffer_capacity: int = Field(1_000_000, ge=1, le=MAX_BUFFER,
                                  description=f"replay buffer capacity, rows (env steps), 1..{MAX_BUFFER}")
@@ -58,7 +65,7 @@ class EstimatorSettings(StrictModel):
                                                             "the no-GRU ablation (S-hat = the raw block)")
     hidden: int = Field(64, ge=1, le=1024, description="GRU hidden size, 1..1024")
     num_layers: int = Field(1, ge=1, le=4, description="stacked GRU layers, 1..4")
-    lr: float = Field(1e-3, gt=0, le=1, description="GRU Adam learning rate, (0, 1]")
+    lr: Finite = Field(1e-3, gt=0, le=1, description="GRU Adam learning rate, (0, 1]")
     use_rate: bool = Field(True, description="the estimate's change since the previous step as an extra "
                                              "actor/critic input (Table I 'delta theta'); off without a GRU")
     train_every: Literal["episode", "update"] = Field(
@@ -92,7 +99,7 @@ class ResidualGateSettings(StrictModel):
                                             "0 keeps the base formation, 1 the actor as trained); false: 1")
     episodes: int = Field(200, ge=1, le=10_000, description="validation episodes per candidate scale and start "
                                                             "protocol (random, formation), 1..10000")
-    scales: list[Annotated[float, Field(ge=0, le=1)]] = Field(
+    scales: list[Annotated[Finite, Field(ge=0, le=1)]] = Field(
         default_factory=lambda: [0.0, 0.5, 1.0], min_length=1, max_length=21,
         description="candidate scales of the residual, each in [0, 1], 1..21 of them, scored by the validation "
                     "RMSE of the policy's measurement")
@@ -147,5 +154,6 @@ def load_policy_config(source: str | Path | dict[str, Any] | PolicyConfig, **ove
     (``load_policy_config("policies/centralized.yaml", **{"td3.warmup_steps": 500})``) or sections.
     Raises ``ConfigError`` naming the bad field."""
     data, where = source_data(source, PolicyConfig)
+    validated_as_written(PolicyConfig, data, where, {"--set": overrides}, written=not isinstance(source, PolicyConfig))
     data = apply_dotted_overrides(data, overrides)
     return validate(PolicyConfig, data, where)

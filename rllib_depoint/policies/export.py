@@ -205,6 +205,9 @@ def read_policy_meta(folder: str | Path) -> dict[str, Any]:
     for key in ("structure", "modules", "weights"):
         if key not in meta:
             raise UserInputError(f"{path}: field {key!r} missing")
+    from .export_meta import check_policy_meta
+
+    check_policy_meta(meta, path)  # every field typed, before anything reads or copies it (ONNX metadata)
     return meta
 
 

@@ -43,15 +43,16 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import Field, model_validator
 
-from ..config_utils import StrictModel, read_yaml, validate
+from ..config_utils import Finite, StrictModel, read_yaml, validate
 from ..errors import ConfigError
 
-Primitive = Union[bool, int, float, str, None]
+Primitive = Union[bool, int, Finite, str, None]
 
 
 class _Range(StrictModel):
-    low: float
-    high: float
+    #: finite; the searched field's own range bounds them (the corners are loaded: tune/corners.py)
+    low: Finite
+    high: Finite
 
     @model_validator(mode="after")
     def _ordered(self):
@@ -169,10 +170,10 @@ class Budget(StrictModel):
     #: ASHA: env steps every trial gets before it can be stopped
     grace_period_steps: int = Field(ge=50)
     #: ASHA: keep the best 1/reduction_factor of the trials at each rung
-    reduction_factor: float = Field(2.0, gt=1)
+    reduction_factor: Finite = Field(2.0, gt=1, le=100)
     #: wall-clock budget of the whole sweep (Tune's time_budget_s): at the deadline the trials still
     #: running stop where they are and no new trial starts; null: until ``trials`` have run
-    time_budget_s: float | None = Field(None, gt=0)
+    time_budget_s: Finite | None = Field(None, gt=0, le=30 * 86400)
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -323,6 +324,10 @@ def check_fields(cfg: SweepConfig, where: str) -> None:
     for field, dist in cfg.space.scenario.items():
         for value in _samples(dist):
             attempt("scenario", field, cfg.base_scenario, value)
+    from .corners import check_corners  # the combinations: cross-field constraints (issue 22)
+
+    check_corners("policy", cfg.space.policy, cfg.base_policy, where)
+    check_corners("scenario", cfg.space.scenario, cfg.base_scenario, where)
     if cfg.defaults_trial:
         defaults = base_values(cfg)
         for kind, space in (("policy", cfg.space.policy), ("scenario", cfg.space.scenario)):
