@@ -32,6 +32,7 @@ from ray.rllib.utils.annotations import override
 from ray.rllib.utils.metrics import ALL_MODULES
 
 from . import td3_math
+from .critics import BatchedTwinQ, frozen, stack_critic_adam_state
 from .nets import make_adam
 from .rl_modules import (
     ACTIONS,
@@ -45,10 +46,10 @@ from .rl_modules import (
     TD3TorchRLModule,
     TeamCriticRLModule,
 )
+from .team import TEAM_CRITIC_ID, TeamView, _unwrapped  # noqa: F401 (re-exported)
 
 logger = logging.getLogger(__name__)
 
-TEAM_CRITIC_ID = "shared_critic"
 #: the modules that own target nets (``make_target_networks``)
 _WITH_TARGETS = (TD3TorchRLModule, TD3ActorRLModule, TeamCriticRLModule)
 
@@ -57,66 +58,6 @@ def _tensor(a) -> torch.Tensor:
     """A tensor of rows handed to the Learner: a copy, since rows sent to a remote Learner arrive as read-only
     arrays (torch warns on those and could not own them)."""
     return torch.tensor(np.asarray(a))
-
-
-def _unwrapped(m):
-    """The RLModule inside RLlib's DDP wrapper (num_learners > 1), or ``m`` itself."""
-    return m.unwrapped() if hasattr(m, "unwrapped") else m
-
-
-class _TeamView:
-    """The team's nets regardless of structure (centralized module, or per-UAV actors + shared critic)."""
-
-    def __init__(self, module):
-        mods = {mid: _unwrapped(module[mid]) for mid in module.keys()}
-        central = [m for m in mods.values() if isinstance(m, TD3TorchRLModule)]
-        if central:
-            self.critic_id = next(mid for mid, m in mods.items() if m is central[0])
-            self.critic_module = central[0]
-            self.actor_ids = [self.critic_id]
-        else:
-            self.critic_id = TEAM_CRITIC_ID
-            self.critic_module = mods[TEAM_CRITIC_ID]
-            # UAV order uav_0, uav_1, ... : the joint action is concatenated in this order.
-            self.actor_ids = sorted((mid for mid, m in mods.items() if isinstance(m, TD3ActorRLModule)),
-                                    key=lambda s: int(str(s).rsplit("_", 1)[-1]))
-        self.actor_modules = [mods[mid] for mid in self.actor_ids]
-        self.actors = [m.actor for m in self.actor_modules]
-        self.target_actors = [m._target_actor for m in self.actor_modules]
-        self.critic = self.critic_module.critic
-        self.target_critic = self.critic_module._target_critic
-        self.estimator = self.critic_module.estimator  # the accepted GRU (None: no-GRU ablation)
-        self.candidate = self.critic_module.candidate_estimator  # the GRU that trains (see accept())
-        self.featurizer = self.critic_module.featurizer
-        self.actor_params = [p for a in self.actors for p in a.parameters()]
-        self.target_actor_params = [p for a in self.target_actors for p in a.parameters()]
-        self.critic_params = list(self.critic.parameters())
-        self.target_critic_params = list(self.target_critic.parameters())
-
-    def joint_action(self, state: torch.Tensor) -> torch.Tensor:
-        outs = [a(state) for a in self.actors]
-        return outs[0] if len(outs) == 1 else torch.cat(outs, dim=-1)
-
-    def joint_target_action(self, state: torch.Tensor) -> torch.Tensor:
-        outs = [a(state) for a in self.target_actors]
-        return outs[0] if len(outs) == 1 else torch.cat(outs, dim=-1)
-
-    def accept(self) -> None:
-        """The candidate GRU becomes the accepted one (and is broadcast to the actors)."""
-        if self.estimator is not None:
-            self.estimator.load_state_dict(self.candidate.state_dict())
-        self.broadcast_estimator()
-
-    def broadcast_estimator(self) -> None:
-        """Copy the accepted GRU (and the normalizer) into every actor module (CTDE: each UAV runs a copy)."""
-        src_est = self.estimator.state_dict() if self.estimator is not None else None
-        src_feat = self.featurizer.state_dict()
-        for m in self.actor_modules:
-            if m is self.critic_module:
-                continue
-            if src_est is not None:
-                m.estimator.load_state_dict(src_est)
-            m.featurizer.load_state_dict(src_feat)
 
 
 class TD3TorchLearner(TorchLearner):
@@ -136,7 +77,7 @@ class TD3TorchLearner(TorchLearner):
             else None
         )
         self._world = dist.get_world_size() if dist.is_available() and dist.is_initialized() else 1
-        self._team = _TeamView(self.module)
+        self._team = TeamView(self.module)
         # RLlib's grad_clip / grad_clip_by, applied per optimizer step to the parameters that step updates
         # (the critic; each actor module; the training GRU), as RLlib clips per module
         clip = getattr(self.config, "grad_clip", None)
@@ -194,16 +135,12 @@ class TD3TorchLearner(TorchLearner):
             sl = slice(i * bs, (i + 1) * bs)
             obs, next_obs = data[OBS][sl], data[NEXT_OBS][sl]
             act, rew, term = data[ACTIONS][sl], data[REWARDS][sl], data[TERMINATEDS][sl]
-            # S-hat with the *current* GRU (no gradient: the GRU learns only from its supervised loss).
+            # S-hat with the *current* GRU (no gradient: the GRU learns only from its supervised loss); the
+            # target: one forward of the target actor(s) and one of the stacked target critics
             with torch.no_grad():
-                both = torch.cat([obs, next_obs], 0)
-                est = team.estimator(both) if team.estimator is not None else None
-                states = team.featurizer(both, est)
-                s, s2 = states[:bs], states[bs:]
-                a2 = td3_math.smoothed_target_action(team.joint_target_action(s2), cfg.target_noise,
-                                                     cfg.target_noise_clip)
-                tq1, tq2 = team.target_critic(s2, a2)
-                y = td3_math.clipped_double_q_target(rew, tq1, tq2, cfg.gamma, term)
+                s, s2 = td3_math.estimated_states(team.estimator, team.featurizer, obs, next_obs)
+                y = td3_math.td3_target(team.joint_target_action, team.target_critic, s2, rew, term, cfg.gamma,
+                                        cfg.target_noise, cfg.target_noise_clip)
             q1, q2 = team.critic(s, act)
             lc = td3_math.critic_loss(q1, q2, y)
             critic_opt.zero_grad(set_to_none=True)
@@ -217,7 +154,8 @@ class TD3TorchLearner(TorchLearner):
             q_means.append(q1.detach().mean())
 
             if td3_math.is_policy_update_step(self._num_critic_updates, cfg.policy_delay):
-                la = -team.critic.q1_only(s, team.joint_action(s)).mean()
+                with frozen(team.critic_params):  # dQ1/da only: no critic weight gradients to discard
+                    la = -team.critic.q1_only(s, team.joint_action(s)).mean()
                 for o in actor_opts:
                     o.zero_grad(set_to_none=True)
                 la.backward()
@@ -229,9 +167,8 @@ class TD3TorchLearner(TorchLearner):
                         o.step()
                 self._num_actor_updates += 1
                 actor_losses.append(la.detach())
-                # Polyak per minibatch, on the delayed steps (Fujimoto's Alg. 1).
-                td3_math.polyak_update(team.actor_params, team.target_actor_params, cfg.tau)
-                td3_math.polyak_update(team.critic_params, team.target_critic_params, cfg.tau)
+                # Polyak per minibatch, on the delayed steps (Fujimoto's Alg. 1): actors and critics at once
+                td3_math.polyak_update(team.polyak_main, team.polyak_target, cfg.tau)
 
             if per_update_gru:
                 gl = self._estimator_step(est_opt, next_obs, data[DEP_NEXT][sl], data[DEP][sl], use_rate)
@@ -399,3 +336,16 @@ class TD3TorchLearner(TorchLearner):
         if c:
             self._num_critic_updates, self._num_actor_updates = int(c["critic"]), int(c["actor"])
             self._num_estimator_updates, self._num_skipped_nonfinite = int(c["estimator"]), int(c["skipped"])
+
+    @override(TorchLearner)
+    def _set_optimizer_state(self, state) -> None:
+        # A checkpoint from before the batched critics holds the critic Adam's moments per TwinQ tensor
+        # (2 x 2 x layers of them): stack them the way the weights are stacked (critics.py).
+        critic = self._team.critic
+        if isinstance(critic, BatchedTwinQ):
+            state = dict(state)
+            for name, entry in state.items():
+                params = entry["state"]["param_groups"][0]["params"] if entry.get("state") else []
+                if name.endswith("critic") and len(params) == 4 * critic.n_layers:
+                    state[name] = {**entry, "state": stack_critic_adam_state(entry["state"], critic.n_layers)}
+        super()._set_optimizer_state(state)

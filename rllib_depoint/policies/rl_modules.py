@@ -26,7 +26,8 @@ from ray.rllib.core.learner.utils import make_target_network
 from ray.rllib.core.rl_module.apis import InferenceOnlyAPI
 from ray.rllib.core.rl_module.torch.torch_rl_module import TorchRLModule
 
-from .nets import Actors, GRUEstimator, ObsLayout, StateFeaturizer, TwinQ
+from .critics import make_twin_critic
+from .nets import Actors, GRUEstimator, ObsLayout, StateFeaturizer
 
 # Keys of the train batch (the flat replay rows; see buffer.py / episodes.py).
 OBS, ACTIONS, REWARDS, NEXT_OBS, TERMINATEDS = "obs", "actions", "rewards", "new_obs", "terminateds"
@@ -111,7 +112,8 @@ class TD3TorchRLModule(_ActingMixin, TorchRLModule, InferenceOnlyAPI):
         mc = self.model_config
         self._build_acting(mc)
         # Built here and deleted again by TorchRLModule.__init__ on inference-only (EnvRunner) copies.
-        self.critic = TwinQ(self.featurizer.state_dim, mc["action_dim"], mc["hidden"])
+        self.critic = make_twin_critic(self.featurizer.state_dim, mc["action_dim"], mc["hidden"],
+                                       mc.get("batched_critics", True))
         self._build_candidate()
 
     def _forward_train(self, batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:
@@ -154,7 +156,8 @@ class TeamCriticRLModule(_EstimatingMixin, TorchRLModule):
     def setup(self):
         mc = self.model_config
         self._build_estimation(mc)
-        self.critic = TwinQ(self.featurizer.state_dim, mc["action_dim"], mc["hidden"])
+        self.critic = make_twin_critic(self.featurizer.state_dim, mc["action_dim"], mc["hidden"],
+                                       mc.get("batched_critics", True))
         self._build_candidate()
 
     def _forward(self, batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:

@@ -52,3 +52,21 @@ def is_policy_update_step(critic_updates_done: int, policy_delay: int) -> bool:
 def polyak_update(main_params: Sequence[torch.Tensor], target_params: Sequence[torch.Tensor], tau: float) -> None:
     """theta' <- tau * theta + (1 - tau) * theta', in place, as one fused foreach kernel."""
     torch._foreach_lerp_(list(target_params), list(main_params), tau)
+
+
+def estimated_states(estimator, featurizer, obs: torch.Tensor, next_obs: torch.Tensor
+                     ) -> tuple[torch.Tensor, torch.Tensor]:
+    """S-hat of a minibatch's blocks and of their next blocks: one GRU (``estimator``, or None: the no-GRU
+    ablation) and one featurizer pass over both, stacked."""
+    both = torch.cat([obs, next_obs], 0)
+    states = featurizer(both, estimator(both) if estimator is not None else None)
+    return states[: obs.shape[0]], states[obs.shape[0]:]
+
+
+def td3_target(target_actor, target_critic, next_state: torch.Tensor, reward: torch.Tensor,
+               terminated: torch.Tensor, gamma: float, noise_std: float, noise_clip: float) -> torch.Tensor:
+    """The clipped double-Q target y of one minibatch: one forward of the target actor (smoothed) and one of
+    the twin target critic (both critics in one pass where it is a ``BatchedTwinQ``).  Call under no_grad."""
+    a2 = smoothed_target_action(target_actor(next_state), noise_std, noise_clip)
+    q1_next, q2_next = target_critic(next_state, a2)
+    return clipped_double_q_target(reward, q1_next, q2_next, gamma, terminated)
