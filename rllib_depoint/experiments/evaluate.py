@@ -24,6 +24,12 @@ from ..evaluation.controllers import (
     StaticController,
     ZeroResidualController,
 )
+from ..evaluation.tracker_baselines import (
+    TRACKER_BASELINES,
+    TRACKER_PARAMS_FILE,
+    TrackerController,
+    tracker_parameters,
+)
 from .plots import plot_formation, plot_trace
 from .report import write_report
 from .tables import format_rows, markdown_table, write_csv
@@ -133,7 +139,17 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
     base_env = env
     if cfg.action.mode != "step":
         base_env = BatchedDepointEnv(with_step_actions(cfg), num_envs=env.num_envs, seed=seed)
-    conditions += classical_conditions(base_env, baselines)
+    # tracker baselines: their parameters tuned on validation episodes once and kept beside the run
+    # (TRACKER_PARAMS_FILE), so that every test evaluation flies them unchanged
+    if is_policy_folder(source):  # no run folder: kept with the outputs
+        stored = None if out is None else out / TRACKER_PARAMS_FILE
+    else:
+        stored = run / TRACKER_PARAMS_FILE
+    params = tracker_parameters(base_env.cfg, baselines, stored)
+    if out is not None and stored is not None and stored.is_file() and stored.parent != out:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / TRACKER_PARAMS_FILE).write_text(stored.read_text())  # beside the summary it produced
+    conditions += classical_conditions(base_env, baselines, params)
     if cfg.action.mode == "offset" and cfg.action.base != "none":
         # the residual policy's own starting point, in its own action space and from the policy's starts: the
         # Kalman controller's formation flown from them (the paired classical controller of a random start)
@@ -168,13 +184,22 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
     return rows
 
 
-def classical_conditions(env: BatchedDepointEnv, names=("static", "follow", "kalman")) -> list[Condition]:
-    """The classical controllers on an env with step actions, labelled for the tables."""
+def classical_conditions(env: BatchedDepointEnv, names=("static", "follow", "kalman"),
+                         tracker_params: dict[str, dict] | None = None) -> list[Condition]:
+    """The classical controllers on an env with step actions, labelled for the tables; a tracker baseline
+    (``TRACKER_BASELINES``: the Kalman controller's formation on another tracker) flies with its entry of
+    ``tracker_params`` (``evaluation.tracker_baselines.tracker_parameters``: tuned on validation episodes)."""
     n, name = env.cfg.geometry.n_uavs, env.cfg.name
     out = []
     for b in names:
+        if b in TRACKER_BASELINES:
+            if tracker_params is None or b not in tracker_params:
+                raise UserInputError(f"tracker baseline {b!r} has no tuned parameters (tracker_parameters)")
+            label = f"{name} {b} tracker in the Kalman formation ({n} sensors)"
+            out.append(Condition(b, label, TrackerController(env, b, tracker_params[b]), env, kalman=False))
+            continue
         if b not in CLASSICAL:
-            raise UserInputError(f"unknown controller {b!r}; allowed: {', '.join(CLASSICAL)}")
+            raise UserInputError(f"unknown controller {b!r}; allowed: {', '.join((*CLASSICAL, *TRACKER_BASELINES))}")
         # the Kalman controller's own measurement is the filter on its match: no second filter
         out.append(Condition(b, f"{name} {b} ({n} sensors)", CLASSICAL[b](env), env,
                              kalman=b not in ("kalman", "kalman_scheduled")))

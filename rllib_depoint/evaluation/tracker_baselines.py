@@ -1,0 +1,115 @@
+"""Tracker baselines by name (``physics.trackers.registry``): each flown in the Kalman controller's formation
+so that only the estimator differs, its parameters tuned on validation episodes only.
+
+``tune_tracker`` scores every candidate of a tracker's grid on the same validation episodes (paired: the
+same de-pointing and noise draws) by the RMSE of the tracker's own estimate and returns the best;
+``tracker_parameters`` keeps the tuned parameters in a JSON (``TRACKER_PARAMS_FILE``) beside a run's or a
+baseline's outputs, so that a test evaluation reads them unchanged instead of tuning again.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..env.batched import BatchedDepointEnv
+from ..env.config import ScenarioConfig
+from ..errors import UserInputError
+from ..physics.trackers.registry import NAMES, READS_POWERS, build_tracker, candidates, check_name
+from . import seeds
+from .controllers import KalmanController
+from .rollout import run_episodes
+
+#: where tuned tracker parameters are kept (beside a run's config.json, or in a baseline's output folder)
+TRACKER_PARAMS_FILE = "tracker_params.json"
+#: validation episodes per candidate (``depoint evaluate --baselines``; the benchmark passes its own)
+TUNE_EPISODES = 50
+#: the tracker baselines (every tracker but ``kalman``, which is ``KalmanController`` itself)
+TRACKER_BASELINES = tuple(n for n in NAMES if n != "kalman")
+
+
+class TrackerController(KalmanController):
+    """The Kalman controller's formation (the CRB formation on the tracker's prediction) with another
+    tracker (``registry.build_tracker``) as its estimator; its own measurement is that tracker's estimate.
+    ``bayes_powers`` reads each step's powers, every other tracker the match with its CRB variance."""
+
+    def __init__(self, env: BatchedDepointEnv, tracker: str, params: dict | None = None, seed: int = 0):
+        sc = env.scenario
+        self.name = check_name(tracker)
+        self.params = dict(params or {})
+        built = build_tracker(tracker, sc.motion, env.num_envs, self.params, sc.noise, sc.matcher.known_offset,
+                              seed)
+        super().__init__(env, tracker=built)
+        self.own_measurement = ("filtered", f"{tracker} tracker (its own)")
+        self._reads_powers = tracker in READS_POWERS
+
+    def _take(self, info: dict, env: BatchedDepointEnv) -> None:
+        if self._reads_powers:
+            self.filter.take_powers(info["powers_db"], info["positions_deg"], env.pattern)
+        else:
+            super()._take(info, env)
+
+
+def _env(scenario: ScenarioConfig | BatchedDepointEnv, episodes: int) -> BatchedDepointEnv:
+    if isinstance(scenario, BatchedDepointEnv):
+        return scenario
+    return BatchedDepointEnv(scenario, num_envs=min(100, int(episodes)))
+
+
+def score_tracker(scenario, name: str, params: dict | None, episodes: int, split: str = "validation",
+                  offset: int = 0) -> np.ndarray:
+    """Per-episode RMSE (degrees) of tracker ``name`` with ``params``, flown in the Kalman controller's
+    formation, on ``episodes`` episodes of ``split`` from ``offset``."""
+    env = _env(scenario, episodes)
+    first = int(seeds.split(split).seeds(episodes, offset)[0])
+    ctl = KalmanController(env) if name == "kalman" else TrackerController(env, name, params)
+    stats = run_episodes(env, ctl, episodes, seed=first, with_crb=False, with_kalman=False)
+    return stats.own_rmse_deg
+
+
+def tune_tracker(scenario: ScenarioConfig | BatchedDepointEnv, name: str, episodes: int = TUNE_EPISODES,
+                 scores: list | None = None) -> dict:
+    """The parameters of tracker ``name`` with the lowest mean RMSE over ``episodes`` validation episodes
+    (every candidate of its grid on the same episodes); ``scores``, if given, receives (params, mean RMSE)
+    for every candidate."""
+    best, best_rmse = None, np.inf
+    for params in candidates(name):
+        rmse = float(score_tracker(scenario, name, params, episodes).mean())
+        if scores is not None:
+            scores.append((params, rmse))
+        if rmse < best_rmse:
+            best, best_rmse = params, rmse
+    return best
+
+
+def tracker_parameters(cfg: ScenarioConfig, names, stored: Path | None = None,
+                       episodes: int = TUNE_EPISODES, env: BatchedDepointEnv | None = None) -> dict[str, dict]:
+    """Tuned parameters of the tracker baselines among ``names``: read from ``stored`` (a
+    ``TRACKER_PARAMS_FILE``, keyed by scenario name) where it holds them for this scenario, tuned on
+    ``episodes`` validation episodes otherwise and then written there (``stored`` None: tuned, not kept)."""
+    wanted = [n for n in names if n in TRACKER_BASELINES]
+    if not wanted:
+        return {}
+    everything: dict = {}  # by scenario name: one file serves a run evaluated with other physics too
+    if stored is not None and Path(stored).is_file():
+        try:
+            everything = json.loads(Path(stored).read_text())
+        except json.JSONDecodeError as exc:
+            raise UserInputError(f"{stored}: not a tracker parameter file ({exc})") from exc
+    record = everything.setdefault(cfg.name, {"split": "validation", "trackers": {}})
+    missing = [n for n in wanted if n not in record["trackers"]]
+    if missing:
+        env = env or BatchedDepointEnv(cfg, num_envs=min(100, episodes))
+        for n in missing:
+            scores: list = []
+            params = tune_tracker(env, n, episodes, scores)
+            record["trackers"][n] = {"params": params, "validation_episodes": episodes,
+                                     "first_episode_seed": int(seeds.VALIDATION.start),
+                                     "validation_mean_rmse_deg": min(s for _, s in scores),
+                                     "candidates": [{"params": p, "mean_rmse_deg": s} for p, s in scores]}
+        if stored is not None:
+            Path(stored).parent.mkdir(parents=True, exist_ok=True)
+            Path(stored).write_text(json.dumps(everything, indent=2))
+    return {n: record["trackers"][n]["params"] for n in wanted}

@@ -1,0 +1,86 @@
+"""The trackers by name, with the parameters each is tuned over (``evaluation.tracker_baselines``).
+
+Parameters are relative to the scenario's tracker motion model (``motion.DepointingMotion``: the exact one
+for the paper's motion, the moment-matched random-acceleration model for a vehicle), so one grid serves
+every scenario:
+
+* ``kalman``: the scenario's random-acceleration Kalman filter, nothing to tune (today's tracker);
+* ``kalman_scaled``: its process noise times ``q_scale``;
+* ``cv``: constant velocity, white acceleration of spectral density ``q_scale`` x the motion's
+  (``accel_sigma_deg_s2``^2, what drives the random-acceleration model);
+* ``singer``: Gauss-Markov acceleration with time constant ``tau_s`` and RMS ``sigma_scale`` x
+  sigma_a / sqrt(2 tau) (at 1 its low-frequency power equals the random-acceleration model's);
+* ``imm``: an IMM of the random-acceleration model at process-noise scales ``q_scales`` (2 or 3 levels),
+  staying in a mode with probability ``stay``;
+* ``bayes_powers``: the particle filter on the raw powers (``particle``) with the random-acceleration
+  model at ``q_scale``, ``n_particles`` fixed.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+from ..measurement import ProbeNoise
+from ..motion import DepointingMotion
+from .imm import IMMTracker, switching_matrix
+from .kalman import LinearKalmanTracker
+from .models import constant_velocity, random_acceleration, singer
+from .particle import PowerParticleTracker
+
+#: particles of ``bayes_powers`` (fixed, not tuned: more is only slower)
+N_PARTICLES = 1000
+
+#: the candidates each tracker is tuned over on validation episodes
+GRIDS: dict[str, dict[str, list]] = {
+    "kalman": {},
+    "kalman_scaled": {"q_scale": [0.25, 0.5, 2.0, 4.0, 16.0, 64.0]},
+    "cv": {"q_scale": [0.25, 1.0, 4.0, 16.0, 64.0, 256.0]},
+    "singer": {"tau_s": [0.5, 2.0, 8.0], "sigma_scale": [1.0, 4.0, 16.0]},
+    "imm": {"q_scales": [[0.05, 16.0], [0.05, 256.0], [0.01, 64.0], [0.01, 1.0, 64.0], [0.05, 1.0, 256.0]],
+            "stay": [0.95, 0.99]},
+    "bayes_powers": {"q_scale": [1.0, 4.0, 16.0]},
+}
+#: trackers that read the probes' powers rather than the match
+READS_POWERS = {"bayes_powers"}
+NAMES = tuple(GRIDS)
+
+
+def check_name(name: str) -> str:
+    if name not in GRIDS:
+        raise ValueError(f"unknown tracker {name!r}; allowed: {', '.join(NAMES)}")
+    return name
+
+
+def candidates(name: str) -> list[dict]:
+    """Every parameter combination of ``name``'s grid (one empty dict for a tracker with none)."""
+    grid = GRIDS[check_name(name)]
+    keys = list(grid)
+    return [dict(zip(keys, values)) for values in itertools.product(*(grid[k] for k in keys))]
+
+
+def build_tracker(name: str, motion: DepointingMotion, num_envs: int, params: dict | None = None,
+                  noise: ProbeNoise | None = None, known_offset: bool = False, seed: int = 0):
+    """A tracker of ``motion.dims`` axes for ``num_envs`` envs with ``params`` (``candidates``)."""
+    p, d = dict(params or {}), motion.dims
+    check_name(name)
+    if name == "kalman":
+        from ..kalman import DepointingKalmanFilter
+
+        return DepointingKalmanFilter(motion, num_envs)
+    if name == "kalman_scaled":
+        return LinearKalmanTracker(random_acceleration(motion, p["q_scale"]), d, num_envs)
+    if name == "cv":
+        return LinearKalmanTracker(constant_velocity(motion, p["q_scale"] * motion.accel_sigma_deg_s2**2), d,
+                                   num_envs)
+    if name == "singer":
+        tau = float(p["tau_s"])
+        sigma = p["sigma_scale"] * motion.accel_sigma_deg_s2 / math.sqrt(2.0 * tau)
+        return LinearKalmanTracker(singer(motion, tau, sigma), d, num_envs)
+    if name == "imm":
+        models = [random_acceleration(motion, s) for s in p["q_scales"]]
+        return IMMTracker(models, switching_matrix(len(models), p["stay"]), d, num_envs)
+    if noise is None:
+        raise ValueError("bayes_powers needs the probe noise model")
+    return PowerParticleTracker(random_acceleration(motion, p["q_scale"]), d, noise, known_offset, num_envs,
+                                int(p.get("n_particles", N_PARTICLES)), seed)
