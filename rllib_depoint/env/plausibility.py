@@ -15,7 +15,9 @@ validator, so ``config validate``, every command and a sweep's corner check refu
 
 from __future__ import annotations
 
+import json
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -105,7 +107,26 @@ def _elevations_deg(geometry, times_s: np.ndarray) -> np.ndarray:
 
 
 def _check_above_horizon(cfg) -> None:
-    tr, n, dt = cfg.track, cfg.episode.length + 1, cfg.motion.step_s
+    # every validation of the scenario runs this (a few ms of orbit): once per track and episode
+    problem = _horizon_problem(cfg.track.model_dump_json(), cfg.episode.length, cfg.motion.step_s)
+    if problem is not None:
+        raise ValueError(problem)
+
+
+@lru_cache(maxsize=64)
+def _horizon_problem(track_json: str, length: int, dt: float) -> str | None:
+    from .beyond_config import OrbitTrackConfig, TLETrackConfig
+
+    data = json.loads(track_json)
+    tr = (OrbitTrackConfig if data["kind"] == "orbit" else TLETrackConfig).model_validate(data)
+    try:
+        _horizon_check(tr, length + 1, dt)
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
+def _horizon_check(tr, n: int, dt: float) -> None:
     geometry = _pass_geometry(tr)
     start = -0.5 * (n - 1) * dt if tr.start_s is None else tr.start_s
     el = _elevations_deg(geometry, start + np.arange(n) * dt)

@@ -81,8 +81,10 @@ class PolicyMeta(StrictModel):
     scenario_summary: ScenarioSummary | None = None
     scenario: dict[str, Any] | None = None
     policy: PolicyName | None = None
-    residual_scale: Finite = Field(1.0, ge=0, le=1, description="the actor gate's scale, [0, 1]")
-    estimate_scale: Finite = Field(1.0, ge=0, le=1, description="the measurement gate's scale, [0, 1]")
+    #: the gates' scales, numbers in [0, 1]: checked by load_policy (inference.checked_residual_scale), whose
+    #: message the gate's tests and docs use
+    residual_scale: Any = 1.0
+    estimate_scale: Any = 1.0
     output: str = Field("", max_length=300)
     weights: WeightsMeta
 
