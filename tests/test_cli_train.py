@@ -96,9 +96,10 @@ def test_reproduce_tiny_runs_two_seeds_as_concurrent_ray_tasks_and_writes_table(
     spans = [((runs / f"1d_uav_parabolic_s{s}" / "config.json").stat().st_mtime,
               (runs / f"1d_uav_parabolic_s{s}" / "eval" / "summary.json").stat().st_mtime) for s in (0, 1)]
     assert max(a for a, _ in spans) < min(b for _, b in spans)  # the two tasks ran at the same time
-    # a second call with --resume trains nothing and rewrites the same table
+    # a second call with --resume trains nothing and rewrites the same table (one row of the two: a table with
+    # fewer filled rows replaces the results only when told to, issue 22)
     assert main(["reproduce", "--rows", "1d_uav_parabolic", "--seeds", "2", "--runs", str(runs),
-                 "--results", str(results), "--resume", "--report-only"]) == 0
+                 "--results", str(results), "--resume", "--report-only", "--overwrite-results"]) == 0
     # both start protocols, each paired: the formation-start evaluation with the run's formation-start gate
     assert float(trained["gru_formation_start"]) > 0 and float(trained["gru_vs_kalman_formation_start"]) > 0
     assert len(trained["residual_scales_formation_start"].split("/")) == 2

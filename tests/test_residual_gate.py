@@ -224,5 +224,6 @@ def test_gate_refuses_a_run_without_a_residual_formation(tmp_path, ray_session, 
     capsys.readouterr()
     assert main(["gate", str(run)]) == 2
     assert "no residual formation to gate" in capsys.readouterr().err
-    assert main(["gate", str(run), "--scales", "1.5"]) == 2
-    assert "scales" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:  # outside [0, 1]: the flag's usage error (argtypes.finite_float)
+        main(["gate", str(run), "--scales", "1.5"])
+    assert exc.value.code == 2 and "--scales" in capsys.readouterr().err

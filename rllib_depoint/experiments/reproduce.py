@@ -19,6 +19,7 @@ import numpy as np
 from ..env.config import DEFAULT_SETTING, SETTINGS
 from ..errors import UserInputError
 from ..resources import resolve
+from .reproduce_guard import check_results, check_runs, filled_rows
 from .residual_gate import GATE_FILE
 
 
@@ -140,12 +141,15 @@ TABLES = {"table1": (ROWS, "table1"), "beyond": (BEYOND_ROWS, "beyond_paper")}
 def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, results: Path, parallel: int,
               episodes: int, resume: bool, steps: int | None = None, report_only: bool = False,
               address: str | None = None, tracking_uri: str | None = None,
-              setting: str | None = DEFAULT_SETTING, table: str = "table1", reevaluate: bool = False) -> list[dict]:
+              setting: str | None = DEFAULT_SETTING, table: str = "table1", reevaluate: bool = False,
+              overwrite_results: bool = False) -> list[dict]:
     """``setting``: the measurement-system setting of every row that does not fix its own (the Fig. 4
     rows run the paper's); None or ``none``: the scenario YAMLs as written.  ``table``: ``table1`` (the
     paper's Table I) or ``beyond`` (the scenarios beyond the paper, docs/results/beyond_paper.md).
     ``reevaluate``: train nothing; every finished training's actor gate is chosen again where its file
-    predates the per-start gates, and its test evaluations are run again (e.g. after an evaluation change)."""
+    predates the per-start gates, and its test evaluations are run again (e.g. after an evaluation change).
+    ``overwrite_results``: write the table even where it has fewer filled rows than the results file it
+    replaces (reproduce_guard.py; otherwise refused, nothing written)."""
     from ..env.config import setting_name
 
     if table not in TABLES:
@@ -163,7 +167,12 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
     print(f"reproduce: {len(selected)} rows, setting {setting_name(setting)}"
           + (f" ({'; '.join(fixed)})" if fixed else ""), flush=True)
     out_runs = out_runs.resolve()
-    out_runs.mkdir(parents=True, exist_ok=True)
+    # every run of the rows trained for its row; with nothing to train, at least one (reproduce_guard.py)
+    # (--report-only: where it would replace a results file with filled rows)
+    check_runs(out_runs, selected, seeds, reevaluate or (report_only and filled_rows(results / f"{stem}.csv") > 0),
+               _scenario_file, _policy_file)
+    if not (reevaluate or report_only):
+        out_runs.mkdir(parents=True, exist_ok=True)
     jobs = []
     for row in selected:
         if row.policy is None:
@@ -200,13 +209,20 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
         print(f"{len(jobs)} {what} to run, {parallel} at a time; expected about {est / 60:.0f} min")
     static_rows: dict[str, dict] = {}
 
-    def write_table() -> list[dict]:
+    def write_table(final: bool = False) -> list[dict]:
         # rewritten after every finished training, so a partial reproduction still leaves its figures
         table = []
         for row in selected:
             if row.policy is None and row.key not in static_rows:
                 static_rows[row.key] = _row_result(row, seeds, out_runs, episodes)
             table.append(static_rows.get(row.key) or _row_result(row, seeds, out_runs, episodes))
+        try:  # never fewer filled rows than the file it replaces (unless --overwrite-results)
+            check_results(table, results / f"{stem}.csv", overwrite_results)
+        except UserInputError as exc:
+            if final:
+                raise
+            print(f"reproduce: results not rewritten yet: {exc}", flush=True)
+            return table
         if stem == "beyond_paper":  # its plots and run summaries in results/beyond/
             _write_beyond(table, results, quick, episodes)
             _write_plots(selected, seeds, out_runs, results / "beyond")
@@ -218,9 +234,9 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
         return table
 
     if not report_only and jobs:
-        from ..ray_runtime import ray_session
         from ..config_cli import load_checked_scenario
         from ..policies import load_policy_config
+        from ..ray_runtime import ray_session
         from ..tracking import check_tracking_uri
         from ..tracking.mlflow_tracking import absolute_uri, prepare_store
 
@@ -235,7 +251,7 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
         prepare_store(uri, [f"depoint/{n}" for n in sorted(names)])
         with ray_session(num_cpus=max(parallel, 1), address=address):
             _run_on_ray(jobs, parallel, episodes, uri, on_done=write_table)
-    return write_table()
+    return write_table(final=True)
 
 
 def _train_and_evaluate(row: dict, seed: int, run: str, steps: int, resume: bool | str, episodes: int,

@@ -2,8 +2,8 @@
 other, so a mistyped ``--runs`` (``runs/tabel1``) must not replace the committed ``docs/results/table1.*``
 with an all-dash table.
 
-* ``check_runs``: the runs folder is a folder; with ``--reevaluate`` or ``--report-only`` it holds at
-  least one run of the selected rows; every ``<row>_s<seed>`` run in it was trained for that row (its
+* ``check_runs``: the runs folder is a folder; with ``--reevaluate`` (or ``--report-only`` over a
+  results file with filled rows) it holds at least one run of the selected rows; every ``<row>_s<seed>`` run in it was trained for that row (its
   ``config.json``: scenario name, AUT, geometry, action and observation setting, policy structure and
   estimator, the row's own overrides, the seed); a run without a checkpoint is named, not skipped silently.
 * ``check_results``: a table never replaces a results file with more filled rows unless
@@ -123,5 +123,6 @@ def check_results(table: list[dict], results_csv: Path, overwrite: bool) -> None
     old, new = filled_rows(results_csv), filled_rows(table)
     if new < old and not overwrite:
         raise UserInputError(f"{results_csv}: the new table has {new} filled row(s), the file {old}; nothing was "
-                             f"written (a mistyped --runs, or runs not evaluated yet?). Pass --overwrite-results to "
-                             f"replace it anyway, or --results <another folder>")
+                             f"written (a subset of its rows in --rows, a mistyped --runs, runs not evaluated yet?). Write "
+                             f"the table's rows together, pass --overwrite-results to replace it anyway, or choose "
+                             f"--results <another folder>")

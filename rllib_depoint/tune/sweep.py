@@ -209,9 +209,14 @@ def run_sweep(sweep_path: str, out: Path | None = None, trials: int | None = Non
     """Validate, then run a new sweep into ``out`` (default runs/sweeps/<name>); returns the folder."""
     sweep = load_sweep(sweep_path, trials=trials, concurrency=concurrent)  # ConfigError before Ray starts
     out = Path(out or f"runs/sweeps/{sweep.name}").resolve()
+    if out.exists() and not out.is_dir():
+        raise UserInputError(f"--out {str(out)!r} is a file, not a folder: choose a folder path")
     if out.exists() and any(out.iterdir()):
         raise UserInputError(f"--out {str(out)!r} already holds files (a sweep?): continue it with "
                              f"depoint sweep --resume {out}, or choose another --out")
+    from ..outputs import check_output_target
+
+    check_output_target(out)  # a file above it, a folder one cannot write, a full disk: before Ray starts
     uri = resolve_uri(tracking_uri)
     from ..ray_runtime import ray_session
 
@@ -236,8 +241,8 @@ def resume_sweep(out: Path) -> Path:
     """Continue a sweep whose driver was stopped or killed (``Tuner.restore``)."""
     from ray import tune
 
-    from ..ray_runtime import ray_session
     from ..policies import TD3
+    from ..ray_runtime import ray_session
 
     out = Path(out).resolve()
     state = read_state(out)
