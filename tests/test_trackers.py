@@ -198,3 +198,22 @@ def test_power_likelihood_peaks_at_the_true_depointing_whatever_the_level():
     pf.known_offset = True
     assert np.max(pf.powers_log_likelihood(powers, probes, dish)) < np.max(
         pf.powers_log_likelihood(powers - 3.0, probes, dish)) - 10
+
+
+def test_episode_level_marginal_is_the_sum_of_its_increments():
+    """level_memory 1: the increments of three steps add up to the marginal likelihood of all their powers
+    with one unknown level (flat prior), computed in one go."""
+    dish, noise = ParabolicDish(dims=2), ProbeNoise(peak_snr_db=30.0)
+    pf = PowerParticleTracker(random_acceleration(DepointingMotion(dims=2)), 2, noise, known_offset=False,
+                              num_envs=1, n_particles=5, level_memory=1.0)
+    rng = np.random.default_rng(0)
+    probes = rng.uniform(-1, 1, (3, 1, 2, 2))
+    powers = rng.normal(-3, 1, (3, 1, 2))
+    total = sum(pf.powers_log_likelihood(powers[t], probes[t], dish, commit=True) for t in range(3))
+    beams = pf.particles[0, :, None, :, 0]
+    ref = np.concatenate([dish.reference_db(probes[t, 0][None], beams) for t in range(3)], -1)  # (P, 6)
+    sigma = np.minimum(noise.sigma_db(ref), 20.0)
+    w, r = 1 / sigma**2, powers[:, 0].reshape(-1) - ref
+    a, b, c = w.sum(-1), (w * r).sum(-1), (w * r * r).sum(-1)
+    direct = -0.5 * (c - b * b / a) - 0.5 * np.log(a) - np.log(sigma).sum(-1)
+    np.testing.assert_allclose(total[0], direct, rtol=1e-12)

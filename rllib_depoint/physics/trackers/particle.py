@@ -114,7 +114,12 @@ class ParticleTracker:
         keep = np.where(rows[:, None], idx, np.arange(p)[None]) + np.arange(e)[:, None] * p
         flat = self.particles.reshape(e * p, -1)
         self.particles = flat[keep.ravel()].reshape(self.particles.shape)
+        self._resampled(keep.ravel())
         self.log_weights = np.where(rows[:, None], -np.log(p), self.log_weights)
+
+    def _resampled(self, flat_index: np.ndarray) -> None:
+        """Hook: per-particle quantities other than the state follow the resampling (flat env x particle
+        indices)."""
 
     def predict(self) -> None:
         moved = _apply(self.particles, self.model.a)
@@ -142,27 +147,55 @@ class ParticleTracker:
 
 class PowerParticleTracker(ParticleTracker):
     """The particle filter on the probes' powers (module docstring); ``known_offset``: the received level
-    is calibrated (c = 0), else it is the analytic nuisance."""
+    is calibrated (c = 0), else it is the analytic nuisance.
+
+    ``level_memory`` (lambda in [0, 1]) says how long the unknown level is taken to stay the same: 0, a new
+    level every step (the per-step marginal of the module docstring); 1, one level for the whole episode
+    (a test flight's EIRP and link budget), marginalised over every step so far.  Each particle carries its
+    path's sufficient statistics (A, B, C) = sum over past probes of (w, w r, w r^2), discounted by lambda
+    per step; the marginal log-likelihood of the path is -1/2 (C - B^2 / A) - 1/2 log A, and a step's
+    weight is its increment.  (Exact for 0 and 1: the level is linear-Gaussian given the path, so it is
+    Rao-Blackwellised.)"""
 
     def __init__(self, model: LinearModel, dims: int, noise: ProbeNoise, known_offset: bool, num_envs: int = 1,
-                 n_particles: int = 2000, seed: int = 0):
+                 n_particles: int = 2000, seed: int = 0, level_memory: float = 0.0):
         self.noise, self.known_offset = noise, bool(known_offset)
+        if not 0.0 <= level_memory <= 1.0:
+            raise ValueError(f"level_memory {level_memory}: allowed 0 .. 1")
+        self.level_memory = float(level_memory)
         super().__init__(model, dims, num_envs, n_particles, seed)
 
-    def powers_log_likelihood(self, powers_db, positions_deg, pattern: Pattern) -> np.ndarray:
-        """log L (E, P) of powers (E, N), dB, measured at probes (E, N, d), degrees, per particle."""
+    def reset(self, num_envs: int) -> None:
+        super().reset(num_envs)
+        self._stats = np.zeros((3,) + self.log_weights.shape)  # (A, B, C) per env and particle
+
+    def _resampled(self, flat_index: np.ndarray) -> None:
+        self._stats = self._stats.reshape(3, -1)[:, flat_index].reshape(self._stats.shape)
+
+    @staticmethod
+    def _path_log_likelihood(stats: np.ndarray) -> np.ndarray:
+        a, b, c = stats
+        safe = np.where(a > 0, a, 1.0)
+        return np.where(a > 0, -0.5 * (c - b * b / safe) - 0.5 * np.log(safe), 0.0)
+
+    def powers_log_likelihood(self, powers_db, positions_deg, pattern: Pattern, commit: bool = False) -> np.ndarray:
+        """log-likelihood increment (E, P) of powers (E, N), dB, measured at probes (E, N, d), degrees, per
+        particle; ``commit``: add this step to the particles' level statistics."""
         beams = self.particles[:, :, None, :, 0]  # (E, P, 1, d)
         ref = pattern.reference_db(np.asarray(positions_deg, float)[:, None], beams)  # (E, P, N)
         sigma = np.minimum(self.noise.sigma_db(ref), MAX_SIGMA_DB)
         w = 1.0 / (sigma * sigma)
         r = np.asarray(powers_db, float)[:, None, :] - ref
+        spread = -np.log(sigma).sum(-1)
         if self.known_offset:
-            return -0.5 * (w * r * r).sum(-1) - np.log(sigma).sum(-1)
-        sw = w.sum(-1)
-        c = (w * r).sum(-1) / sw
-        return -0.5 * (w * (r - c[..., None]) ** 2).sum(-1) - np.log(sigma).sum(-1) - 0.5 * np.log(sw)
+            return -0.5 * (w * r * r).sum(-1) + spread
+        before = self.level_memory * self._stats
+        after = before + np.stack([w.sum(-1), (w * r).sum(-1), (w * r * r).sum(-1)])
+        if commit:
+            self._stats = after
+        return self._path_log_likelihood(after) - self._path_log_likelihood(before) + spread
 
     def take_powers(self, powers_db, positions_deg, pattern: Pattern) -> None:
         """One step: the powers into the weights, then the prediction for the next step."""
-        self.reweight(self.powers_log_likelihood(powers_db, positions_deg, pattern))
+        self.reweight(self.powers_log_likelihood(powers_db, positions_deg, pattern, commit=True))
         self.predict()

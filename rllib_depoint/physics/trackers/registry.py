@@ -13,7 +13,8 @@ every scenario:
 * ``imm``: an IMM of the random-acceleration model at process-noise scales ``q_scales`` (2 or 3 levels),
   staying in a mode with probability ``stay``;
 * ``bayes_powers``: the particle filter on the raw powers (``particle``) with the random-acceleration
-  model at ``q_scale``, ``n_particles`` fixed.
+  model at ``q_scale``, the unknown level new every step (``level_memory`` 0) or one per episode (1),
+  ``n_particles`` fixed.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ GRIDS: dict[str, dict[str, list]] = {
     "singer": {"tau_s": [0.5, 2.0, 8.0], "sigma_scale": [1.0, 4.0, 16.0]},
     "imm": {"q_scales": [[0.05, 16.0], [0.05, 256.0], [0.01, 64.0], [0.01, 1.0, 64.0], [0.05, 1.0, 256.0]],
             "stay": [0.95, 0.99]},
-    "bayes_powers": {"q_scale": [1.0, 4.0, 16.0]},
+    "bayes_powers": {"q_scale": [0.25, 1.0, 4.0], "level_memory": [0.0, 1.0]},
 }
 #: trackers that read the probes' powers rather than the match
 READS_POWERS = {"bayes_powers"}
@@ -83,4 +84,4 @@ def build_tracker(name: str, motion: DepointingMotion, num_envs: int, params: di
     if noise is None:
         raise ValueError("bayes_powers needs the probe noise model")
     return PowerParticleTracker(random_acceleration(motion, p["q_scale"]), d, noise, known_offset, num_envs,
-                                int(p.get("n_particles", N_PARTICLES)), seed)
+                                int(p.get("n_particles", N_PARTICLES)), seed, float(p.get("level_memory", 0.0)))
