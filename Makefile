@@ -1,11 +1,12 @@
-# Two entry points (see README): `make demo` runs the main job, `make test` runs the tests.
+# Two entry points (see README): `make demo` runs the main job, `make test` runs the tests
+# (`make test-fast`: the unit tests alone).
 # Both create .venv on first use and install the project with the pinned constraints.
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test bench lint clean
+.PHONY: setup demo test test-fast bench lint clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -18,8 +19,15 @@ setup: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/depoint demo --out demo_out --overwrite
 
-test: $(STAMP)
-	$(BIN)/python -m pytest -q -p no:cacheprovider tests
+# two tiers (CONTRIBUTING.md): test-fast = unit tests (-m "not system"); test = the fast tier, then the
+# system tests (Ray, trainings, subprocesses)
+PYTEST := $(BIN)/python -m pytest -q -p no:cacheprovider
+
+test-fast: $(STAMP)
+	$(PYTEST) -m "not system" tests
+
+test: test-fast
+	$(PYTEST) -m system tests
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_env.py

@@ -1,7 +1,72 @@
-"""Shared fixtures.  ``ray_session``: one local Ray instance for the whole test session (2 CPUs, no
-dashboard), shut down at the end; request it only in tests that build RLlib algorithms."""
+"""Shared fixtures and the suite's two tiers (CONTRIBUTING.md: "Tests").
+
+Tiers: ``make test-fast`` runs ``-m "not system"``; ``make test`` runs that, then ``-m system``. A test is
+``system`` when it is marked so (``@pytest.mark.system``, or ``pytestmark`` in its module) or, whoever
+wrote it, automatically when it
+
+* requests a fixture in SYSTEM_FIXTURES, directly or through another fixture (a Ray session, a shared
+  training); or
+* lives in a module that uses ``tests/ray_procs.py`` (a ``depoint train`` in a subprocess of its own).
+
+A fast-tier test that took longer than FAST_LIMIT_S is named at the end of the run: mark it ``system``
+or make it faster.
+
+Fixtures:
+
+* ``ray_session``: one local Ray instance for the whole test session (2 CPUs, no dashboard), shut down at
+  the end; request it only in tests that build RLlib algorithms.
+* ``tiny_run``: ONE tiny training for the whole session (``depoint train`` on a 200-step-episode 1D
+  scenario, centralized policy, project setting, 400 env steps, no tracking): a finished run folder for
+  the tests that need *a* trained run. Read it only; a test that writes into a run (``depoint evaluate``,
+  a resume) copies it first: ``shutil.copytree(tiny_run, tmp_path / "run")``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
 
 import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+SYSTEM_FIXTURES = {"ray_session", "tiny_run"}
+FAST_LIMIT_S = 10.0
+
+# what tiny_run trains: small nets, short warm-up, a 4-episode residual gate (the gate has its own tests)
+TINY_TRAIN = ["--set", "td3.warmup_steps=200", "--set", "td3.hidden=[32, 32]", "--set", "estimator.hidden=16",
+              "--set", "residual_gate.episodes=4"]
+TINY_RUN_STEPS = 400
+
+
+def _uses_subprocess_trainings(module) -> bool:
+    return any(getattr(value, "__module__", None) == "ray_procs" or getattr(value, "__name__", None) == "ray_procs"
+               for value in vars(module).values())
+
+
+@pytest.hookimpl(tryfirst=True)  # before pytest's own -m selection reads the marks
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.get_closest_marker("system") is not None:
+            continue
+        module = getattr(item, "module", None)
+        if SYSTEM_FIXTURES & set(getattr(item, "fixturenames", ())) or (
+                module is not None and _uses_subprocess_trainings(module)):
+            item.add_marker(pytest.mark.system)
+
+
+_slow_fast_tests: list[tuple[str, float]] = []
+
+
+def pytest_runtest_logreport(report):
+    if report.when == "call" and report.duration > FAST_LIMIT_S and "system" not in report.keywords:
+        _slow_fast_tests.append((report.nodeid, report.duration))
+
+
+def pytest_terminal_summary(terminalreporter):
+    if _slow_fast_tests:
+        terminalreporter.section(f"fast-tier tests over {FAST_LIMIT_S:.0f} s (mark them system or speed them up)")
+        for nodeid, duration in sorted(_slow_fast_tests, key=lambda t: -t[1]):
+            terminalreporter.write_line(f"{duration:7.1f} s  {nodeid}")
 
 
 @pytest.fixture(scope="session")
@@ -12,3 +77,24 @@ def ray_session():
         ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
     yield ray
     ray.shutdown()
+
+
+def short_scenario(folder: Path, length: int = 200) -> Path:
+    """env/parabolic_1d.yaml with ``length``-step episodes (the tiny trainings' scenario)."""
+    path = folder / "short.yaml"
+    path.write_text((ROOT / "env" / "parabolic_1d.yaml").read_text().replace("length: 1000", f"length: {length}"))
+    return path
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory, ray_session) -> Path:
+    """A finished run folder of one tiny training, shared by the session: read only (copy it to write)."""
+    from rllib_depoint.cli import main
+
+    base = tmp_path_factory.mktemp("tiny_run")
+    out = base / "run"
+    assert main(["train", "--env", str(short_scenario(base)), "--policy", str(ROOT / "policies" / "centralized.yaml"),
+                 "--steps", str(TINY_RUN_STEPS), "--seed", "0", "--no-progress", "--no-track", *TINY_TRAIN,
+                 "--out", str(out)]) == 0
+    return out
+

@@ -7,6 +7,8 @@ import json
 import shutil
 from pathlib import Path
 
+import pytest
+
 from rllib_depoint.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -73,6 +75,7 @@ def test_train_refuses_to_overwrite_and_resume_needs_a_run(tmp_path, ray_session
     shutil.rmtree(run)
 
 
+@pytest.mark.system  # two trainings as Ray tasks on a Ray of its own
 def test_reproduce_tiny_runs_two_seeds_as_concurrent_ray_tasks_and_writes_table(tmp_path):
     runs, results = tmp_path / "runs", tmp_path / "results"
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"

@@ -19,6 +19,10 @@ import sys
 import sysconfig
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.system  # a wheel build and a fresh venv (CONTRIBUTING.md: tiers)
+
 ROOT = Path(__file__).resolve().parents[1]
 SOURCES = ("pyproject.toml", "README.md", "rllib_depoint", "env", "policies", "tune")
 
@@ -40,8 +44,10 @@ def test_wheel_installs_and_runs_outside_the_checkout(tmp_path):
         else:
             shutil.copy2(path, src / name)
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV", "RAY_ADDRESS")}
-    _run([sys.executable, "-m", "build", "--wheel", "--no-isolation", "--outdir", str(tmp_path / "dist"), str(src)],
-         cwd=tmp_path, env=env)
+    built = _run([sys.executable, "-m", "build", "--wheel", "--no-isolation", "--outdir", str(tmp_path / "dist"),
+                  str(src)], cwd=tmp_path, env=env)
+    # the project's metadata is current: setuptools warns of nothing deprecated (license as an SPDX string)
+    assert "deprecat" not in (built.stdout + built.stderr).lower(), built.stdout[-3000:] + built.stderr[-3000:]
     wheel = next((tmp_path / "dist").glob("rllib_depoint-*.whl"))
     import zipfile
 

@@ -27,6 +27,8 @@ from pathlib import Path
 import psutil
 import pytest
 
+pytestmark = pytest.mark.system  # a Ray head of its own and a submitted job
+
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent  # the venv's bin: ray, depoint, python
 ENV = ROOT / "env" / "parabolic_1d.yaml"

@@ -255,6 +255,7 @@ def _kill_session(proc: subprocess.Popen) -> None:
         time.sleep(0.5)
 
 
+@pytest.mark.system  # a sweep driver in a subprocess, killed and resumed
 def test_sweep_resume_after_driver_killed(tmp_path):
     # 4 trials, 2 at a time: at the kill the 4th has not been created yet, so the resumed session's
     # searcher creates it (Tune must resolve the config's placeholders from the restored param_space)
