@@ -240,6 +240,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .measure import cli_commands as measure_commands  # simulate, measure, serve (recorded sessions)
 
     measure_commands.add_parsers(sub, scenario_file)
+    from .learned_filter import cli_commands as filter_commands  # filter train, filter evaluate
+
+    filter_commands.add_parsers(sub, scenario_file)
 
     r = sub.add_parser("reproduce", help="train and evaluate every Table I row; write docs/results/table1.*")
     r.add_argument("--table", choices=("table1", "beyond"), default="table1",

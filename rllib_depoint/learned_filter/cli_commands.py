@@ -1,0 +1,97 @@
+"""``depoint filter train`` and ``depoint filter evaluate`` (``add_parsers`` is called by cli.py)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+#: where generated data sets are cached (gitignored: /runs/)
+DEFAULT_CACHE = "runs/learned_filter_cache"
+
+
+def cmd_filter_train(args) -> int:
+    from ..config_cli import load_checked_scenario
+    from ..outputs import output_dir
+    from .train import TrainSettings, train_filter
+
+    cfg = load_checked_scenario(args.env, args.setting, n_uavs=args.n_uavs, env_set=dict(args.env_set))
+    s = TrainSettings(train_episodes=args.train_episodes, val_episodes=args.val_episodes, hidden=args.hidden,
+                      max_minutes=args.max_minutes, max_epochs=args.max_epochs, seed=args.seed, threads=args.threads)
+    with output_dir(Path(args.out), "filter", overwrite=args.overwrite) as tmp:
+        train_filter(cfg, tmp, s, Path(args.cache))
+    return 0
+
+
+def cmd_filter_evaluate(args) -> int:
+    import torch
+
+    from ..evaluation.tracker_baselines import TRACKER_BASELINES
+    from .evaluate import evaluate_filter, format_result
+
+    torch.set_num_threads(args.threads)
+    trackers = args.trackers or list(TRACKER_BASELINES)
+    result = evaluate_filter(args.folder, args.episodes, args.split, trackers, args.tune_episodes,
+                             tracker_params=args.tracker_params, scores=args.scores)
+    print(format_result(result))
+    if args.json:
+        print(json.dumps(result, indent=2))
+    return 0
+
+
+def _assignment(text: str) -> tuple[str, object]:
+    """``KEY=VALUE`` (a dotted scenario field; the value read as YAML: 3, 0.5, fast, null)."""
+    import argparse
+
+    import yaml
+
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (e.g. estimator.matcher=fast), got {text!r}")
+    return key, yaml.safe_load(value)
+
+
+def add_parsers(sub, scenario_file) -> None:
+    from ..argtypes import non_negative_int, positive_finite_float, positive_int
+    from ..config_cli import add_setting_option
+    from ..evaluation.tracker_baselines import TRACKER_BASELINES
+
+    f = sub.add_parser("filter", help="a learned filter (GRU over the whole episode on the Kalman tracker's "
+                                      "residual), trained by supervised learning apart from the RL")
+    fsub = f.add_subparsers(dest="filter_command", required=True, metavar="ACTION")
+    t = fsub.add_parser("train", help="generate training/validation episodes (cached) and train the filter")
+    t.add_argument("--env", type=scenario_file, required=True, help="scenario YAML or shipped name")
+    add_setting_option(t)
+    t.add_argument("--n-uavs", type=positive_int, default=None, help="override geometry.n_uavs")
+    t.add_argument("--env-set", type=_assignment, action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario field, dotted (e.g. --env-set estimator.matcher=fast)")
+    t.add_argument("--out", required=True, help="folder for filter.safetensors + filter.json")
+    t.add_argument("--overwrite", action="store_true", help="replace an existing --out folder's filter")
+    t.add_argument("--train-episodes", type=positive_int, default=1000,
+                   help="training-seed episodes (default 1000: 10^6 steps of a 1000-step episode)")
+    t.add_argument("--val-episodes", type=positive_int, default=50,
+                   help="validation-seed episodes for early stopping and model selection (default 50)")
+    t.add_argument("--hidden", type=positive_int, default=64, help="GRU width (default 64)")
+    t.add_argument("--max-minutes", type=positive_finite_float, default=10.0, help="training time limit")
+    t.add_argument("--max-epochs", type=positive_int, default=30)
+    t.add_argument("--seed", type=non_negative_int, default=0, help="torch / batching seed (not the data's)")
+    t.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1: a shared box)")
+    t.add_argument("--cache", default=DEFAULT_CACHE, help=f"data cache folder (default {DEFAULT_CACHE})")
+    t.set_defaults(func=cmd_filter_train)
+    e = fsub.add_parser("evaluate", help="the filter against the tuned classical trackers on paired episodes")
+    e.add_argument("folder", help="a depoint filter train --out folder")
+    e.add_argument("--episodes", type=positive_int, default=200, help="episodes (default 200)")
+    e.add_argument("--split", choices=["test", "validation"], default="test",
+                   help="episode seed range (default test: use once)")
+    e.add_argument("--trackers", nargs="*", choices=list(TRACKER_BASELINES), default=None,
+                   help="tracker baselines beside the Kalman controller (default all)")
+    e.add_argument("--tune-episodes", type=positive_int, default=50,
+                   help="validation episodes per tuning candidate (default 50; kept in <folder>/tracker_params.json)")
+    e.add_argument("--tracker-params", default=None,
+                   help="tuned tracker parameters to read (a tracker_params JSON keyed by scenario, e.g. "
+                        "benchmarks/trackers_vs_learned.py's; default <folder>/tracker_params.json, tuned if absent)")
+    e.add_argument("--scores", default=None,
+                   help="per-episode test RMSEs of trackers already flown on these episodes (a scores JSON of "
+                        "benchmarks/trackers_vs_learned.py): those trackers are read, not flown again")
+    e.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
+    e.add_argument("--json", action="store_true", help="also print the result JSON")
+    e.set_defaults(func=cmd_filter_evaluate)
