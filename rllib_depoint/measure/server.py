@@ -16,8 +16,7 @@ At most ``max_sessions`` are open; a session idle for ``idle_timeout_s`` may be 
 One step at a time (a lock): the chain is single-threaded torch at batch 1.
 """
 
-from __future__ import annotations
-
+# no ``from __future__ import annotations``: FastAPI reads the routes' annotations (Request, StepIn) as objects
 import hmac
 import ipaddress
 import os
