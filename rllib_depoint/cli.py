@@ -40,7 +40,7 @@ def cmd_baseline(args) -> int:
 
 # the Ray a command runs on: ray_runtime.ray_session, looked up at call time (tests patch it there)
 from . import ray_runtime  # noqa: E402
-from .argtypes import non_negative_int, positive_int  # noqa: E402
+from .argtypes import non_negative_int, positive_finite_float, positive_int  # noqa: E402
 
 
 def cmd_demo(args) -> int:
@@ -106,6 +106,7 @@ def cmd_train(args) -> int:
         ckpt = train_run(args.env, args.policy, out, args.steps, args.seed, n_uavs=args.n_uavs,
                          num_env_runners=args.num_env_runners, num_learners=args.num_learners,
                          resume=args.resume, checkpoint_every_s=args.checkpoint_every_s,
+                         trust_pickle=args.trust_pickle,
                          progress=not args.no_progress, policy_overrides=dict(args.set),
                          env_overrides=dict(args.env_set), setting=args.setting,
                          tracking_uri="none" if args.no_track else args.tracking_uri)
@@ -141,7 +142,8 @@ def cmd_reproduce(args) -> int:
     reproduce(args.rows, seeds, args.quick, Path(args.runs), Path(args.results), args.parallel,
               args.episodes or (50 if args.quick else 500), args.resume, steps=args.steps,
               report_only=args.report_only, address=args.address, tracking_uri=args.tracking_uri,
-              setting=args.setting, table=args.table, reevaluate=args.reevaluate)
+              setting=args.setting, table=args.table, reevaluate=args.reevaluate,
+              overwrite_results=args.overwrite_results)
     return 0
 
 
@@ -195,7 +197,11 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--n-uavs", type=positive_int, default=None, help="override geometry.n_uavs")
     t.add_argument("--out", default=None, help="run folder (default runs/<env>_<policy>_s<seed>)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
-    t.add_argument("--checkpoint-every-s", type=float, default=60.0, help="seconds between checkpoints")
+    t.add_argument("--checkpoint-every-s", type=positive_finite_float, default=60.0,
+                   help="seconds between checkpoints (a finite number > 0)")
+    t.add_argument("--trust-pickle", action="store_true",
+                   help="with --resume: restore a checkpoint whose manifest is not signed with your key "
+                        "(another machine's or user's run, or one from before signatures); restoring unpickles it")
     t.add_argument("--num-env-runners", type=non_negative_int, default=None,
                    help="remote EnvRunners sampling beside the local one (default 0; with --resume: the run's "
                         "own); one that dies is restarted and training goes on")
@@ -266,6 +272,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "chosen again where it predates the per-start gates), then rewrite the table")
     r.add_argument("--report-only", action="store_true",
                    help="only rewrite table1.md/.csv and the plots from the runs that exist")
+    r.add_argument("--overwrite-results", action="store_true",
+                   help="replace a results table even with one that has fewer filled rows (otherwise refused: "
+                        "e.g. a mistyped --runs)")
     add_setting_option(r, "each Table I row (the Fig. 4 rows keep the paper's)")
     r.set_defaults(func=cmd_reproduce)
 
@@ -293,6 +302,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_select_parser(sub)
     add_gate_parser(sub)  # depoint gate: the actor's residual scale chosen on validation episodes
+    from .experiments.trusted_export import add_export_policy_parser
+
+    add_export_policy_parser(sub)  # depoint export-policy --trust-pickle: the one flagged unpickle of a policy
 
     runs = sub.add_parser("runs", help="housekeeping of tracked runs")
     runs_sub = runs.add_subparsers(dest="runs_command", required=True, metavar="ACTION")
