@@ -14,7 +14,7 @@ td3:            # Fujimoto et al. 2018 defaults
   target_noise_clip: 0.5
   exploration_noise: 0.1
   warmup_steps: 5000
-  updates_per_env_step: 1.0
+  updates_per_env_step: 1.0  # RLlib training_intensity: 0.25 = one update per 4 env steps, faster (docs/benchmarks.md), not yet validated on Table I
   buffer_capacity: 1000000
 estimator:      # GRU de-pointing estimator (paper III-C, Fig. 3)
   kind: gru

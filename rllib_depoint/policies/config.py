@@ -55,6 +55,8 @@ class TD3Settings(StrictModel):
                                           "learning starts (Fujimoto: 25e3 for MuJoCo; the de-pointing task is "
                                           "small, so 5000), 0..1e7")
     updates_per_env_step: Finite = Field(1.0, gt=0, le=100, description="gradient updates per env step (TD3: 1), "
+                                                                       "RLlib's training_intensity convention: "
+                                                                       "0.25 = one update every 4 env steps; "
                                                                        "(0, 100]")
     buffer_capacity: int = Field(1_000_000, ge=1, le=MAX_BUFFER,
                                  description=f"replay buffer capacity, rows (env steps), 1..{MAX_BUFFER}")

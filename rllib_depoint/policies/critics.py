@@ -1,10 +1,13 @@
 """Both TD3 critics as one batched module (clipped double-Q's Q1 and Q2 in one pass).
 
 ``BatchedTwinQ`` holds layer l of both critics as one stacked weight ``(2, out, in)`` and bias ``(2, out)``;
-each layer is one ``torch.baddbmm`` over the pair.  That is the arithmetic of two separate
-MLPs (``nets.TwinQ``) in half the kernel launches, which is what the time of a small net is made of
-(LeanRL / CleanRL stack their Q-ensembles for the same reason).  The maths is unchanged: the two critics
-still have separate weights, separate inputs to every layer after the first, and their own gradients;
+each layer is one ``torch.baddbmm`` over the pair.  That is the arithmetic of two separate MLPs
+(``nets.TwinQ``) in half the kernel launches (LeanRL / CleanRL stack their Q-ensembles for the same
+reason).  On one CPU core at batch 256 the critics' time is GEMM time, so the gain is small: critic step
+(forward + backward) 0.91x the separate critics' time at 64-64, 1.06x at 256-256 (a 2-matrix bmm runs a
+few % below one large sgemm); a first layer as one GEMM against both weights side by side measured
+slower still (its strided output is copied by the later bmm).  The maths is unchanged: the two critics
+have separate weights, separate inputs to every layer after the first, and their own gradients;
 ``tests/test_td3_batched_critics.py`` checks outputs and gradients against two ``TwinQ`` critics with the
 same weights to 1e-6.
 
