@@ -191,6 +191,40 @@ def test_every_float_field_of_the_schemas_is_finite_and_ranged():
             assert lo and hi, f"{model.__name__}.{name}: no {'lower' if not lo else 'upper'} bound"
 
 
+#: int fields whose range is another field's: a sweep's int range ends
+_INT_RANGE_OF_ANOTHER_FIELD = {("IntRange", "low"), ("IntRange", "high"), ("Choice", "values")}
+
+
+def test_every_int_field_of_the_schemas_is_ranged():
+    """A typo (``trials: 1000000000``, ``steps_per_trial: 2e12``) is refused by name, not run."""
+    seen, checked = set(), 0
+
+    def walk(model):
+        nonlocal checked
+        if model in seen:
+            return
+        seen.add(model)
+        for name, info in model.model_fields.items():
+            for sub in _models_in(info.annotation):
+                walk(sub)
+            is_int = info.annotation is int or typing.get_args(info.annotation)[:1] == (int,) or \
+                any(a is int for a in typing.get_args(info.annotation))
+            if not is_int or (model.__name__, name) in _INT_RANGE_OF_ANOTHER_FIELD:
+                continue
+            lo, hi = _bounds(info.metadata)
+            assert lo and hi, f"{model.__name__}.{name}: no {'lower' if not lo else 'upper'} bound"
+            checked += 1
+
+    for m in (ScenarioConfig, SettingConfig, PolicyConfig, SweepConfig):
+        walk(m)
+    assert checked > 25
+    data = yaml.safe_load((ROOT / "tune" / "reward.yaml").read_text())
+    data.update(scenario=str(ROOT / "env" / "parabolic_1d.yaml"), policy=str(ROOT / "policies" / "centralized.yaml"),
+                trials=10**9)
+    with pytest.raises(ConfigError, match="trials: Input should be less than or equal to 10000"):
+        load_sweep(data)
+
+
 def _float_paths(data: dict, model) -> list[str]:
     """Dotted paths of the float fields present in validated ``data`` of ``model``."""
     out = []

@@ -47,6 +47,8 @@ from ..config_utils import Finite, StrictModel, read_yaml, validate
 from ..errors import ConfigError
 
 Primitive = Union[bool, int, Finite, str, None]
+#: the most env steps a trial trains (and reports, and gets before ASHA may stop it): 1e8, a typo guard
+MAX_STEPS = 100_000_000
 
 
 class _Range(StrictModel):
@@ -164,11 +166,11 @@ class Fixed(StrictModel):
 
 class Budget(StrictModel):
     #: env steps each trial trains at most
-    steps_per_trial: int = Field(ge=100)
+    steps_per_trial: int = Field(ge=100, le=MAX_STEPS)
     #: env steps per Tune iteration: each iteration ends with the validation metric and a checkpoint
-    report_every_steps: int = Field(ge=50)
+    report_every_steps: int = Field(ge=50, le=MAX_STEPS)
     #: ASHA: env steps every trial gets before it can be stopped
-    grace_period_steps: int = Field(ge=50)
+    grace_period_steps: int = Field(ge=50, le=MAX_STEPS)
     #: ASHA: keep the best 1/reduction_factor of the trials at each rung
     reduction_factor: Finite = Field(2.0, gt=1, le=100)
     #: wall-clock budget of the whole sweep (Tune's time_budget_s): at the deadline the trials still
@@ -215,9 +217,9 @@ class SweepConfig(StrictModel):
     metric: Literal["validation_rmse_deg", "validation_match_rmse_deg"] = "validation_rmse_deg"
     mode: Literal["min", "max"] = "min"
     budget: Budget
-    trials: int = Field(ge=1)
-    concurrency: int = Field(2, ge=1)
-    seed: int = 0
+    trials: int = Field(ge=1, le=10_000)
+    concurrency: int = Field(2, ge=1, le=256)
+    seed: int = Field(0, ge=0, le=2**32 - 1)  # numpy's and Optuna's seed range
     validation: Validation = Field(default_factory=Validation)
     defaults_trial: bool = True
     space: Space
