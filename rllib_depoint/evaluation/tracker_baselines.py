@@ -109,7 +109,7 @@ def tracker_parameters(cfg: ScenarioConfig, names, stored: Path | None = None,
                                      "first_episode_seed": int(seeds.VALIDATION.start),
                                      "validation_mean_rmse_deg": min(s for _, s in scores),
                                      "candidates": [{"params": p, "mean_rmse_deg": s} for p, s in scores]}
-        if stored is not None:
-            Path(stored).parent.mkdir(parents=True, exist_ok=True)
-            Path(stored).write_text(json.dumps(everything, indent=2))
+            if stored is not None:  # after each tracker: an interrupted tuning keeps what it finished
+                Path(stored).parent.mkdir(parents=True, exist_ok=True)
+                Path(stored).write_text(json.dumps(everything, indent=2))
     return {n: record["trackers"][n]["params"] for n in wanted}
