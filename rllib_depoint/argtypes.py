@@ -50,5 +50,6 @@ def finite_float(minimum: float | None = None, maximum: float | None = None, *, 
     return parse
 
 
-#: ``--checkpoint-every-s`` (seconds; 0 would checkpoint every iteration, which ``--resume`` does not need)
-positive_finite_float = finite_float(0.0, open_min=True)
+#: ``--checkpoint-every-s`` (seconds; 0: a checkpoint after every iteration, which loses nothing and is what
+#: the fault tests use; nan, inf and negative values are refused)
+non_negative_finite_float = finite_float(0.0)

@@ -40,7 +40,7 @@ def cmd_baseline(args) -> int:
 
 # the Ray a command runs on: ray_runtime.ray_session, looked up at call time (tests patch it there)
 from . import ray_runtime  # noqa: E402
-from .argtypes import non_negative_int, positive_finite_float, positive_int  # noqa: E402
+from .argtypes import non_negative_finite_float, non_negative_int, positive_int  # noqa: E402
 
 
 def cmd_demo(args) -> int:
@@ -197,8 +197,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--n-uavs", type=positive_int, default=None, help="override geometry.n_uavs")
     t.add_argument("--out", default=None, help="run folder (default runs/<env>_<policy>_s<seed>)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
-    t.add_argument("--checkpoint-every-s", type=positive_finite_float, default=60.0,
-                   help="seconds between checkpoints (a finite number > 0)")
+    t.add_argument("--checkpoint-every-s", type=non_negative_finite_float, default=60.0,
+                   help="seconds between checkpoints (a finite number >= 0; 0: after every iteration)")
     t.add_argument("--trust-pickle", action="store_true",
                    help="with --resume: restore a checkpoint whose manifest is not signed with your key "
                         "(another machine's or user's run, or one from before signatures); restoring unpickles it")

@@ -210,6 +210,12 @@ def test_an_output_marker_never_deletes_what_the_command_did_not_write(tmp_path)
     with pytest.warns(UserWarning, match="without a recorded hash"):
         assert main([*base, "--controller", "static", "--overwrite"]) == 0
     assert (out / "trace_follow.png").is_file()
+    # a folder of the user's where the command writes a file: refused, not removed
+    (out / "baseline.csv").unlink()
+    (out / "baseline.csv").mkdir()
+    (out / "baseline.csv" / "mine.txt").write_text("kept")
+    assert main([*base, "--controller", "static", "--overwrite"]) == 2
+    assert (out / "baseline.csv" / "mine.txt").read_text() == "kept"
 
 
 def _results_copy(folder: Path) -> Path:
@@ -278,7 +284,7 @@ def test_every_float_flag_is_finite_and_in_range(run, capsys):
     offenders = [str(p.relative_to(ROOT)) for p in (ROOT / "rllib_depoint").rglob("*.py")
                  if re.search(r"(?<![\w.])type=float\b", p.read_text())]  # not dtype=float
     assert offenders == []  # every float flag goes through argtypes.finite_float
-    for bad in ("nan", "inf", "-inf", "-1", "0", "soon"):
+    for bad in ("nan", "inf", "-inf", "-1", "-0.5", "soon"):  # 0 is allowed: a checkpoint every iteration
         with pytest.raises(SystemExit) as exc:
             main(["train", "--env", SCEN, "--policy", POLICY, "--checkpoint-every-s", bad])
         assert exc.value.code == 2

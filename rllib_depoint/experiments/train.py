@@ -152,8 +152,9 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
     import math
 
     if not isinstance(checkpoint_every_s, (int, float)) or not math.isfinite(checkpoint_every_s) \
-            or checkpoint_every_s <= 0:  # NaN compares false: no periodic checkpoint would ever be written
-        raise UserInputError(f"--checkpoint-every-s {checkpoint_every_s!r}: expected a finite number > 0 (seconds)")
+            or checkpoint_every_s < 0:  # NaN compares false: no periodic checkpoint would ever be written
+        raise UserInputError(f"--checkpoint-every-s {checkpoint_every_s!r}: expected a finite number >= 0 (seconds; "
+                             f"0: after every iteration)")
     from ..env import load_scenario
     from ..env.config import setting_name
     from ..outputs import fresh_run_folder
