@@ -193,18 +193,19 @@ def output_dir(path: str | Path, kind: str, overwrite: bool = False, flag: str =
     old = set(_own_files(final) or [])
     new = _listing(tmp)
     real = final.resolve()
-    for rel in new:  # a symlinked subfolder of ``final`` would carry the new files out of it: checked first
+    for rel in new:  # checked before anything moves: a symlinked subfolder of ``final`` would carry the new
+        # files out of it, and a folder where the command writes a file is not the command's to remove
         try:
             (final / rel).parent.resolve().relative_to(real)
+            problem = "is a folder where depoint writes a file" if (final / rel).is_dir() else None
         except ValueError:
+            problem = "leads outside the folder (a symlink)"
+        if problem:
             shutil.rmtree(tmp, ignore_errors=True)
-            raise UserInputError(f"{flag} {str(final)!r}: {str(Path(rel).parent)!r} leads outside the folder (a "
-                                 f"symlink); nothing was changed") from None
+            raise UserInputError(f"{flag} {str(final)!r}: {rel!r} {problem}; nothing was changed")
     for rel in new:
         dest = final / rel
         dest.parent.mkdir(parents=True, exist_ok=True)
-        if dest.is_dir() and not dest.is_symlink():
-            shutil.rmtree(dest)
         os.replace(tmp / rel, dest)
     for rel in sorted(old - set(new)):  # checked by _own_files: inside the folder, as the command wrote it
         (final / rel).unlink()
