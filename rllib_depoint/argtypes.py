@@ -53,3 +53,5 @@ def finite_float(minimum: float | None = None, maximum: float | None = None, *, 
 #: ``--checkpoint-every-s`` (seconds; 0: a checkpoint after every iteration, which loses nothing and is what
 #: the fault tests use; nan, inf and negative values are refused)
 non_negative_finite_float = finite_float(0.0)
+#: a finite number > 0 (e.g. a rate, a duration that must pass)
+positive_finite_float = finite_float(0.0, open_min=True)
