@@ -22,6 +22,7 @@ from rllib_depoint.cli import main
 from rllib_depoint.measure.chain import check_session, load_measuring_policy, measure_session
 from rllib_depoint.measure.format import read_session
 from rllib_depoint.measure.server import build_app
+from rllib_depoint.measure.session import MeasurementSession
 from rllib_depoint.measure.simulate import simulate_sessions
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -101,6 +102,19 @@ def test_a_served_session_answers_what_measure_computes(server, tmp_path):
     assert code == 422 and "positions_deg has shape" in out["detail"]
     assert _call(f"{base}/sessions/{sid}", "DELETE")[0] == 204
     assert _call(f"{base}/sessions/{sid}/step", "POST", {"positions_deg": [0, 0], "powers_db": [0, 0]})[0] == 404
+
+
+def test_the_onnx_backend_answers_the_torch_chain_to_float32_rounding(run, tmp_path):
+    mp = load_measuring_policy(str(run))
+    mp.policy.residual_scale, mp.policy.estimate_scale = 1.0, 1.0  # the GRU and the actor's residual act
+    session = check_session(read_session(simulate_sessions(tmp_path, 1, policy=mp)[0]), mp)
+    offline = measure_session(session, mp)
+    onnx = MeasurementSession(mp, backend="onnx")
+    for k in range(session.time_s.size):
+        est, nxt = onnx.step(session.positions[k], session.powers[k])
+        assert np.abs(est - offline["estimate_deg"][k]).max() <= 1e-5
+        assert np.abs(nxt - offline["next_positions_deg"][k]).max() <= 1e-5
+    assert np.abs(offline["estimate_deg"] - offline["match_deg"]).max() > 1e-4  # the GRU's, not the match
 
 
 def test_the_token_is_checked_and_sessions_are_bounded(server):

@@ -75,12 +75,12 @@ def cmd_serve(args) -> int:
     check_bind(args.host, token)  # before the policy loads: refused at once
     mp = load_measuring_policy(args.policy, args.start, args.tracking_uri)
     serve(mp, host=args.host, port=args.port, token=token, max_sessions=args.max_sessions,
-          idle_timeout_s=args.idle_timeout_s)
+          idle_timeout_s=args.idle_timeout_s, backend=args.backend)
     return 0
 
 
 def add_parsers(sub, scenario_file) -> None:
-    from ..argtypes import non_negative_int, positive_finite_float, positive_int
+    from ..argtypes import finite_float, non_negative_int, positive_int
     from ..config_cli import add_setting_option
 
     s = sub.add_parser("simulate", help="write recorded-session files from the simulator, with the true "
@@ -130,8 +130,11 @@ def add_parsers(sub, scenario_file) -> None:
                    help="file holding the bearer token clients send (Authorization: Bearer <token>); required "
                         "beyond loopback (or $DEPOINT_SERVE_TOKEN)")
     v.add_argument("--max-sessions", type=positive_int, default=16, help="sessions open at a time (default 16)")
-    v.add_argument("--idle-timeout-s", type=positive_finite_float, default=600.0,
+    v.add_argument("--idle-timeout-s", type=finite_float(0.0, open_min=True), default=600.0,
                    help="a session idle this long may be closed to admit a new one (default 600)")
     v.add_argument("--start", choices=["random", "formation"], default="random", help=_START_HELP)
+    v.add_argument("--backend", choices=["torch", "onnx"], default="torch",
+                   help="torch (evaluate's numbers bit for bit, default) or onnx (the exported graph in onnxruntime: "
+                        "faster per step, float32-close)")
     v.add_argument("--tracking-uri", default=None, help=_URI_HELP)
     v.set_defaults(func=cmd_serve)

@@ -64,8 +64,13 @@ def read_token(path: str | None) -> str | None:
 class SessionStore:
     """Open sessions by id, at most ``max_sessions``, the idle ones closed first when full."""
 
-    def __init__(self, mp, max_sessions: int, idle_timeout_s: float):
-        self.mp, self.max, self.idle_s = mp, int(max_sessions), float(idle_timeout_s)
+    def __init__(self, mp, max_sessions: int, idle_timeout_s: float, backend: str = "torch"):
+        self.mp, self.max, self.idle_s, self.backend = mp, int(max_sessions), float(idle_timeout_s), backend
+        self.acting = None  # one acting policy for every session (stateless; steps are serialised)
+        if backend == "onnx":
+            from .onnx_policy import OnnxPolicy
+
+            self.acting = OnnxPolicy(mp.policy)
         self._sessions: dict[str, tuple[MeasurementSession, float]] = {}
         self.lock = threading.Lock()
 
@@ -81,7 +86,7 @@ class SessionStore:
                     return None
                 del self._sessions[idle[0][1]]
             sid = secrets.token_hex(16)
-            self._sessions[sid] = (MeasurementSession(self.mp), time.monotonic())
+            self._sessions[sid] = (MeasurementSession(self.mp, self.backend, self.acting), time.monotonic())
             return sid
 
     def step(self, sid: str, positions, powers):
@@ -98,12 +103,13 @@ class SessionStore:
             return self._sessions.pop(sid, None) is not None
 
 
-def build_app(mp, token: str | None = None, max_sessions: int = 16, idle_timeout_s: float = 600.0):
+def build_app(mp, token: str | None = None, max_sessions: int = 16, idle_timeout_s: float = 600.0,
+              backend: str = "torch"):
     from fastapi import Depends, FastAPI, HTTPException, Request
     from fastapi.responses import JSONResponse, Response
     from pydantic import BaseModel
 
-    store = SessionStore(mp, max_sessions, idle_timeout_s)
+    store = SessionStore(mp, max_sessions, idle_timeout_s, backend)
     app = FastAPI(title="depoint measurement service", docs_url=None, redoc_url=None, openapi_url=None)
     app.state.store = store
 
@@ -130,7 +136,7 @@ def build_app(mp, token: str | None = None, max_sessions: int = 16, idle_timeout
     @app.get("/health")
     def health():
         return {"status": "ok", "aut": mp.cfg.name, "n_uavs": g.n_uavs, "dims": g.dims, "label": mp.label,
-                "sessions": len(store), "max_sessions": store.max}
+                "sessions": len(store), "max_sessions": store.max, "backend": store.backend}
 
     @app.post("/sessions", status_code=201, dependencies=[Depends(_auth)])
     def open_session():
@@ -165,11 +171,11 @@ def check_bind(host: str, token: str | None) -> None:
 
 
 def serve(mp, host: str = "127.0.0.1", port: int = 8765, token: str | None = None, max_sessions: int = 16,
-          idle_timeout_s: float = 600.0) -> None:
+          idle_timeout_s: float = 600.0, backend: str = "torch") -> None:
     import uvicorn
 
     check_bind(host, token)
-    app = build_app(mp, token, max_sessions, idle_timeout_s)
-    print(f"depoint serve: {mp.label} on http://{host}:{port} (max {max_sessions} sessions"
+    app = build_app(mp, token, max_sessions, idle_timeout_s, backend)
+    print(f"depoint serve: {mp.label} ({backend}) on http://{host}:{port} (max {max_sessions} sessions"
           f"{', token required' if token else ''})", flush=True)
     uvicorn.run(app, host=host, port=port, log_level="warning")

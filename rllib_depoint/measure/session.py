@@ -7,7 +7,7 @@
 Each call takes where the UAVs were when they measured (N, d) degrees off the commanded direction (a 1D
 formation may be given as (N,)) and the probes' powers (N,) dB; it answers the de-pointing the policy
 delivers (d,) degrees (its GRU's, or the tracker's estimate where its gate chose that) and where the policy
-sends the UAVs next (N, d) degrees.  The chain is ``chain.MeasurementChain``, the one ``depoint measure``
+sends the UAVs next (N, d) degrees.  ``backend="onnx"`` runs the policy through its ONNX graph.  The chain is ``chain.MeasurementChain``, the one ``depoint measure``
 and ``depoint evaluate`` run, with its state (the tracker, the observation history) kept between calls.
 """
 
@@ -18,13 +18,28 @@ import numpy as np
 from ..errors import UserInputError
 from .chain import MeasurementChain, MeasuringPolicy
 
+BACKENDS = ("torch", "onnx")
+
 
 class MeasurementSession:
-    def __init__(self, policy: MeasuringPolicy):
+    """``backend``: ``torch`` (the ``InferencePolicy``: evaluate's numbers bit for bit) or ``onnx`` (the
+    exported graph in onnxruntime: ``onnx_policy.OnnxPolicy``, float32-close); ``acting``: an already built
+    acting policy to share between sessions (the server's)."""
+
+    def __init__(self, policy: MeasuringPolicy, backend: str = "torch", acting=None):
+        if backend not in BACKENDS:
+            raise UserInputError(f"backend {backend!r}: allowed {', '.join(BACKENDS)}")
         self.mp = policy
         g = policy.cfg.geometry
         self.n_uavs, self.dims, self.area_deg = g.n_uavs, g.dims, g.area_halfwidth_deg
-        self.chain = MeasurementChain(policy.policy, policy.cfg, num_envs=1)
+        if acting is None:
+            if backend == "onnx":
+                from .onnx_policy import OnnxPolicy
+
+                acting = OnnxPolicy(policy.policy)
+            else:
+                acting = policy.policy
+        self.chain = MeasurementChain(acting, policy.cfg, num_envs=1)
         self.steps = 0
 
     def _checked(self, positions_deg, powers_db) -> tuple[np.ndarray, np.ndarray]:
