@@ -86,15 +86,30 @@ def short_scenario(folder: Path, length: int = 200) -> Path:
     return path
 
 
+def _tree(folder: Path) -> dict[str, tuple[int, int]]:
+    return {str(p.relative_to(folder)): (p.stat().st_size, p.stat().st_mtime_ns)
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
 @pytest.fixture(scope="session")
 def tiny_run(tmp_path_factory, ray_session) -> Path:
-    """A finished run folder of one tiny training, shared by the session: read only (copy it to write)."""
+    """A finished run folder of one tiny training, shared by the session: read only (copy it to write).
+    Beside it, ``train_stdout.txt`` holds what the training printed. At the end of the session the folder
+    must be as trained (a test that wrote into it fails the session's teardown)."""
+    import contextlib
+    import io
+
     from rllib_depoint.cli import main
 
     base = tmp_path_factory.mktemp("tiny_run")
     out = base / "run"
-    assert main(["train", "--env", str(short_scenario(base)), "--policy", str(ROOT / "policies" / "centralized.yaml"),
-                 "--steps", str(TINY_RUN_STEPS), "--seed", "0", "--no-progress", "--no-track", *TINY_TRAIN,
-                 "--out", str(out)]) == 0
-    return out
-
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        code = main(["train", "--env", str(short_scenario(base)), "--policy", str(ROOT / "policies" / "centralized.yaml"),
+                     "--steps", str(TINY_RUN_STEPS), "--seed", "0", "--no-progress", "--no-track", *TINY_TRAIN,
+                     "--out", str(out)])
+    (base / "train_stdout.txt").write_text(printed.getvalue())
+    assert code == 0, printed.getvalue()[-3000:]
+    as_trained = _tree(out)
+    yield out
+    assert _tree(out) == as_trained, "a test wrote into tiny_run: copy it first (CONTRIBUTING.md)"

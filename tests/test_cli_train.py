@@ -54,15 +54,7 @@ def test_train_evaluate_resume(tmp_path, ray_session, monkeypatch):
     history = client.get_metric_history(run_id, "env_steps")
     assert [int(m.value) for m in history][-1] >= 800 and len(history) == len(rows2)
     assert client.get_run(run_id).data.params["seed"] == "3"
-
-    assert main(["evaluate", str(run), "--episodes", "4", "--baselines", "static"]) == 0
-    summary = json.loads((run / "eval" / "summary.json").read_text())
-    # train's default is the project setting: the residual policy's starting point is scored too
-    assert [r["controller"] for r in summary] == ["policy", "policy_gru", "policy_kalman", "static", "static_kalman",
-                                                 "formation", "formation_kalman"]
-    assert all(r["episodes"] == 4 and r["mean_rmse_deg"] > 0 for r in summary)
-    for f in ("report.md", "rmse_per_episode.csv", "trace_policy.png", "summary.md"):
-        assert (run / "eval" / f).stat().st_size > 0
+    # (evaluating a run: test_train_and_evaluate_in_the_project_setting, on the session's tiny_run)
 
 
 def test_train_refuses_to_overwrite_and_resume_needs_a_run(tmp_path, ray_session, capsys):
@@ -116,17 +108,21 @@ def test_reproduce_tiny_runs_two_seeds_as_concurrent_ray_tasks_and_writes_table(
     assert (run0 / "eval_formation" / "summary.json").stat().st_mtime > evaluated_at
 
 
-def test_train_and_evaluate_in_the_project_setting(tmp_path, ray_session):
-    env, run = _short_env(tmp_path), tmp_path / "project"
-    assert main(["train", "--env", env, "--policy", POLICY, "--setting", "project", "--steps", "400",
-                 "--out", str(run), "--no-progress", "--no-track", *TINY]) == 0
+def test_train_and_evaluate_in_the_project_setting(tiny_run, tmp_path):
+    # the session's tiny training (tests/conftest.py) is `depoint train` in the default setting, the project's
+    # (test_config_cli: every command defaults to it); evaluate writes into the run: a copy of it
+    run = Path(shutil.copytree(tiny_run, tmp_path / "project", symlinks=True))
     scenario = json.loads((run / "config.json").read_text())["scenario"]
     assert scenario["action"] == {"mode": "offset", "offset_range_deg": 0.5, "base": "crb", "anchor": "kalman"}
     assert scenario["observation"] == {"include_estimate": True, "include_kalman": True}
     assert main(["evaluate", str(run), "--episodes", "4", "--baselines", "static"]) == 0
     summary = {r["controller"]: r for r in json.loads((run / "eval" / "summary.json").read_text())}
+    # the residual policy's starting point (the formation) is scored too
     assert list(summary) == ["policy", "policy_gru", "policy_kalman", "static", "static_kalman", "formation",
                              "formation_kalman"]
+    assert all(r["episodes"] == 4 and r["mean_rmse_deg"] > 0 for r in summary.values())
+    for f in ("report.md", "rmse_per_episode.csv", "trace_policy.png", "summary.md"):
+        assert (run / "eval" / f).stat().st_size > 0
     assert summary["policy_gru"]["mean_rmse_deg"] == summary["policy"]["own_mean_rmse_deg"]
     # the static baseline runs with step actions on the same episodes as in the paper's setting
     assert 0.02 < summary["static"]["mean_rmse_deg"] < 0.2

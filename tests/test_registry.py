@@ -1,7 +1,7 @@
 """MLflow registry of trained policies on a real sqlite store: register (tags, champion rule, failure
 leaves the registry as it was), evaluate and export from a models:/ URI, load by alias, serve it with
 ``mlflow models serve``; the training checkpoint holds the safe export that evaluation loads without
-unpickling.  One tiny training for the whole module."""
+unpickling.  On the session's one tiny training (``tiny_run``)."""
 
 from __future__ import annotations
 
@@ -30,23 +30,15 @@ from rllib_depoint.policies.export import load_policy
 from rllib_depoint.tracking import registry
 
 ROOT = Path(__file__).resolve().parents[1]
-POLICY = str(ROOT / "policies" / "centralized.yaml")
-TINY = ["--set", "td3.warmup_steps=200", "--set", "td3.hidden=[32, 32]", "--set", "estimator.hidden=16",
-        "--set", "residual_gate.episodes=4"]  # the gate has its own tests (test_residual_gate.py)
 NAME = "depoint-parabolic-1d-2uav"
 CHAMP = f"models:/{NAME}@champion"
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory, ray_session):
-    """A run folder from a 400-step training on a 200-step-episode scenario (~15 s)."""
-    base = tmp_path_factory.mktemp("registry")
-    env = base / "short.yaml"
-    env.write_text((ROOT / "env" / "parabolic_1d.yaml").read_text().replace("length: 1000", "length: 200"))
-    out = base / "run"
-    assert main(["train", "--env", str(env), "--policy", POLICY, "--steps", "400", "--no-progress", "--no-track",
-                 *TINY, "--out", str(out)]) == 0
-    return out
+def run(tiny_run):
+    """The session's tiny training (tests/conftest.py: a 400-step training on 200-step episodes), which
+    these tests only read: register, evaluate, export and serve it."""
+    return tiny_run
 
 
 @pytest.fixture
@@ -145,8 +137,8 @@ def test_register_tags_and_champion_rule(run, store, capsys):
     assert str(c.get_model_version_by_alias(NAME, "champion").version) == "1"
     assert "is not better" in c.get_model_version(NAME, "2").tags["depoint.champion_decision"]
 
-    # a champion whose score is worse (its tag says so): the new version takes the alias
-    c.set_model_version_tag(NAME, "1", "depoint.rmse_deg", "99.0")
+    # a champion whose per-episode scores are worse (its tag says so): the new version takes the alias
+    c.set_model_version_tag(NAME, "1", "depoint.episode_rmse_deg", ",".join(["99.0"] * 100))  # worse on every episode
     assert main(["register", str(run)]) == 0
     assert "champion moves" in capsys.readouterr().out
     assert str(c.get_model_version_by_alias(NAME, "champion").version) == "3"
@@ -178,7 +170,7 @@ def test_failed_registration_leaves_the_registry_as_it_was(run, store, monkeypat
     runs_before = {r.info.run_id for r in _client(store).search_runs(
         [_client(store).get_experiment_by_name(registry.EXPERIMENT).experiment_id])}
     c = _client(store)
-    c.set_model_version_tag(NAME, "1", "depoint.rmse_deg", "99.0")  # so the next one would become champion
+    c.set_model_version_tag(NAME, "1", "depoint.episode_rmse_deg", ",".join(["99.0"] * 100))  # the next one would win
     before = _snapshot(store)
 
     def crash(self, *a, **k):

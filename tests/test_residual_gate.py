@@ -4,6 +4,7 @@ episodes, written with its checkpoint, and applied wherever the run's policy is 
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -17,22 +18,22 @@ from rllib_depoint.errors import UserInputError
 from rllib_depoint.evaluation import seeds
 from rllib_depoint.evaluation.controllers import ZeroResidualController
 from rllib_depoint.evaluation.rollout import run_episodes
+from rllib_depoint.experiments import checkpoints
 from rllib_depoint.experiments.residual_gate import (
     EPISODES_FILE,
     GATE_FILE,
     choose_by_rule,
+    choose_gate,
     load_run_policy,
     read_gate,
     select_scale,
 )
-from rllib_depoint.policies import make_algorithm_config
+from rllib_depoint.policies import load_policy_config, make_algorithm_config
 from rllib_depoint.policies.export import export_policy, load_policy
 from rllib_depoint.policies.inference import _acting
 
 ROOT = Path(__file__).resolve().parents[1]
 POLICY = str(ROOT / "policies" / "centralized.yaml")
-TINY = ["--set", "td3.warmup_steps=200", "--set", "td3.hidden=[32, 32]", "--set", "estimator.hidden=16",
-        "--set", "residual_gate.episodes=4"]
 
 
 def _short_env(folder: Path) -> str:
@@ -146,10 +147,10 @@ def test_a_scaled_policy_exports_and_loads_with_its_gate(random_residual_policy,
         load_policy(folder)
 
 
-def test_train_chooses_the_gate_and_evaluate_applies_it(tmp_path, ray_session, capsys):
-    env, run = _short_env(tmp_path), tmp_path / "run"
-    assert main(["train", "--env", env, "--policy", POLICY, "--setting", "project", "--steps", "400",
-                 "--out", str(run), "--no-progress", "--no-track", *TINY]) == 0
+def test_train_chooses_the_gate_and_evaluate_applies_it(tiny_run, tmp_path, capsys):
+    # the session's tiny training (tests/conftest.py: project setting, a 4-episode gate); this test writes
+    # gates into the run, so it works on a copy
+    run = Path(shutil.copytree(tiny_run, tmp_path / "run", symlinks=True))
     record = json.loads((run / GATE_FILE).read_text())
     latest = (run / "checkpoints" / "latest").resolve()
     assert record["checkpoint"] == latest.name and record["episodes"] == 4 and record["split"] == "validation"
@@ -163,7 +164,7 @@ def test_train_chooses_the_gate_and_evaluate_applies_it(tmp_path, ray_session, c
     assert record["scale"] == record["by_start"]["random"]["scale"]
     lines = (run / EPISODES_FILE).read_text().splitlines()
     assert lines[0] == "start,scale,measurement,episode_seed,rmse_deg" and len(lines) == 1 + 2 * 6 * 4
-    assert "residual gate (random starts): scale" in capsys.readouterr().out
+    assert "residual gate (random starts): scale" in (tiny_run.parent / "train_stdout.txt").read_text()
     assert read_gate(run, latest) == record["scale"]
     assert read_gate(run, latest.parent / "ckpt-999999") == 1.0  # another checkpoint: not gated
 
@@ -216,12 +217,25 @@ def test_train_chooses_the_gate_and_evaluate_applies_it(tmp_path, ray_session, c
     assert GATE_FILE in capsys.readouterr().err
 
 
-def test_gate_refuses_a_run_without_a_residual_formation(tmp_path, ray_session, capsys):
-    env, run = _short_env(tmp_path), tmp_path / "paper"
-    assert main(["train", "--env", env, "--policy", POLICY, "--setting", "paper", "--steps", "300",
-                 "--out", str(run), "--no-progress", "--no-track", *TINY]) == 0
-    assert not (run / GATE_FILE).exists()  # step actions: nothing to gate
-    capsys.readouterr()
+def _write_unread_checkpoint(folder: Path) -> None:
+    folder.mkdir(parents=True)
+    (folder / "algorithm_state.pkl").write_bytes(b"never read: the gate refuses the run before loading it")
+
+
+def test_gate_refuses_a_run_without_a_residual_formation(tmp_path, capsys):
+    """A paper-setting run (step actions) has nothing to gate. ``depoint train`` calls ``choose_gate`` on
+    its final checkpoint (test_train_chooses_the_gate_and_evaluate_applies_it: it writes the gate); here it
+    returns None and writes nothing, before the checkpoint is read, so a run folder with the paper
+    setting's config and an unread checkpoint is all it needs (no training)."""
+    run = tmp_path / "paper"
+    run.mkdir()
+    scen = load_scenario(_short_env(tmp_path), **SETTINGS["paper"])
+    (run / "config.json").write_text(json.dumps({
+        "scenario": scen.model_dump(mode="json"), "policy": load_policy_config(POLICY).model_dump(mode="json"),
+        "seed": 0, "steps": 300}))
+    ckpt = checkpoints.save(run / "checkpoints", 1, 300, _write_unread_checkpoint)
+    assert choose_gate(run, ckpt.path) is None
+    assert not (run / GATE_FILE).exists() and not (run / EPISODES_FILE).exists()  # step actions: nothing to gate
     assert main(["gate", str(run)]) == 2
     assert "no residual formation to gate" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exc:  # outside [0, 1]: the flag's usage error (argtypes.finite_float)
