@@ -4,7 +4,7 @@ Every ``import`` of a project module counts, at module level and inside function
 import hides a circle from Python, not from the design). A module may import its own layer or one below:
 
     base (errors, resources, config_utils, outputs, argtypes, ray_runtime, ray_watchdog)
-      -> physics -> env -> policies | evaluation -> experiments | measure -> tune | tracking
+      -> physics -> env -> policies | evaluation -> experiments | measure | learned_filter -> tune | tracking
       -> cli (cli, config_cli, and each package's cli_commands: its subcommands' argparse wiring)
 
 and no module-level circle may exist, nor a circle between packages (two sibling packages, e.g. ``tune``
@@ -29,7 +29,8 @@ LAYERS = {
     "physics": 1,
     "env": 2,
     "policies": 3, "evaluation": 3,
-    "experiments": 4, "measure": 4,  # measure: recorded flights through the evaluation's chain (issue 21)
+    # applications of the library: run folders (experiments), recorded flights (measure), learned filters
+    "experiments": 4, "measure": 4, "learned_filter": 4,
     "tune": 5, "tracking": 5,
     "cli": 6, "config_cli": 6,
 }
@@ -54,10 +55,13 @@ KNOWN_CYCLES = {
     # the run folder has no home yet: read_run_config in train, load_run_policy in residual_gate,
     # PolicyController / resolve_run / classical_conditions in evaluate (issue 23, item 1: run_folder.py)
     ("experiments.evaluate", "experiments.references", "experiments.residual_gate", "experiments.train"),
-    # the beyond-the-paper plausibility checks and the schema share constants (issue 22, in progress)
-    ("env.config", "env.plausibility"),
-    # the sweep schema and its corner cases (issue 22, in progress)
+    # the sweep schema and its corner checks call each other (issue 22's tune/corners.py)
     ("tune.config", "tune.corners"),
+    # TD3Config moved to td3_config.py, which builds the algorithm class that imports it back (algorithm.py
+    # re-exports the config); the algorithm/config split of issue 23 item 3 is to remove it
+    ("policies.algorithm", "policies.td3_config"),
+    # policy.json's typed check and the export share scenario_summary (issue 22's policies/export_meta.py)
+    ("policies.export", "policies.export_meta"),
 }
 
 
