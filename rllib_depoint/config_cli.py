@@ -76,16 +76,9 @@ def load_checked_scenario(source: Any, setting: str | None, n_uavs: int | None =
 # ------------------------------------------------------------------------------------ config show
 def _scenario_layers(env: str, setting: str | None, n_uavs: int | None, env_set: dict[str, Any]):
     from .config_utils import read_yaml
-    from .env.config import setting_overrides
+    from .env.settings import scenario_layers
 
-    layers = [("yaml", read_yaml(env))]
-    if setting not in (None, "none"):
-        layers.append((f"setting {setting_label(setting)}", setting_overrides(setting)))
-    if n_uavs is not None:
-        layers.append(("--n-uavs", {"geometry.n_uavs": n_uavs}))
-    if env_set:
-        layers.append(("--env-set", dict(env_set)))
-    return layers
+    return [("yaml", read_yaml(env)), *scenario_layers(setting, n_uavs, env_set=env_set)]
 
 
 def resolved_sources(env: str, policy: str | None, setting: str | None, n_uavs: int | None = None,

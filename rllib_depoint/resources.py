@@ -29,6 +29,9 @@ from .errors import UserInputError
 
 #: kind -> its folder inside ``rllib_depoint/configs`` (and at the repository root)
 FOLDERS = {"scenario": "env", "policy": "policies", "setting": "env/settings", "sweep": "tune"}
+#: the shipped setting every command and the library apply unless told otherwise (env/settings.py has the
+#: rule; here, in the base layer, so that modules which must stay light, like the sweep schema, can name it)
+DEFAULT_SETTING = "project"
 #: what the user calls each kind in messages and flags
 LABELS = {"scenario": "scenario (--env)", "policy": "policy (--policy)", "setting": "setting (--setting)",
           "sweep": "sweep"}

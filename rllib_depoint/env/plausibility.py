@@ -39,7 +39,7 @@ def check_beyond_plausible(cfg) -> None:
 
 def far_field_m(diameter_m: float, frequency_hz: float) -> float:
     """Where the far field of an aperture of ``diameter_m`` starts at ``frequency_hz``: 2 D^2 / lambda, metres."""
-    from .config import SPEED_OF_LIGHT_M_S
+    from .limits import SPEED_OF_LIGHT_M_S
 
     return 2.0 * diameter_m**2 / (SPEED_OF_LIGHT_M_S / frequency_hz)
 
@@ -48,7 +48,7 @@ def _check_far_field(cfg) -> None:
     aut, u = cfg.aut, cfg.uav
     if aut.kind != "parabolic":  # an array's or a measured file's size in metres is not in the YAML
         return
-    from .config import SPEED_OF_LIGHT_M_S
+    from .limits import SPEED_OF_LIGHT_M_S
 
     ff = far_field_m(aut.diameter_m, aut.frequency_hz)
     if u.range_m < ff:
@@ -61,7 +61,7 @@ def _check_far_field(cfg) -> None:
 
 
 def _check_separation_fits(cfg) -> None:
-    from .config import max_collision_distance_deg
+    from .limits import max_collision_distance_deg
 
     g, u = cfg.geometry, cfg.uav
     if u.separation_m is None:

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..env import BatchedDepointEnv, load_scenario
 from ..env.config import with_step_actions
+from ..env.settings import DEFAULT_SETTING, merged_overrides, scenario_layers
 from ..errors import UserInputError
 from ..evaluation import seeds
 from ..evaluation.compare import Condition, compare
@@ -57,9 +58,7 @@ def select_value(scenario, field: str, values: list, episodes: int = 200, contro
 
 
 def cmd_select(args) -> int:
-    from ..env.config import SETTINGS
-
-    overrides = dict(SETTINGS[args.setting]) if args.setting else {}
+    overrides = merged_overrides(scenario_layers(args.setting))
     rows = select_value(args.env, args.field, [_value(v) for v in args.values], args.episodes, args.controller,
                         args.n_uavs, overrides)
     print(f"{args.field} on {args.episodes} validation episodes ({args.controller}, setting {args.setting}):")
@@ -90,6 +89,6 @@ def add_select_parser(sub) -> None:
     s.add_argument("--controller", default="formation",
                    help="formation (the residual policy's start; default), static, follow or kalman")
     s.add_argument("--n-uavs", type=int, default=None)
-    s.add_argument("--setting", choices=["project", "paper"], default="project")
+    s.add_argument("--setting", choices=["project", "paper"], default=DEFAULT_SETTING)
     s.add_argument("--out", default=None, help="write the rows as JSON to this file")
     s.set_defaults(func=cmd_select)

@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ..env.settings import DEFAULT_SETTING
 from ..errors import UserInputError
 from . import checkpoints, manifest_checks
 from .references import REFERENCES_FILE, run_references
@@ -131,12 +132,12 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
               n_uavs: int | None = None, resume: bool = False, checkpoint_every_s: float = 60.0,
               progress: bool = True, policy_overrides: dict | None = None, torch_threads: int = 1,
               tracking_uri: str | None = None, env_overrides: dict | None = None,
-              setting: str | None = None, num_env_runners: int | None = None,
+              setting: str | None = DEFAULT_SETTING, num_env_runners: int | None = None,
               num_learners: int | None = None, trust_pickle: bool = False) -> Path:
     """Train until ``steps`` env steps; returns the final checkpoint folder.
 
-    ``setting`` (a measurement-system setting: ``project``, ``paper``, a setting YAML; None: the YAML as
-    written) is applied over the scenario before ``env_overrides``, and its name is recorded in
+    ``setting`` (a measurement-system setting: ``project``, ``paper``, a setting YAML; ``none``: the YAML as
+    written; default ``DEFAULT_SETTING``, the project's, as every command's ``--setting``) is applied over the scenario before ``env_overrides``, and its name is recorded in
     ``config.json`` (``"setting"``); a resumed run keeps its own.
 
     ``num_env_runners`` remote EnvRunners sample beside the local one (None: 0, or the resumed run's

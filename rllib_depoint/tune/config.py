@@ -45,6 +45,7 @@ from pydantic import Field, model_validator
 
 from ..config_utils import Finite, StrictModel, read_yaml, validate
 from ..errors import ConfigError
+from ..resources import DEFAULT_SETTING
 
 Primitive = Union[bool, int, Finite, str, None]
 #: the most env steps a trial trains (and reports, and gets before ASHA may stop it): 1e8, a typo guard
@@ -211,7 +212,7 @@ class SweepConfig(StrictModel):
     policy: str
     #: the base's measurement-system setting, as every command's --setting: a shipped name (env/settings/),
     #: ``none`` or null (the scenario YAML as written); default: the project's, as every command
-    setting: str | None = Field("project", description="measurement-system setting of the base scenario")
+    setting: str | None = Field(DEFAULT_SETTING, description="measurement-system setting of the base scenario")
     n_uavs: int | None = Field(None, ge=2, le=8)
     fixed: Fixed = Field(default_factory=Fixed)
     metric: Literal["validation_rmse_deg", "validation_match_rmse_deg"] = "validation_rmse_deg"
@@ -226,10 +227,11 @@ class SweepConfig(StrictModel):
 
     # ------------------------------------------------------------------ resolved inputs (after load)
     def scenario_overrides(self) -> dict[str, Any]:
-        """The fixed scenario fields in ``depoint train`` order: the setting's, then ``fixed.scenario``."""
-        from ..env.config import setting_overrides
+        """The fixed scenario fields in ``depoint train`` order (env/settings.py's ``scenario_layers``): the
+        setting's, then ``fixed.scenario``."""
+        from ..env.settings import merged_overrides, scenario_layers
 
-        return {**setting_overrides(self.setting), **self.fixed.scenario}
+        return merged_overrides(scenario_layers(self.setting, env_set=self.fixed.scenario))
 
     def base_scenario(self, **sampled: Any):
         from ..env import load_scenario
