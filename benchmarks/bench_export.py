@@ -37,6 +37,7 @@ import torch
 
 from rllib_depoint.env import BatchedDepointEnv, load_scenario
 from rllib_depoint.env.config import SETTINGS
+from rllib_depoint.env.seeds import VALIDATION_SEED_START
 from rllib_depoint.policies import make_algorithm_config
 from rllib_depoint.policies.export import ActingModule, export_policy, load_policy
 from rllib_depoint.policies.inference import InferencePolicy
@@ -99,7 +100,7 @@ def main() -> None:
         so.intra_op_num_threads, so.inter_op_num_threads = 1, 1
         sess = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
 
-        env = BatchedDepointEnv(load_scenario(policy.meta["scenario"]), num_envs=1, seed=20_000_000)
+        env = BatchedDepointEnv(load_scenario(policy.meta["scenario"]), num_envs=1, seed=VALIDATION_SEED_START)
         obs = env.reset()
         for _ in range(10):
             obs, *_ = env.step(policy.act(obs))

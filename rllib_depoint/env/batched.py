@@ -133,7 +133,7 @@ class BatchedDepointEnv:
                                         self.scenario.noise, self.scenario.matcher)
         self._base_offsets = np.zeros((self.n_uavs, self.dims))
         self._base_centre = np.zeros(self.dims)
-        if self.cfg.action.mode == "offset" and self.cfg.action.base == "crb":
+        if self.cfg.is_residual():  # action.base crb, the only base formation
             self._base_offsets = crb_formation_deg(self.cfg, prior_rms_deg=0.0)
             self._base_centre = self._base_offsets.mean(axis=0)
         elif self.cfg.estimator.gain_offset == "calibrated":

@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 from pettingzoo import ParallelEnv
 
+from .agent_ids import agent_ids
 from .batched import BatchedDepointEnv
 from .config import ScenarioConfig, load_scenario
 
@@ -30,7 +31,7 @@ class DepointParallelEnv(ParallelEnv):
         cfg = load_scenario(cfg if cfg is not None else {}, n_uavs=n_uavs)
         self._env = BatchedDepointEnv(cfg, num_envs=1, seed=seed)
         self.cfg = cfg
-        self.possible_agents = [f"uav_{i}" for i in range(cfg.geometry.n_uavs)]
+        self.possible_agents = agent_ids(cfg.geometry.n_uavs)
         self.agents: list[str] = []
         self._obs_space = gym.spaces.Box(-_OBS_LIMIT, _OBS_LIMIT, shape=self._env.obs_shape, dtype=np.float32)
         self._act_space = gym.spaces.Box(-1.0, 1.0, shape=(cfg.geometry.dims,), dtype=np.float32)

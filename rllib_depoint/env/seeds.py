@@ -38,9 +38,15 @@ class SeedRange:
         return self.start <= int(seed) < self.stop
 
 
-TRAINING = SeedRange("training", 0, 10_000_000)
-TEST = SeedRange("test", 10_000_000, 20_000_000)
-VALIDATION = SeedRange("validation", 20_000_000, 30_000_000)
+#: where each range starts; each ends where the next begins, the last at SEED_STOP
+TRAINING_SEED_START = 0
+TEST_SEED_START = 10_000_000
+VALIDATION_SEED_START = 20_000_000
+SEED_STOP = 30_000_000
+
+TRAINING = SeedRange("training", TRAINING_SEED_START, TEST_SEED_START)
+TEST = SeedRange("test", TEST_SEED_START, VALIDATION_SEED_START)
+VALIDATION = SeedRange("validation", VALIDATION_SEED_START, SEED_STOP)
 SPLITS = {r.name: r for r in (TRAINING, VALIDATION, TEST)}
 
 
@@ -55,4 +61,4 @@ def split_of(seed: int) -> str:
     for r in SPLITS.values():
         if seed in r:
             return r.name
-    raise UserInputError(f"episode seed {seed} lies in no seed range (allowed: [0, 30000000))")
+    raise UserInputError(f"episode seed {seed} lies in no seed range (allowed: [{TRAINING_SEED_START}, {SEED_STOP}))")

@@ -150,7 +150,7 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
         out.mkdir(parents=True, exist_ok=True)
         (out / TRACKER_PARAMS_FILE).write_text(stored.read_text())  # beside the summary it produced
     conditions += classical_conditions(base_env, baselines, params)
-    if cfg.action.mode == "offset" and cfg.action.base != "none":
+    if cfg.is_residual():
         # the residual policy's own starting point, in its own action space and from the policy's starts: the
         # Kalman controller's formation flown from them (the paired classical controller of a random start)
         conditions.append(Condition("formation", f"{cfg.name} zero residual ({cfg.geometry.n_uavs} UAVs, "

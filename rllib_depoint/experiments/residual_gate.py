@@ -37,7 +37,7 @@ GATE_FILE = "residual_gate.json"
 
 def applies(scenario) -> bool:
     """Whether a scenario's actions are a residual on a base formation (the only case with a gate)."""
-    return scenario.action.mode == "offset" and scenario.action.base != "none"
+    return scenario.is_residual()
 
 
 #: where the UAVs start in the gated episodes: the paper's random starts (the Table I protocol, how the

@@ -15,6 +15,7 @@ from typing import Iterable
 
 import numpy as np
 
+from ..env.agent_ids import uav_index
 from .rl_modules import ACTIONS, DEP, DEP_NEXT, HOLDOUT, NEXT_OBS, OBS, REWARDS, STEP, TERMINATEDS
 
 #: one episode in this many is held out from GRU training: the pool on which a trained GRU must measure
@@ -39,10 +40,6 @@ class EpisodeHoldout:
                     self.seen[old] = -1
                 self.seen = {k: v for k, v in self.seen.items() if v >= 0}
         return self.seen[key] % HOLDOUT_EVERY == 1
-
-
-def _uav_index(agent_id) -> int:
-    return int(str(agent_id).rsplit("_", 1)[-1])
 
 
 def _infos_dep(infos, dims: int) -> np.ndarray:
@@ -77,7 +74,7 @@ def single_agent_rows(episode, dims: int, episode_id=None, holdout=None) -> dict
 
 def multi_agent_rows(episode, dims: int, holdout=None) -> dict[str, np.ndarray]:
     """Joint team rows of one ``MultiAgentEpisode`` chunk (see module docstring)."""
-    agents = sorted(episode.agent_episodes, key=_uav_index)
+    agents = sorted(episode.agent_episodes, key=uav_index)
     per_agent = [episode.agent_episodes[a] for a in agents]
     lengths = {len(e) for e in per_agent}
     if len(lengths) != 1:

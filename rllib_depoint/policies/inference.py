@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..env.agent_ids import uav_index
 from .rl_modules import TD3ActorRLModule, TD3TorchRLModule
 
 
@@ -90,7 +91,7 @@ def _acting(modules: dict) -> list:
     central = [m for m in modules.values() if isinstance(m, TD3TorchRLModule)]
     if central:
         return central[:1]
-    ids = sorted((k for k, m in modules.items() if isinstance(m, TD3ActorRLModule)), key=lambda s: int(s.rsplit("_", 1)[-1]))
+    ids = sorted((k for k, m in modules.items() if isinstance(m, TD3ActorRLModule)), key=uav_index)
     return [modules[k] for k in ids]
 
 

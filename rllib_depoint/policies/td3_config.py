@@ -17,6 +17,7 @@ from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 from ray.rllib.utils.annotations import override
 
+from ..env.agent_ids import agent_id
 from ..errors import UserInputError
 from .callbacks import DepointMetricsCallback
 from .config import EstimatorSettings, estimator_config_dict, td3_training_fields
@@ -28,7 +29,7 @@ from .rl_modules import TD3ActorRLModule, TD3TorchRLModule, TeamCriticRLModule
 _OBS_LIMIT = 1e4
 
 def uav_module_id(i: int) -> str:
-    return f"uav_{i}"
+    return agent_id(i)
 
 
 def _map_agent_to_module(agent_id, *args, **kwargs) -> str:

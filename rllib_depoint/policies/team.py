@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import torch
 
+from ..env.agent_ids import uav_index
 from .rl_modules import TD3ActorRLModule, TD3TorchRLModule
 
 TEAM_CRITIC_ID = "shared_critic"
@@ -33,7 +34,7 @@ class TeamView:
             self.critic_module = mods[TEAM_CRITIC_ID]
             # UAV order uav_0, uav_1, ... : the joint action is concatenated in this order.
             self.actor_ids = sorted((mid for mid, m in mods.items() if isinstance(m, TD3ActorRLModule)),
-                                    key=lambda s: int(str(s).rsplit("_", 1)[-1]))
+                                    key=uav_index)
         self.actor_modules = [mods[mid] for mid in self.actor_ids]
         self.actors = [m.actor for m in self.actor_modules]
         self.target_actors = [m._target_actor for m in self.actor_modules]
