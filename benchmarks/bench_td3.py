@@ -162,7 +162,7 @@ def _fmt(s: dict, d: int = 2) -> str:
 
 
 # ------------------------------------------------------------------------------------------ algorithms
-def build(hidden, steps: int, warmup: int, upe: float = 1.0, envs: int = 1, batched: bool = True):
+def build(hidden, steps: int, warmup: int, upe: float = 1.0, envs: int = 1, batched: bool | None = None):
     cfg = make_algorithm_config(SCENARIO, POLICY, seed=0, env_steps_per_iteration=steps,
                                 num_envs_per_env_runner=envs, **{"td3.hidden": list(hidden),
                                                                 "td3.warmup_steps": warmup,
@@ -227,13 +227,14 @@ def bench_update(hidden, args) -> dict:
     return out
 
 
-SETTINGS = {  # name -> (hidden, updates per env step, envs per EnvRunner, batched critics)
+SETTINGS = {  # name -> (hidden, updates per env step, envs per EnvRunner, batched critics; None: by width)
     "previous default (256-256, 1.0, 1 env, separate critics)": ([256, 256], 1.0, 1, False),
-    "shipped default (256-256, 1.0, 1 env)": ([256, 256], 1.0, 1, True),
-    "64-64, 1.0, 1 env": ([64, 64], 1.0, 1, True),
-    "64-64, 0.25, 1 env": ([64, 64], 0.25, 1, True),
-    "64-64, 0.25, 4 envs": ([64, 64], 0.25, 4, True),
-    "256-256, 0.25, 4 envs": ([256, 256], 0.25, 4, True),
+    "256-256, 1.0, 1 env, batched critics": ([256, 256], 1.0, 1, True),
+    "shipped default (256-256, 1.0, 1 env)": ([256, 256], 1.0, 1, None),
+    "64-64, 1.0, 1 env": ([64, 64], 1.0, 1, None),
+    "64-64, 0.25, 1 env": ([64, 64], 0.25, 1, None),
+    "64-64, 0.25, 4 envs": ([64, 64], 0.25, 4, None),
+    "256-256, 0.25, 4 envs": ([256, 256], 0.25, 4, None),
 }
 
 

@@ -168,3 +168,13 @@ def test_checkpoint_of_separate_critics_restores_into_batched(ray_session, tmp_p
         torch.testing.assert_close(state[j]["exp_avg"], torch.stack([exp_avg[2 * j], exp_avg[2 * n + 2 * j]]))
     algo2.train()  # and it trains on
     algo2.stop()
+
+
+def test_default_implementation_follows_the_measured_width_rule():
+    from rllib_depoint.policies.critics import BATCHED_MAX_WIDTH, make_twin_critic, use_batched_critics
+
+    assert use_batched_critics([64, 64]) and use_batched_critics([BATCHED_MAX_WIDTH])
+    assert not use_batched_critics([256, 256]) and not use_batched_critics([64, BATCHED_MAX_WIDTH + 1])
+    assert use_batched_critics([256, 256], True) and not use_batched_critics([64, 64], False)
+    assert isinstance(make_twin_critic(4, 2, [64, 64], use_batched_critics([64, 64])), BatchedTwinQ)
+    assert isinstance(make_twin_critic(4, 2, [256, 256], use_batched_critics([256, 256])), TwinQ)

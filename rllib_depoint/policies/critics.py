@@ -29,9 +29,20 @@ from .nets import TwinQ, mlp
 N_CRITICS = 2
 
 
+#: the widest hidden layer up to which the batched critic is the default: on one CPU core at batch 256 its
+#: critic step took 0.91x the separate critics' time at 64-64 and 1.06-1.12x at 256-256 (end to end at
+#: 256-256: 0.92x the env steps per CPU-second); 128 lies between the measured sizes
+BATCHED_MAX_WIDTH = 128
+
+
+def use_batched_critics(hidden: Sequence[int], batched: bool | None = None) -> bool:
+    """``batched`` if given, else the faster implementation for these widths (``BATCHED_MAX_WIDTH``)."""
+    return bool(batched) if batched is not None else max(hidden) <= BATCHED_MAX_WIDTH
+
+
 def make_twin_critic(state_dim: int, action_dim: int, hidden: Sequence[int], batched: bool = True) -> nn.Module:
-    """The twin critic: ``BatchedTwinQ`` (default), or ``TwinQ`` (two ``nn.Sequential`` MLPs, the
-    implementation before issue 20; ``TD3Config.batched_critics=False``).  Same initial weights either way."""
+    """The twin critic: ``BatchedTwinQ``, or ``TwinQ`` (two ``nn.Sequential`` MLPs, the implementation before
+    issue 20; ``TD3Config.batched_critics``, default: ``use_batched_critics``).  Same initial weights."""
     return (BatchedTwinQ if batched else TwinQ)(state_dim, action_dim, hidden)
 
 

@@ -26,7 +26,7 @@ from ray.rllib.core.learner.utils import make_target_network
 from ray.rllib.core.rl_module.apis import InferenceOnlyAPI
 from ray.rllib.core.rl_module.torch.torch_rl_module import TorchRLModule
 
-from .critics import make_twin_critic
+from .critics import make_twin_critic, use_batched_critics
 from .nets import Actors, GRUEstimator, ObsLayout, StateFeaturizer
 
 # Keys of the train batch (the flat replay rows; see buffer.py / episodes.py).
@@ -113,7 +113,7 @@ class TD3TorchRLModule(_ActingMixin, TorchRLModule, InferenceOnlyAPI):
         self._build_acting(mc)
         # Built here and deleted again by TorchRLModule.__init__ on inference-only (EnvRunner) copies.
         self.critic = make_twin_critic(self.featurizer.state_dim, mc["action_dim"], mc["hidden"],
-                                       mc.get("batched_critics", True))
+                                       use_batched_critics(mc["hidden"], mc.get("batched_critics")))
         self._build_candidate()
 
     def _forward_train(self, batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:
@@ -157,7 +157,7 @@ class TeamCriticRLModule(_EstimatingMixin, TorchRLModule):
         mc = self.model_config
         self._build_estimation(mc)
         self.critic = make_twin_critic(self.featurizer.state_dim, mc["action_dim"], mc["hidden"],
-                                       mc.get("batched_critics", True))
+                                       use_batched_critics(mc["hidden"], mc.get("batched_critics")))
         self._build_candidate()
 
     def _forward(self, batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:

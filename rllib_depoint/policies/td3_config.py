@@ -21,6 +21,7 @@ from ..env.agent_ids import agent_id
 from ..errors import UserInputError
 from .callbacks import DepointMetricsCallback
 from .config import EstimatorSettings, estimator_config_dict, td3_training_fields
+from .critics import use_batched_critics
 from .env_runners import TD3MultiAgentEnvRunner, TD3SingleAgentEnvRunner
 from .learner import TEAM_CRITIC_ID, TD3TorchLearner
 from .nets import ObsLayout, StateFeaturizer
@@ -54,9 +55,9 @@ class TD3Config(AlgorithmConfig):
         # --- speed ---
         self.minibatches_per_update = 50  # TD3 steps per learner_group.update() call
         self.torch_num_threads = 1
-        # both critics as one stacked module (critics.BatchedTwinQ); False: two nn.Sequential critics
-        # (nets.TwinQ), the implementation before issue 20, kept for benchmarks/bench_td3.py's reference
-        self.batched_critics = True
+        # both critics as one stacked module (critics.BatchedTwinQ) or two nn.Sequential critics (nets.TwinQ,
+        # the implementation before issue 20); None: whichever measured faster for the width (critics.py)
+        self.batched_critics = None
         # --- structure / estimator / task ---
         self.structure = "centralized"
         self.env_steps_per_iteration = 1000
@@ -153,7 +154,7 @@ class TD3Config(AlgorithmConfig):
             "layout": lay.to_dict(),
             "hidden": list(self.hidden), "estimator": dict(self.estimator_config), "action_dim": action_dim,
             "input_index": input_index, "exploration_noise": self.exploration_noise,
-            "batched_critics": bool(self.batched_critics),
+            "batched_critics": use_batched_critics(self.hidden, self.batched_critics),
         }
 
     def _spaces(self):
