@@ -120,6 +120,11 @@ def _plot(result: dict, positions, truth, path: Path, title: str, followed: bool
     plt.close(fig)
 
 
+def _pct(share: float) -> str:
+    """A share as a percentage; n/a where it has no cases (e.g. false alarms when the truth is always over)."""
+    return "n/a" if np.isnan(share) else f"{share:.1%}"
+
+
 def write_report(out: Path, session, result: dict, mp, settle_rows: int, parquet: bool = False) -> dict:
     """Series, figures (``measurement.json``), ``report.md`` and the plot into ``out``; returns the figures."""
     out = Path(out)
@@ -150,8 +155,8 @@ def write_report(out: Path, session, result: dict, mp, settle_rows: int, parquet
                   f"| true de-pointing RMS / peak | {tr['true_rms_deg']:.4f}° / {tr['true_peak_deg']:.4f}° |"]
         for th in THRESHOLDS_DEG:
             key = f"{th:g}".replace(".", "p")
-            lines.append(f"| true > {th:g}°: share of time / detected / false alarms | {tr[f'time_over_{key}deg']:.1%} "
-                         f"/ {tr[f'detected_over_{key}deg']:.1%} / {tr[f'false_alarm_{key}deg']:.1%} |")
+            lines.append(f"| true > {th:g}°: share of time / detected / false alarms | {_pct(tr[f'time_over_{key}deg'])} "
+                         f"/ {_pct(tr[f'detected_over_{key}deg'])} / {_pct(tr[f'false_alarm_{key}deg'])} |")
     n_sugg = t.size - 1
     lines += ["", "Suggested next positions (`suggested_next_*` in depointing.csv): where the policy would send the "
               "UAVs after each row. " + (f"The session flew them on all {n_sugg} steps." if figs["suggestions_followed"]
