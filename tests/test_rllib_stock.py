@@ -130,18 +130,5 @@ def test_stock_sac_on_team_and_multi_agent_flat_envs(ray_session):
     assert np.isfinite(res[-1]["learners"]["uav_0"]["qf_loss"])
 
 
-def test_td3_ctde_reports_the_team_return_not_n_times_it(ray_session):
-    """Each UAV receives the shared team reward and RLlib sums the agents' returns: the callback's
-    team_return_mean is the team's return, and the metrics CSV row of `depoint train` records it."""
-    from rllib_depoint.experiments.train import result_row
-    from rllib_depoint.policies import make_algorithm_config
-
-    cfg = make_algorithm_config(SCENARIO, "policies/ctde_local.yaml", seed=1, env_steps_per_iteration=EP_LEN,
-                                **{"td3.hidden": [16, 16], "td3.batch_size": 32, "td3.warmup_steps": EP_LEN,
-                                   "estimator.hidden": 8})
-    res = _run(cfg, 2)[-1]
-    er = res["env_runners"]
-    assert er["num_episodes_lifetime"] >= 1
-    assert er["team_return_mean"] < 0.0
-    assert er["episode_return_mean"] == pytest.approx(2 * er["team_return_mean"], rel=1e-5)
-    assert result_row(res, 1, 0.0)["episode_return_mean"] == er["team_return_mean"]
+# TD3's CTDE team return (the callback's team_return_mean, 1/N of RLlib's sum over the UAVs, and the metrics
+# CSV row): tests/test_td3_learning.py::_check_team_return, in the ctde_joint / ctde_local learning runs

@@ -1,8 +1,10 @@
 """Tiny-budget learning tests on the 1D parabolic scenario (fixed seeds): after a few thousand env
 steps through ``Algorithm.train()`` the deterministic policy's de-pointing RMSE (steps >= 50) must be
-clearly better than UAVs moving at random on the same evaluation episodes."""
+clearly better than UAVs moving at random on the same evaluation episodes. Each also checks the team return
+the callback reports (a CTDE run's RLlib return is N times it)."""
 
 import numpy as np
+import pytest
 
 from rllib_depoint.env import BatchedDepointEnv, load_scenario
 from rllib_depoint.evaluation.seeds import VALIDATION
@@ -33,6 +35,18 @@ def random_rmse():
     return rmse_over_episode(lambda obs, env: rng.uniform(-1, 1, (env.num_envs, env.n_uavs, env.dims)))
 
 
+def _check_team_return(result, n_agents: int) -> None:
+    """Each UAV receives the shared team reward and RLlib sums the agents' returns: the callback's
+    team_return_mean is the team's return (1/N of RLlib's episode_return_mean of a CTDE run), and the
+    metrics CSV row of `depoint train` records it."""
+    from rllib_depoint.experiments.train import result_row
+
+    er = result["env_runners"]
+    assert er["num_episodes_lifetime"] >= 1 and er["team_return_mean"] < 0.0
+    assert er["episode_return_mean"] == pytest.approx(n_agents * er["team_return_mean"], rel=1e-5)
+    assert result_row(result, 1, 0.0)["episode_return_mean"] == er["team_return_mean"]
+
+
 def train_and_compare(structure, margin=0.5, seed=0):
     cfg = make_algorithm_config(SCENARIO, f"policies/{structure}.yaml", seed=seed, **FAST)
     algo = cfg.build_algo()
@@ -40,6 +54,8 @@ def train_and_compare(structure, margin=0.5, seed=0):
         for _ in range(ITERATIONS):
             result = algo.train()
         assert np.isfinite(result["env_runners"]["depointing_rmse_deg"])
+        if structure != "centralized":  # the CTDE structures: one agent per UAV
+            _check_team_return(result, load_scenario(SCENARIO).geometry.n_uavs)
         policy = load_inference_policy(algo)
         learned = rmse_over_episode(lambda obs, env: policy.act(obs))
     finally:

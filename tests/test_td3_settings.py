@@ -1,6 +1,7 @@
 """RLlib settings and TD3: the ones this algorithm does not honour raise in ``TD3Config.validate()`` (naming
 the setting and what to use instead) instead of being silently ignored, RLlib's defaults pass, and
-``grad_clip`` / ``grad_clip_by`` bound the gradients every TD3, actor and GRU step applies."""
+``grad_clip`` / ``grad_clip_by`` bound the gradients every TD3, actor and GRU step applies (the arithmetic on
+made-up gradients; the wiring in one training)."""
 
 import pytest
 import torch
@@ -84,14 +85,62 @@ def _grad_recorder(opts):
     return seen
 
 
-@pytest.mark.parametrize("structure, clip_by", [
-    ("centralized", None), ("centralized", "value"), ("centralized", "norm"), ("centralized", "global_norm"),
-    ("ctde_joint", "global_norm"),  # clipped per module: each UAV's actor on its own
-])
-def test_grad_clip_bounds_every_applied_gradient(ray_session, structure, clip_by):
+def _clip(grads: list[torch.Tensor], c, clip_by: str) -> list[torch.Tensor]:
+    """``TD3TorchLearner._clip_gradients`` on parameters holding copies of ``grads`` (and one without a
+    gradient, which it must leave alone)."""
+    from types import SimpleNamespace
+
+    from rllib_depoint.policies.learner import TD3TorchLearner
+
+    params = [torch.nn.Parameter(torch.zeros(g.shape)) for g in grads] + [torch.nn.Parameter(torch.zeros(2))]
+    for p, g in zip(params, grads):
+        p.grad = g.clone()
+    TD3TorchLearner._clip_gradients(SimpleNamespace(_grad_clip=c, _grad_clip_by=clip_by), params)
+    assert params[-1].grad is None
+    return [p.grad for p in params[:-1]]
+
+
+@pytest.mark.parametrize("clip_by", ["value", "norm", "global_norm"])
+@pytest.mark.parametrize("scale", [5.0, 1e-4])  # gradients far above the clip, and already inside it
+def test_clip_gradients_is_rllibs_clip(clip_by, scale):
+    """The arithmetic of grad_clip / grad_clip_by, on made-up gradients: the bound of each mode holds, and
+    the result is RLlib's own ``clip_gradients`` (the semantics the setting promises)."""
+    from ray.rllib.utils.torch_utils import clip_gradients
+
+    gen = torch.Generator().manual_seed(0)
+    grads = [torch.randn(shape, generator=gen) * scale for shape in [(3, 4), (5,), (2, 2)]]
+    c = 0.1
+    got = _clip([g.clone() for g in grads], c, clip_by)
+    rllib = {str(i): g.clone() for i, g in enumerate(grads)}
+    clip_gradients(rllib, grad_clip=c, grad_clip_by=clip_by)
+    for mine, theirs in zip(got, rllib.values()):
+        torch.testing.assert_close(mine, theirs, rtol=1e-6, atol=1e-9)
+    unclipped = _clip([g.clone() for g in grads], None, clip_by)
+    assert all(torch.equal(a, b) for a, b in zip(unclipped, grads))  # grad_clip None: untouched
+    if scale < 1e-2:  # inside the clip already: untouched (up to global_norm's 1e-6 guard)
+        for mine, g in zip(got, grads):
+            torch.testing.assert_close(mine, g, rtol=1e-4, atol=0.0)
+        return
+    if clip_by == "value":
+        assert all(torch.equal(m, g.clamp(-c, c)) for m, g in zip(got, grads))
+        assert max(float(g.abs().max()) for g in grads) > 10 * c  # elements were clamped
+    elif clip_by == "norm":
+        assert all(float(g.norm()) == pytest.approx(c, rel=1e-6) for g in got)  # each was above c
+    else:
+        total = torch.linalg.vector_norm(torch.stack([g.norm() for g in got]))
+        assert float(total) == pytest.approx(c, rel=1e-5)
+        # scaled together: the directions are the gradients'
+        ratio = [float(m.flatten()[0] / g.flatten()[0]) for m, g in zip(got, grads)]
+        assert max(ratio) == pytest.approx(min(ratio), rel=1e-6)
+
+
+def test_grad_clip_bounds_every_applied_gradient(ray_session):
+    """The wiring: with ``grad_clip`` set, every optimizer step of a training (the critic, each UAV's actor
+    on its own, the GRU) applies gradients clipped to it (ctde_joint, global_norm: the bound is per module
+    and would fail for gradients clipped together or not at all; each optimizer's largest step is at the
+    bound, so the gradients were above it). The arithmetic of each mode: test_clip_gradients_is_rllibs_clip."""
     c = 1e-3  # far below the gradients of a fresh critic, actor and GRU
-    kw = {} if clip_by is None else {"grad_clip": c, "grad_clip_by": clip_by}
-    cfg = tiny_config(structure).training(**kw)
+    cfg = tiny_config("ctde_joint").training(grad_clip=c, grad_clip_by="global_norm")
     algo = cfg.build_algo()
     try:
         algo.train()  # warm-up rows; at the next iteration's start: normalizer fit and GRU pretraining
@@ -100,20 +149,13 @@ def test_grad_clip_bounds_every_applied_gradient(ray_session, structure, clip_by
         steps = {name: _grad_recorder([learner.get_optimizer(mid, name)]) for name in ("critic", "estimator")}
         for actor in cfg.actor_module_ids():
             steps[f"actor {actor}"] = _grad_recorder([learner.get_optimizer(actor, "actor")])
+        assert len(steps) == 4  # critic, GRU, two actors
         algo._run_updates(20)  # 20 critic steps, 10 actor steps
         algo._train_estimator(100)  # GRU steps
         for name, seen in steps.items():
             assert seen, name
-            grads = [g for step in seen for g in step]
-            if clip_by is None:  # unclipped, the bound below would not hold: the test has teeth
-                assert max(float(g.abs().max()) for g in grads) > 10 * c, name
-            elif clip_by == "value":
-                assert max(float(g.abs().max()) for g in grads) <= c * (1 + 1e-6), name  # c in float32
-            elif clip_by == "norm":
-                assert max(float(g.norm()) for g in grads) <= c * (1 + 1e-5), name
-            else:
-                for step in seen:
-                    total = torch.linalg.vector_norm(torch.stack([g.norm() for g in step]))
-                    assert float(total) <= c * (1 + 1e-5), name
+            totals = [float(torch.linalg.vector_norm(torch.stack([g.norm() for g in step]))) for step in seen]
+            assert max(totals) <= c * (1 + 1e-5), name
+            assert max(totals) >= c * (1 - 1e-3), name  # clipped, not small by themselves
     finally:
         algo.stop()
