@@ -19,7 +19,7 @@ def cmd_register(args) -> int:
     from .registry import register_run
 
     reg = register_run(args.run, name=args.name, tracking_uri=args.tracking_uri)
-    print(f"registered {reg.model_uri} (standard evaluation RMSE {reg.rmse_deg:.5f} deg)")
+    print(f"registered {reg.model_uri} (standard evaluation: the delivered measurement's RMSE {reg.rmse_deg:.5f} deg)")
     print(f"champion: {reg.reason}" if reg.champion else f"not champion: {reg.reason}")
     return 0
 

@@ -3,15 +3,19 @@
 ``register_run(run)`` (``depoint register <run>``) logs the run's safe policy export (``<checkpoint>/policy``:
 safetensors + JSON) as an MLflow pyfunc model defined from code (``pyfunc_model.py``, nothing pickled),
 registers it as a new version of ``depoint-<scenario>-<dims>d-<N>uav`` and tags it (AUT, dims, number of
-UAVs, structure, setting, the standard evaluation's RMSE).  The alias ``champion`` moves to the new
-version only when its RMSE on the standard evaluation episodes is lower than the current champion's.
+UAVs, structure, setting, the standard evaluation's RMSE and its per-episode scores).  Whether the alias
+``champion`` moves is the pure rule of ``champion.py``: only when the paired per-episode difference
+(new - champion, on the same standard episodes) is below zero by more than its standard error.
 
 Standard evaluation: ``STANDARD_EPISODES`` (100) episodes on the validation seeds (``evaluation/seeds.py``
-VALIDATION: 20,000,000 on, never the test seeds Table I reports), the policy acting on the scenario's
-physics; the score is the mean per-episode RMSE of the per-step pattern match with the policy's
-formation (Table I's "ours (match)"); the GRU measurement's RMSE is tagged beside it.  A champion scored
-under another protocol (other episodes, seeds or scenario physics) is evaluated again on the new
-version's episodes before the two are compared.
+VALIDATION, never the test seeds Table I reports), the policy acting on the scenario's physics; the score
+is the per-episode RMSE of the measurement the policy delivers, as ``depoint evaluate`` reports it (its
+``policy_gru`` row: the GRU's estimate with the run's gate applied -- the tracker's estimate where the
+gate chose it); a policy without a GRU (the no-GRU ablation) delivers the pattern match, which is then
+its score.  The per-step match RMSE with the policy's formation (Table I's "ours (match)") is tagged
+beside it (``depoint.match_rmse_deg``), never used to choose.  A champion scored under another protocol
+(other episodes, seeds, scenario physics or metric), or without per-episode scores, is evaluated again
+on the new version's episodes before the two are compared.
 
 Crash safety: the version is created, then tagged, then the alias is moved, last.  If any step fails,
 the half-made version (and a registered model this call created, and its MLflow run) is deleted again, so
@@ -36,10 +40,13 @@ from typing import Any
 import numpy as np
 
 from ..errors import UserInputError
+from ..evaluation.seeds import VALIDATION
+from .champion import CHAMPION, decide, format_scores, parse_scores
+from .mlflow_tracking import check_tracking_uri
 
-CHAMPION = "champion"
 STANDARD_EPISODES = 100
-METRIC = "match_rmse_deg"
+#: the score's name in the protocol tag: a champion scored under another metric is evaluated again
+METRIC = "measurement_rmse_deg"
 EXPERIMENT = "depoint/registry"
 T = "depoint."  # tag prefix
 _NAME_OK = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
@@ -50,10 +57,7 @@ _RUNTIME = ("mlflow", "torch", "numpy", "safetensors", "ray", "gymnasium", "pyda
 
 
 def validation_seed_base() -> int:
-    try:
-        from ..evaluation.seeds import VALIDATION
-    except ImportError:  # before the named seed ranges existed
-        return 20_000_000
+    """The first validation seed (``evaluation/seeds.py``): the standard episodes' seeds start there."""
     return int(VALIDATION.start)
 
 
@@ -90,8 +94,6 @@ def parse_model_uri(uri: str) -> tuple[str, str | None, str | None]:
 def _client(tracking_uri: str | None):
     import mlflow
     from mlflow.tracking import MlflowClient
-
-    from .mlflow_tracking import check_tracking_uri
 
     uri = check_tracking_uri(tracking_uri)
     if uri.lower() == "none":
@@ -185,8 +187,11 @@ def standard_evaluation(policy_folder: Path, episodes: int = STANDARD_EPISODES,
     seed = validation_seed_base()
     env = BatchedDepointEnv(cfg, num_envs=min(100, episodes), seed=seed)
     stats = run_episodes(env, PolicyController(policy), episodes, seed=seed, with_crb=False)
-    return {"rmse_deg": float(np.mean(stats.rmse_deg)),
-            "gru_rmse_deg": None if stats.own_rmse_deg is None else float(np.mean(stats.own_rmse_deg)),
+    # the delivered measurement: the (gated) GRU estimate; the match where the policy has no GRU
+    delivered = stats.rmse_deg if stats.own_rmse_deg is None else stats.own_rmse_deg
+    return {"rmse_deg": float(np.mean(delivered)), "episode_rmse_deg": [float(x) for x in delivered],
+            "measurement": "match" if stats.own_rmse_deg is None else "gru",
+            "match_rmse_deg": float(np.mean(stats.rmse_deg)),
             "episodes": int(episodes), "seed": seed, "protocol": _protocol(scen, episodes, seed)}
 
 
@@ -304,35 +309,32 @@ def register_run(run: str | Path, name: str | None = None, tracking_uri: str | N
 
         # standard evaluation of the new policy, and the champion's score on the same episodes
         score = standard_evaluation(folder, episodes)
-        champ, champ_rmse, champ_note = None, None, ""
+        champ, champ_scores, champ_note = None, None, ""
         if model is not None:
             with contextlib.suppress(MlflowException):
                 champ = client.get_model_version_by_alias(name, CHAMPION)
         if champ is not None:
-            if champ.tags.get(T + "eval_protocol") == score["protocol"] and T + "rmse_deg" in champ.tags:
-                champ_rmse = float(champ.tags[T + "rmse_deg"])
-            else:
+            if champ.tags.get(T + "eval_protocol") == score["protocol"]:
+                champ_scores = parse_scores(champ.tags.get(T + "episode_rmse_deg"))
+            if champ_scores is None or len(champ_scores) != len(score["episode_rmse_deg"]):
                 champ_folder, _ = download_policy(f"models:/{name}/{champ.version}", work / "champion", store)
-                champ_rmse = standard_evaluation(champ_folder, episodes, physics_of=scenario)["rmse_deg"]
-                champ_note = " (champion re-evaluated on these episodes: it was scored under another protocol)"
-        better = champ is None or score["rmse_deg"] < champ_rmse
-        if champ is None:
-            reason = f"no {CHAMPION} yet: version becomes {CHAMPION}"
-        elif better:
-            reason = (f"RMSE {score['rmse_deg']:.5f} deg < {CHAMPION} v{champ.version}'s {champ_rmse:.5f} deg"
-                      f"{champ_note}: {CHAMPION} moves")
-        else:
-            reason = (f"RMSE {score['rmse_deg']:.5f} deg is not better than {CHAMPION} v{champ.version}'s "
-                      f"{champ_rmse:.5f} deg{champ_note}: kept without the {CHAMPION} alias")
+                champ_scores = standard_evaluation(champ_folder, episodes, physics_of=scenario)["episode_rmse_deg"]
+                champ_note = (" (champion re-evaluated on these episodes: it was scored under another protocol or "
+                              "without per-episode scores)")
+        # both sides at the precision the tag keeps: the same policy registered again is an exact tie
+        decision = decide(parse_scores(format_scores(score["episode_rmse_deg"])),
+                          parse_scores(format_scores(champ_scores)) if champ_scores is not None else None,
+                          None if champ is None else str(champ.version), champ_note)
+        better, reason = decision.moves, decision.reason
 
         tags = {**static, T + "structure": meta["structure"], T + "setting": summ["setting"],
                 T + "action_mode": summ["action_mode"], T + "rmse_deg": f"{score['rmse_deg']:.6f}",
+                T + "episode_rmse_deg": format_scores(score["episode_rmse_deg"]),
+                T + "measurement": score["measurement"], T + "match_rmse_deg": f"{score['match_rmse_deg']:.6f}",
                 T + "eval_protocol": score["protocol"], T + "eval_episodes": str(score["episodes"]),
                 T + "eval_seeds": f"validation {score['seed']}..{score['seed'] + score['episodes'] - 1}",
                 T + "source_run": str(Path(run_dir).resolve()), T + "checkpoint": Path(ckpt).name,
                 T + "format_version": str(meta["format_version"])}
-        if score["gru_rmse_deg"] is not None:
-            tags[T + "gru_rmse_deg"] = f"{score['gru_rmse_deg']:.6f}"
         test = _test_rmse(Path(run_dir))
         if test is not None:
             tags[T + "test_rmse_deg"] = f"{test['rmse_deg']:.6f}"
@@ -347,7 +349,7 @@ def register_run(run: str | Path, name: str | None = None, tracking_uri: str | N
         try:
             with mlflow.start_run(run_name=f"register {Path(run_dir).name}") as mlflow_run:
                 mlflow.set_tags({T + "source_run": tags[T + "source_run"], T + "registered_model": name})
-                mlflow.log_metrics({"rmse_deg": score["rmse_deg"]})
+                mlflow.log_metrics({"rmse_deg": score["rmse_deg"], "match_rmse_deg": score["match_rmse_deg"]})
                 info = mlflow.pyfunc.log_model(
                     name="policy", python_model=str(Path(__file__).with_name("pyfunc_model.py")),
                     artifacts={"policy": str(folder)}, code_paths=[str(pkg)], signature=signature,
