@@ -16,7 +16,8 @@ def cmd_filter_train(args) -> int:
 
     cfg = load_checked_scenario(args.env, args.setting, n_uavs=args.n_uavs, env_set=dict(args.env_set))
     s = TrainSettings(train_episodes=args.train_episodes, val_episodes=args.val_episodes, hidden=args.hidden,
-                      max_minutes=args.max_minutes, max_epochs=args.max_epochs, seed=args.seed, threads=args.threads)
+                      max_minutes=args.max_minutes, max_epochs=args.max_epochs, seed=args.seed, threads=args.threads,
+                      random_start_fraction=args.random_start_fraction, lr=args.lr, patience=args.patience)
     with output_dir(Path(args.out), "filter", overwrite=args.overwrite) as tmp:
         train_filter(cfg, tmp, s, Path(args.cache))
     return 0
@@ -51,7 +52,7 @@ def _assignment(text: str) -> tuple[str, object]:
 
 
 def add_parsers(sub, scenario_file) -> None:
-    from ..argtypes import non_negative_int, positive_finite_float, positive_int
+    from ..argtypes import finite_float, non_negative_int, positive_finite_float, positive_int
     from ..config_cli import add_setting_option
     from ..evaluation.tracker_baselines import TRACKER_BASELINES
 
@@ -73,6 +74,11 @@ def add_parsers(sub, scenario_file) -> None:
     t.add_argument("--hidden", type=positive_int, default=64, help="GRU width (default 64)")
     t.add_argument("--max-minutes", type=positive_finite_float, default=10.0, help="training time limit")
     t.add_argument("--max-epochs", type=positive_int, default=30)
+    t.add_argument("--random-start-fraction", type=finite_float(0.0, 1.0), default=0.5,
+                   help="share of training batches from the paper's random UAV starts (default 0.5)")
+    t.add_argument("--lr", type=positive_finite_float, default=2e-3, help="Adam step size (default 0.002)")
+    t.add_argument("--patience", type=positive_int, default=4,
+                   help="validations (4 per epoch) without improvement before stopping (default 4)")
     t.add_argument("--seed", type=non_negative_int, default=0, help="torch / batching seed (not the data's)")
     t.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1: a shared box)")
     t.add_argument("--cache", default=DEFAULT_CACHE, help=f"data cache folder (default {DEFAULT_CACHE})")
