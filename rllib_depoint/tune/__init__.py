@@ -2,7 +2,8 @@
 
 ``config`` (the sweep YAML schema, ``load_sweep``), ``space`` (Optuna define-by-run space), ``evaluation``
 (the validation metric as RLlib's custom evaluation), ``tracking`` (MLflow parent/trial runs), ``sweep``
-(the Tuner, resume, best trial), ``report`` (plots and parameter importances).
+(the Tuner, run and resume), ``results`` (trial rows, the best trial, ``--export``), ``report`` (plots and
+parameter importances).
 """
 
 from .config import SweepConfig, load_sweep
