@@ -22,21 +22,15 @@ from rllib_depoint.outputs import MARKER
 
 ROOT = Path(__file__).resolve().parents[1]
 POLICY = str(ROOT / "policies" / "centralized.yaml")
-TINY = ["--set", "td3.warmup_steps=200", "--set", "td3.hidden=[32, 32]", "--set", "estimator.hidden=16",
-        "--set", "residual_gate.episodes=4"]
 SCEN = str(ROOT / "env" / "parabolic_1d.yaml")
 
 
-@pytest.fixture(scope="module")
-def run(tmp_path_factory, ray_session):
-    """A project-setting run folder (a residual to gate) from a 400-step training on 200-step episodes."""
-    base = tmp_path_factory.mktemp("r2data")
-    env = base / "short.yaml"
-    env.write_text((ROOT / "env" / "parabolic_1d.yaml").read_text().replace("length: 1000", "length: 200"))
-    out = base / "run"
-    assert main(["train", "--env", str(env), "--policy", POLICY, "--setting", "project", "--steps", "400",
-                 "--no-progress", "--no-track", *TINY, "--out", str(out)]) == 0
-    return out
+@pytest.fixture
+def run(tiny_run):
+    """The session's tiny training (conftest.py: project setting, so a residual to gate), read only: every
+    test that damages a run copies it (``_copy``)."""
+    assert json.loads((tiny_run / "config.json").read_text())["scenario"]["action"]["base"] != "none"
+    return tiny_run
 
 
 def _copy(run: Path, dest: Path) -> tuple[Path, Path]:
@@ -179,6 +173,7 @@ def test_a_residual_gate_json_that_is_a_folder_is_refused(run, tmp_path, capsys)
     assert (gated / "residual_gate.json").is_dir()
 
 
+@pytest.mark.system  # four baseline runs
 def test_an_output_marker_never_deletes_what_the_command_did_not_write(tmp_path):
     out = tmp_path / "D"
     base = ["baseline", "--env", SCEN, "--episodes", "2", "--out", str(out)]
@@ -300,6 +295,7 @@ def test_every_float_flag_is_finite_and_in_range(run, capsys):
     assert not (run.parent / "never").exists()
 
 
+@pytest.mark.system  # loads and checks a shipped sweep twice
 def test_sweep_out_that_is_a_file_is_exit_2(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("mine")
