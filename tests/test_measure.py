@@ -1,6 +1,6 @@
 """``depoint simulate`` / ``depoint measure`` and ``MeasurementSession`` (issue 21): on a session the policy flew,
 the measurement equals ``depoint evaluate``'s chain for the same episode to 1e-9 deg; bad sessions are refused
-with the column or row named (exit 2); a gap is reported, not filled.  One tiny training for the module."""
+with the column or row named (exit 2); a gap is reported, not filled.  The session's tiny training (tiny_run)."""
 
 from __future__ import annotations
 
@@ -27,20 +27,13 @@ from rllib_depoint.measure.simulate import simulate_sessions
 
 ROOT = Path(__file__).resolve().parents[1]
 POLICY = str(ROOT / "policies" / "centralized.yaml")
-TINY = ["--set", "td3.warmup_steps=200", "--set", "td3.hidden=[32, 32]", "--set", "estimator.hidden=16",
-        "--set", "residual_gate.episodes=4"]  # the gate has its own tests (test_residual_gate.py)
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory, ray_session):
-    """A run folder from a 400-step training on a 120-step-episode scenario (project setting)."""
-    base = tmp_path_factory.mktemp("measure")
-    env = base / "short.yaml"
-    env.write_text((ROOT / "env" / "parabolic_1d.yaml").read_text().replace("length: 1000", "length: 120"))
-    out = base / "run"
-    assert main(["train", "--env", str(env), "--policy", POLICY, "--steps", "400", "--no-progress", "--no-track",
-                 *TINY, "--out", str(out)]) == 0
-    return out
+def run(tiny_run):
+    """The session's tiny training (conftest.tiny_run: 400 steps on a 200-step-episode scenario, project
+    setting, ``short.yaml`` beside it): read only; every output here goes to tmp_path."""
+    return tiny_run
 
 
 class _Recording(PolicyController):
@@ -252,7 +245,8 @@ def test_a_gap_is_reported_not_filled(run, kalman_session, tmp_path, capsys):
     assert "gap in the data before row 60" in capsys.readouterr().err
     report = (out / "report.md").read_text()
     assert "gap in the data before row 60" in report and "not interpolated" in report
-    assert len(_series(out)["time_s"]) == 116  # 121 rows less the 5 missing: none made up
+    rows = len(read_session(kalman_session).time_s)  # 201: the episode's 200 steps and the first measurement
+    assert len(_series(out)["time_s"]) == rows - 5 == 196  # the 5 missing rows: none made up
 
 
 def test_a_session_without_its_sidecar_is_refused(kalman_session, tmp_path):

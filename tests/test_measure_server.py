@@ -1,7 +1,7 @@
 """``depoint serve`` (issue 21) on loopback only, with a bounded number of requests: sessions keyed by id
 answer the estimate and next positions of ``MeasurementSession``, a token is checked where set and required
 beyond loopback, the number of sessions is bounded, bad input answers 422 naming the problem.
-One tiny training for the module."""
+The session's tiny training (tiny_run)."""
 
 from __future__ import annotations
 
@@ -27,20 +27,13 @@ from rllib_depoint.measure.simulate import simulate_sessions
 
 ROOT = Path(__file__).resolve().parents[1]
 POLICY = str(ROOT / "policies" / "centralized.yaml")
-TINY = ["--set", "td3.warmup_steps=200", "--set", "td3.hidden=[32, 32]", "--set", "estimator.hidden=16",
-        "--set", "residual_gate.episodes=4"]
 TOKEN = "t0ken-for-the-loopback-test-0123456789"
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory, ray_session):
-    base = tmp_path_factory.mktemp("serve")
-    env = base / "short.yaml"
-    env.write_text((ROOT / "env" / "parabolic_1d.yaml").read_text().replace("length: 1000", "length: 60"))
-    out = base / "run"
-    assert main(["train", "--env", str(env), "--policy", POLICY, "--steps", "400", "--no-progress", "--no-track",
-                 *TINY, "--out", str(out)]) == 0
-    return out
+def run(tiny_run):
+    """The session's tiny training (conftest.tiny_run): read only."""
+    return tiny_run
 
 
 def _free_port() -> int:
@@ -92,7 +85,7 @@ def test_a_served_session_answers_what_measure_computes(server, tmp_path):
     code, opened = _call(f"{base}/sessions", "POST", {})
     assert code == 201
     sid = opened["session_id"]
-    for k in range(session.time_s.size):  # 61 requests
+    for k in range(session.time_s.size):  # one request per row (201)
         code, out = _call(f"{base}/sessions/{sid}/step", "POST", {"positions_deg": session.positions[k].tolist(),
                                                                   "powers_db": session.powers[k].tolist()})
         assert code == 200 and out["step"] == k + 1
