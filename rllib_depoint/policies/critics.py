@@ -31,7 +31,7 @@ N_CRITICS = 2
 
 #: the widest hidden layer up to which the batched critic is the default: on one CPU core at batch 256 its
 #: critic step took 0.91x the separate critics' time at 64-64 and 1.06-1.12x at 256-256 (end to end at
-#: 256-256: 0.92x the env steps per CPU-second); 128 lies between the measured sizes
+#: 256-256: 0.92-0.94x the env steps per CPU-second, within the loaded box's noise); 128 lies between
 BATCHED_MAX_WIDTH = 128
 
 
