@@ -19,7 +19,8 @@ Prints, per net size (256-256 and 64-64; batch 256, the 1D dish with 2 UAVs, cen
 
 Every measurement runs in interleaved rounds (the order of the sides alternates), each side timed in wall
 and process-CPU time; figures are medians over rounds with the p10-p90 spread of the per-round values.
-torch runs on **1 thread** (``torch.set_num_threads(1)``, as training does by default).
+torch runs on **1 thread** (``torch.set_num_threads(1)``, as training does by default); the replay buffers
+hold at most 100k rows (up to 9 algorithms live in the process at once).
 
     .venv/bin/python benchmarks/bench_td3.py [--rounds 7] [--updates 40] [--steps 1000] [--quick] [--json F]
 """
