@@ -28,7 +28,7 @@ import numpy as np
 from rllib_depoint.env import load_scenario
 from rllib_depoint.env.config import with_step_actions
 from rllib_depoint.evaluation.tracker_baselines import score_tracker, tracker_parameters
-from rllib_depoint.physics.trackers.registry import NAMES
+from rllib_depoint.physics.trackers.registry import LIMITS, NAMES, limit_params
 
 CONFIGS = Path(__file__).resolve().parents[1] / "rllib_depoint" / "configs" / "env"
 
@@ -57,6 +57,11 @@ ROWS = {
 }
 
 
+#: each row's model-based limit (a column, not a competitor): a Bayes filter given the scenario's true
+#: dynamics; for the ambiguous 2D row the particle filter on the raw powers already there
+LIMIT_OF = {"land_1d": "vehicle_imm", "ship_2d": "ship_oscillators", "2d_2uav": "bayes_powers"}
+
+
 def config(row: Row):
     """The row's scenario in the project setting with step actions (what ``depoint evaluate`` flies the
     classical controllers on)."""
@@ -77,28 +82,37 @@ def test(key: str, trackers, episodes: int, out: Path) -> None:
     scores_file = out / f"scores_{key}.json"
     scores = json.loads(scores_file.read_text()) if scores_file.is_file() else {}
     for name in trackers:
-        if name != "kalman" and name not in params:
+        if name in LIMITS:  # given the scenario's own dynamics, nothing tuned
+            params[name] = limit_params(cfg)
+        elif name != "kalman" and name not in params:
             print(f"{key}: {name} has no tuned parameters (run --stage tune first)")
             continue
         t = time.time()
         rmse = score_tracker(cfg, name, params.get(name), episodes, split="test")
         wall = time.time() - t
-        scores[name] = {"params": params.get(name, {}), "episodes": episodes, "wall_s": round(wall, 1),
+        scores[name] = {"params": {} if name in LIMITS else params.get(name, {}), "episodes": episodes, "wall_s": round(wall, 1),
                         "per_episode_rmse_deg": [round(float(x), 6) for x in rmse]}
         print(f"{key}: {name:13s} {rmse.mean():.4f} deg over {episodes} test episodes ({wall:.0f} s)", flush=True)
         scores_file.write_text(json.dumps(scores, indent=1))
 
 
+def _ratio(value: float, limit: float | None) -> str:
+    """``value`` over the row's model-based limit (how close a measurement comes to it; – if not run)."""
+    return f"{value / limit:.2f}" if limit else "–"
+
+
 def report(out: Path) -> str:
     lines = ["| row | tracker | tuned parameters | test episodes | mean RMSE (deg) | ± s.e. | vs Kalman (paired) | "
-             "vs learned |", "|---|---|---|---|---|---|---|---|"]
+             "vs learned | vs model-based limit |", "|---|---|---|---|---|---|---|---|---|"]
     for key, row in ROWS.items():
         f = out / f"scores_{key}.json"
         if not f.is_file():
             continue
         scores = json.loads(f.read_text())
         base = np.array(scores["kalman"]["per_episode_rmse_deg"]) if "kalman" in scores else None
-        for name in [n for n in NAMES if n in scores]:
+        lim_name = LIMIT_OF.get(key)
+        limit = np.mean(scores[lim_name]["per_episode_rmse_deg"]) if lim_name in scores else None
+        for name in [n for n in NAMES + LIMITS if n in scores]:
             s = scores[name]
             x = np.array(s["per_episode_rmse_deg"])
             paired = "–"
@@ -106,17 +120,21 @@ def report(out: Path) -> str:
                 d = x / base.mean() - 1
                 paired = f"{100 * d.mean():+.1f} % ± {100 * d.std(ddof=1) / np.sqrt(d.size):.1f}"
             p = ", ".join(f"{k} {v}" for k, v in s["params"].items()) or "–"
+            if name in LIMITS:
+                p = "the scenario's own dynamics (model-based limit)"
             lines.append(f"| {row.label} | {name} | {p} | {x.size} | {x.mean():.4f} | "
-                         f"{x.std(ddof=1) / np.sqrt(x.size):.4f} | {paired} | {x.mean() / row.learned_deg:.2f} |")
+                         f"{x.std(ddof=1) / np.sqrt(x.size):.4f} | {paired} | {x.mean() / row.learned_deg:.2f} | "
+                         f"{_ratio(x.mean(), limit)} |")
         lines.append(f"| {row.label} | learned (GRU), {row.learned_source} | – | – | {row.learned_deg:.4f} | – | – | "
-                     f"1.00 |")
+                     f"1.00 | {_ratio(row.learned_deg, limit)} |")
     return "\n".join(lines)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rows", nargs="*", choices=list(ROWS), default=list(ROWS))
-    ap.add_argument("--trackers", nargs="*", choices=list(NAMES), default=list(NAMES))
+    ap.add_argument("--trackers", nargs="*", choices=list(NAMES + LIMITS), default=list(NAMES),
+                    help="the model-based limits (LIMITS, e.g. vehicle_imm) by name: not run by default")
     ap.add_argument("--stage", choices=["tune", "test", "report"], default="report")
     ap.add_argument("--tune-episodes", type=int, default=50)
     ap.add_argument("--test-episodes", type=int, default=200)

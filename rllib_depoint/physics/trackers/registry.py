@@ -14,7 +14,11 @@ every scenario:
   staying in a mode with probability ``stay``;
 * ``bayes_powers``: the particle filter on the raw powers (``particle``) with the random-acceleration
   model at ``q_scale``, the unknown level new every step (``level_memory`` 0) or one per episode (1),
-  ``n_particles`` fixed.
+  ``n_particles`` fixed;
+* ``vehicle_imm`` (a model-based limit, ``LIMITS``): the IMM over a land vehicle's own modes
+  (``vehicle_imm``), its parameters the scenario's vehicle model (``limit_params``), not tuned;
+* ``ship_oscillators`` (a model-based limit): the Kalman filter of a ship's roll/pitch oscillator comb
+  with the motion's own mixing into de-pointing (``ship_oscillators``), from the scenario, not tuned.
 """
 
 from __future__ import annotations
@@ -45,17 +49,29 @@ GRIDS: dict[str, dict[str, list]] = {
 #: trackers that read the probes' powers rather than the match
 READS_POWERS = {"bayes_powers"}
 NAMES = tuple(GRIDS)
+#: the model-based limits (a column, not competitors): given the scenario's true vehicle dynamics
+#: (``limit_params``), nothing tuned; kept out of ``NAMES`` so that no baseline list tunes them
+LIMITS = ("vehicle_imm", "ship_oscillators")
 
 
 def check_name(name: str) -> str:
-    if name not in GRIDS:
-        raise ValueError(f"unknown tracker {name!r}; allowed: {', '.join(NAMES)}")
+    if name not in GRIDS and name not in LIMITS:
+        raise ValueError(f"unknown tracker {name!r}; allowed: {', '.join(NAMES + LIMITS)}")
     return name
+
+
+def limit_params(cfg) -> dict:
+    """The parameters of a model-based limit: the scenario's own vehicle model (``physics.vehicle``)."""
+    from ...env.beyond import vehicle_model
+
+    return {"vehicle": vehicle_model(cfg)}
 
 
 def candidates(name: str) -> list[dict]:
     """Every parameter combination of ``name``'s grid (one empty dict for a tracker with none)."""
-    grid = GRIDS[check_name(name)]
+    if check_name(name) in LIMITS:
+        raise ValueError(f"{name} takes its parameters from the scenario (limit_params), it is not tuned")
+    grid = GRIDS[name]
     keys = list(grid)
     return [dict(zip(keys, values)) for values in itertools.product(*(grid[k] for k in keys))]
 
@@ -78,6 +94,20 @@ def build_tracker(name: str, motion: DepointingMotion, num_envs: int, params: di
         tau = float(p["tau_s"])
         sigma = p["sigma_scale"] * motion.accel_sigma_deg_s2 / math.sqrt(2.0 * tau)
         return LinearKalmanTracker(singer(motion, tau, sigma), d, num_envs)
+    if name == "vehicle_imm":
+        from ..vehicle import LandVehicleMotion
+        from .vehicle_imm import VehicleIMMTracker
+
+        if not isinstance(p.get("vehicle"), LandVehicleMotion):
+            raise ValueError("vehicle_imm needs the scenario's land vehicle model: params limit_params(cfg)")
+        return VehicleIMMTracker(p["vehicle"], num_envs)
+    if name == "ship_oscillators":
+        from ..vehicle import ShipMotion
+        from .ship_oscillators import ShipOscillatorTracker
+
+        if not isinstance(p.get("vehicle"), ShipMotion):
+            raise ValueError("ship_oscillators needs the scenario's ship model: params limit_params(cfg)")
+        return ShipOscillatorTracker(p["vehicle"], num_envs)
     if name == "imm":
         models = [random_acceleration(motion, s) for s in p["q_scales"]]
         return IMMTracker(models, switching_matrix(len(models), p["stay"]), d, num_envs)
