@@ -130,7 +130,9 @@ def _runs(uri: str):
 
 def test_sweep_runs_trials_and_best_reproduces(tmp_path, ray_session, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    sweep = _sweep_yaml(tmp_path, trials=3, iterations=3)
+    # 2 trials, 2 at a time: one wave (a third trial only waited for a free slot, doubling the wall time; a
+    # trial the searcher creates after others ended is test_sweep_resume_after_driver_killed's 4th)
+    sweep = _sweep_yaml(tmp_path, trials=2, iterations=3)
     out = tmp_path / "sweeps" / "tiny"
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     t0 = time.time()
@@ -140,7 +142,7 @@ def test_sweep_runs_trials_and_best_reproduces(tmp_path, ray_session, capsys, mo
 
     # the trials ran, as RLlib TD3 trials, 2 at a time, each reporting the validation metric every iteration
     results = _trials(out)
-    assert len(results) == 3 and set(_states(out).values()) == {"TERMINATED"}
+    assert len(results) == 2 and set(_states(out).values()) == {"TERMINATED"}
     for lines in results.values():
         assert lines and all(0 < r["evaluation"]["validation_rmse_deg"] < 10 for r in lines)
         assert all(0 < r["evaluation"]["validation_match_rmse_deg"] < 10 for r in lines)
@@ -186,7 +188,7 @@ def test_sweep_runs_trials_and_best_reproduces(tmp_path, ray_session, capsys, mo
     # MLflow: one parent run, one nested run per trial with only the meaningful parameters, metrics per iteration
     client, parents, children = _runs(uri)
     assert len(parents) == 1 and parents[0].info.status == "FINISHED"
-    assert len(children) == 3 and {r.info.status for r in children} == {"FINISHED"}
+    assert len(children) == 2 and {r.info.status for r in children} == {"FINISHED"}
     for r in children:
         assert r.data.tags["mlflow.parentRunId"] == parents[0].info.run_id
         assert {"policy.td3.hidden", "policy.td3.actor_lr", "scenario.reward.collision_penalty", "seed",
