@@ -69,7 +69,7 @@ def synthetic_policy(scenario: str, structure: str, setting: str, folder: Path) 
 
 
 def source_policy(source: str) -> InferencePolicy:
-    from rllib_depoint.experiments.evaluate import resolve_run
+    from rllib_depoint.experiments.run_folder import resolve_run
     from rllib_depoint.policies.export import is_policy_folder
 
     if is_policy_folder(source):

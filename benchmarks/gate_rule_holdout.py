@@ -28,16 +28,14 @@ def score_run(run: Path, episodes: int) -> None:
     import torch
 
     from rllib_depoint.env import load_scenario
-    from rllib_depoint.experiments.evaluate import resolve_run
     from rllib_depoint.experiments.residual_gate import (
         EPISODES_HEADER,
         STARTS,
-        _load_checkpoint_policy,
         choose_gate,
         episode_lines,
         score_scales,
     )
-    from rllib_depoint.experiments.train import read_run_config
+    from rllib_depoint.experiments.run_folder import load_checkpoint_policy, read_run_config, resolve_run
     from rllib_depoint.policies import load_policy_config
 
     torch.set_num_threads(1)
@@ -47,7 +45,7 @@ def score_run(run: Path, episodes: int) -> None:
     if choose_gate(run, ckpt, settings) is None:
         print(f"{run.name}: no residual to gate")
         return
-    policy, scenario = _load_checkpoint_policy(ckpt), load_scenario(saved["scenario"])
+    policy, scenario = load_checkpoint_policy(ckpt), load_scenario(saved["scenario"])
     lines = [EPISODES_HEADER]
     for start in STARTS:
         lines += episode_lines(start, score_scales(policy, scenario, settings.scales, episodes, start=start,

@@ -82,7 +82,7 @@ def cmd_train(args) -> int:
         pol = load_policy_config(args.policy, **dict(args.set))
     out = Path(args.out or f"runs/{Path(args.env or 'run').stem}_{Path(args.policy or 'policy').stem}_s{args.seed}")
     if args.resume:
-        from .experiments.train import read_run_config
+        from .experiments.run_folder import read_run_config
 
         recorded = read_run_config(out / "config.json").get("setting", "unrecorded") \
             if (out / "config.json").is_file() else "?"
@@ -115,13 +115,14 @@ def cmd_train(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from .experiments.evaluate import evaluate_policy, resolve_run
+    from .experiments.evaluate import evaluate_policy
+    from .experiments.run_folder import resolve_run
     from .tracking.cli_commands import cmd_evaluate_model, is_model_uri
 
     if is_model_uri(args.source):  # models:/<name>@<alias>: a registered policy
         return cmd_evaluate_model(args)
     _, run = resolve_run(args.source)
-    from .experiments.train import read_run_config
+    from .experiments.run_folder import read_run_config
 
     saved = read_run_config(run / "config.json") if (run / "config.json").is_file() else {}
     print(f"evaluate: {run}/ ({saved.get('scenario', {}).get('name', '?')}, setting "

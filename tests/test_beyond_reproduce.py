@@ -25,8 +25,8 @@ def test_beyond_rows_name_shipped_scenarios_with_layouts_the_policy_can_read(tmp
             assert obs_layout(other) == obs_layout(cfg) and other.uav is not None and cfg.uav is None
     # every condition of the beyond table starts alike: in the classical controllers' formation
     assert {r.start for r in rp.BEYOND} == {"formation"} and {r.start for r in rp.TABLE1} == {"random"}
+    from rllib_depoint.evaluation.conditions import PolicyController
     from rllib_depoint.evaluation.controllers import ZeroResidualController
-    from rllib_depoint.experiments.evaluate import PolicyController
 
     f = np.array([[-1.0], [1.0]])
     assert ZeroResidualController(f).initial_positions_deg(None) is f

@@ -52,9 +52,6 @@ KNOWN_VIOLATIONS = {
 
 # Module circles found today (the sorted modules of one strongly connected component), each with why.
 KNOWN_CYCLES = {
-    # the run folder has no home yet: read_run_config in train, load_run_policy in residual_gate,
-    # PolicyController / resolve_run / classical_conditions in evaluate (issue 23, item 1: run_folder.py)
-    ("experiments.evaluate", "experiments.references", "experiments.residual_gate", "experiments.train"),
     # the sweep schema and its corner checks call each other (issue 22's tune/corners.py)
     ("tune.config", "tune.corners"),
     # TD3Config moved to td3_config.py, which builds the algorithm class that imports it back (algorithm.py

@@ -17,8 +17,8 @@ from rllib_depoint.cli import main
 from rllib_depoint.env import BatchedDepointEnv
 from rllib_depoint.errors import UserInputError
 from rllib_depoint.evaluation import seeds
+from rllib_depoint.evaluation.conditions import PolicyController
 from rllib_depoint.evaluation.rollout import run_episodes
-from rllib_depoint.experiments.evaluate import PolicyController
 from rllib_depoint.measure import chain as chain_mod
 from rllib_depoint.measure.chain import check_session, load_measuring_policy, measure_session
 from rllib_depoint.measure.format import read_session

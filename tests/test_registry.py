@@ -77,7 +77,7 @@ def _obs(policy, n, seed=20_000_123):
 
 def _gated(run: Path):
     """The run's policy as it is registered: its checkpoint with the run's gate (residual_gate.py) applied."""
-    from rllib_depoint.experiments.residual_gate import load_run_policy
+    from rllib_depoint.experiments.run_folder import load_run_policy
 
     return load_run_policy(checkpoints.find_checkpoint(run / "checkpoints").path, run)
 

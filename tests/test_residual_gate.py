@@ -19,15 +19,8 @@ from rllib_depoint.evaluation import seeds
 from rllib_depoint.evaluation.controllers import ZeroResidualController
 from rllib_depoint.evaluation.rollout import run_episodes
 from rllib_depoint.experiments import checkpoints
-from rllib_depoint.experiments.residual_gate import (
-    EPISODES_FILE,
-    GATE_FILE,
-    choose_by_rule,
-    choose_gate,
-    load_run_policy,
-    read_gate,
-    select_scale,
-)
+from rllib_depoint.experiments.residual_gate import EPISODES_FILE, choose_by_rule, choose_gate, select_scale
+from rllib_depoint.experiments.run_folder import GATE_FILE, load_run_policy, read_gate
 from rllib_depoint.policies import load_policy_config, make_algorithm_config
 from rllib_depoint.policies.export import export_policy, load_policy
 from rllib_depoint.policies.inference import _acting
@@ -183,7 +176,7 @@ def test_train_chooses_the_gate_and_evaluate_applies_it(tiny_run, tmp_path, caps
     policy.estimate_scale = 0.0
     scen = load_scenario(json.loads((run / "config.json").read_text())["scenario"])
     first = seeds.VALIDATION.start
-    from rllib_depoint.experiments.evaluate import PolicyController
+    from rllib_depoint.evaluation.conditions import PolicyController
 
     stats = run_episodes(BatchedDepointEnv(scen, num_envs=3, seed=first), PolicyController(policy), 3, seed=first,
                          with_crb=False)

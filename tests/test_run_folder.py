@@ -7,8 +7,7 @@ import json
 import pytest
 
 from rllib_depoint.env import load_scenario
-from rllib_depoint.experiments.run_folder import CONFIG_FILE, write_run_config
-from rllib_depoint.experiments.train import read_run_config
+from rllib_depoint.experiments.run_folder import CONFIG_FILE, read_run_config, write_run_config
 
 
 def test_written_config_reads_back_as_a_run_config(tmp_path):

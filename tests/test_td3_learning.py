@@ -70,8 +70,8 @@ def test_centralized_beats_random_motion(ray_session):
 
 
 def _train_and_measure(scen):
+    from rllib_depoint.evaluation.conditions import PolicyController
     from rllib_depoint.evaluation.rollout import run_episodes
-    from rllib_depoint.experiments.evaluate import PolicyController
 
     algo = make_algorithm_config(scen, "policies/centralized.yaml", seed=0, **FAST).build_algo()
     try:

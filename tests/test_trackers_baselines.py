@@ -9,9 +9,9 @@ from rllib_depoint.env import BatchedDepointEnv, load_scenario
 from rllib_depoint.env.config import with_step_actions
 from rllib_depoint.evaluation import tracker_baselines as tb
 from rllib_depoint.evaluation.compare import compare
+from rllib_depoint.evaluation.conditions import classical_conditions
 from rllib_depoint.evaluation.controllers import KalmanController
 from rllib_depoint.evaluation.rollout import run_episodes
-from rllib_depoint.experiments.evaluate import classical_conditions
 from rllib_depoint.physics.trackers.registry import candidates
 
 

@@ -10,7 +10,7 @@ from ..env import BatchedDepointEnv, ScenarioConfig
 from ..env.config import with_step_actions
 from ..evaluation import seeds
 from ..evaluation.compare import compare, limits
-from .evaluate import classical_conditions
+from ..evaluation.conditions import classical_conditions
 from .plots import plot_error_cdf, plot_trace
 from .report import write_report
 from .tables import format_rows, markdown_table, write_csv

@@ -16,78 +16,13 @@ from ..env.config import with_step_actions
 from ..errors import UserInputError
 from ..evaluation import seeds
 from ..evaluation.compare import Condition, compare, limits
-from ..evaluation.controllers import (
-    FollowController,
-    KalmanController,
-    RandomController,
-    ScheduledKalmanController,
-    StaticController,
-    ZeroResidualController,
-)
-from ..evaluation.tracker_baselines import (
-    TRACKER_BASELINES,
-    TRACKER_PARAMS_FILE,
-    TrackerController,
-    tracker_parameters,
-)
+from ..evaluation.conditions import PolicyController, classical_conditions
+from ..evaluation.controllers import ZeroResidualController
+from ..evaluation.tracker_baselines import TRACKER_PARAMS_FILE, tracker_parameters
 from .plots import plot_formation, plot_trace
 from .report import write_report
+from .run_folder import load_run_policy, read_run_config, resolve_run
 from .tables import format_rows, markdown_table, write_csv
-
-#: the classical controllers, by the name the CLI and the tables use
-CLASSICAL = {"static": StaticController, "follow": FollowController, "kalman": KalmanController,
-             "random": RandomController,
-             # issue 10: the Kalman controller with its formation scheduled on an ESA's steering
-             "kalman_scheduled": ScheduledKalmanController}
-
-
-class PolicyController:
-    """Adapter: a trained ``InferencePolicy`` as an evaluation controller (UAVs start at random)."""
-
-    name = "policy"
-    own_measurement = ("gru", "GRU measurement")
-
-    def __init__(self, policy, initial_positions_deg=None):
-        self.policy = policy
-        self._starts = initial_positions_deg  # None: random starts, as in the paper
-        if not policy.has_estimator:
-            self.estimate_deg = None  # the no-GRU ablation makes no measurement of its own
-
-    def estimate_deg(self, obs):
-        """The policy's GRU measurement of the current de-pointing (E, d), degrees."""
-        return self.policy.estimate_deg(obs)
-
-    def initial_positions_deg(self, env):
-        return self._starts
-
-    def reset(self, env):
-        self.policy.reset(env.num_envs)
-
-    def act(self, obs, env):
-        return self.policy.act(obs)
-
-
-def resolve_run(source: str | Path) -> tuple[Path, Path]:
-    """(verified checkpoint folder, run folder) from a run folder or a checkpoint inside one.
-
-    Raises ``UserInputError`` for a missing, truncated, modified or foreign checkpoint or run config
-    (before anything is unpickled: see checkpoints.py).
-    """
-    from .checkpoints import find_checkpoint, verify
-
-    source = Path(source)
-    if not source.exists():
-        raise UserInputError(f"{str(source)!r} does not exist: pass a run folder (runs/<name>) or a checkpoint")
-    if (source / "config.json").is_file():
-        found = find_checkpoint(source / "checkpoints")
-        if found is None:
-            raise UserInputError(f"{str(source)!r} holds no checkpoint yet (its training has not saved one)")
-        return found.path, source
-    for parent in source.parents:
-        if (parent / "config.json").is_file():
-            return verify(source).path, parent
-    raise UserInputError(f"{str(source)!r} is neither a run folder (with config.json and checkpoints/) nor a "
-                         f"checkpoint inside one (no config.json above it)")
 
 
 def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = None, num_envs: int = 100,
@@ -103,7 +38,6 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
     if start not in ("random", "formation"):
         raise UserInputError(f"start {start!r}: allowed random, formation")
     from ..policies.export import is_policy_folder, load_policy
-    from .train import read_run_config
 
     seed = int(seeds.split(split).seeds(episodes)[0])
     if is_policy_folder(source):  # an exported policy (e.g. a registered model's artifacts): no pickle
@@ -112,8 +46,6 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
         if saved["scenario"] is None:
             raise UserInputError(f"{str(source)!r}: the exported policy records no scenario to evaluate it on")
     else:
-        from .residual_gate import load_run_policy
-
         ckpt, run = resolve_run(source)
         saved = read_run_config(run / "config.json")
         policy = load_run_policy(ckpt, run, start)  # with the run's actor gate for this start (residual_gate.py)
@@ -182,26 +114,3 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
         (out / "limits.json").write_text(json.dumps({**bounds, "split": split, "first_episode_seed": seed,
                                                      "episodes": episodes}, indent=2))
     return rows
-
-
-def classical_conditions(env: BatchedDepointEnv, names=("static", "follow", "kalman"),
-                         tracker_params: dict[str, dict] | None = None) -> list[Condition]:
-    """The classical controllers on an env with step actions, labelled for the tables; a tracker baseline
-    (``TRACKER_BASELINES``: the Kalman controller's formation on another tracker) flies with its entry of
-    ``tracker_params`` (``evaluation.tracker_baselines.tracker_parameters``: tuned on validation episodes)."""
-    n, name = env.cfg.geometry.n_uavs, env.cfg.name
-    out = []
-    for b in names:
-        if b in TRACKER_BASELINES:
-            if tracker_params is None or b not in tracker_params:
-                raise UserInputError(f"tracker baseline {b!r} has no tuned parameters (tracker_parameters)")
-            label = f"{name} {b} tracker in the Kalman formation ({n} sensors)"
-            out.append(Condition(b, label, TrackerController(env, b, tracker_params[b]), env, kalman=False))
-            continue
-        if b not in CLASSICAL:
-            raise UserInputError(f"unknown controller {b!r}; allowed: {', '.join((*CLASSICAL, *TRACKER_BASELINES))}")
-        # the Kalman controller's own measurement is the filter on its match: no second filter
-        out.append(Condition(b, f"{name} {b} ({n} sensors)", CLASSICAL[b](env), env,
-                             kalman=b not in ("kalman", "kalman_scheduled")))
-    return out
-

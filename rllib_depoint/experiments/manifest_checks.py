@@ -11,7 +11,7 @@ A list of hashes alone proves nothing against whoever can write the folder: they
   (``$XDG_CONFIG_HOME/rllib-depoint/checkpoint.key``, default ``~/.config``; created 0600 on the first
   save).  Only a process holding the key can sign, so a signed manifest is one this user's depoint wrote.
 
-Why the HMAC, when loading a policy never unpickles anyway (``residual_gate._load_checkpoint_policy``)?
+Why the HMAC, when loading a policy never unpickles anyway (``run_folder.load_checkpoint_policy``)?
 Because one command still must unpickle: ``train --resume`` restores RLlib's full algorithm state (replay
 buffer, optimizers), which is pickle.  It resumes a checkpoint signed with the local key without asking and
 anything else (a run folder from another machine or user, one written before the signature existed, a

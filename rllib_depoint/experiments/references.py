@@ -14,6 +14,7 @@ from ..env import BatchedDepointEnv, ScenarioConfig
 from ..env.config import with_step_actions
 from ..evaluation import seeds
 from ..evaluation.compare import compare, limits
+from ..evaluation.conditions import classical_conditions
 
 REFERENCES_FILE = "references.json"
 #: reference level -> (row key of evaluation.compare, label)
@@ -24,8 +25,6 @@ LEVELS = {"static": ("static", "static sensors"), "follow": ("follow", "follow (
 def reference_levels(cfg: ScenarioConfig, episodes: int = 20) -> dict[str, float]:
     """Validation RMSE (degrees) of the classical controllers on ``cfg``'s physics, and the Kalman floor."""
     env = BatchedDepointEnv(with_step_actions(cfg), num_envs=episodes)
-    from .evaluate import classical_conditions
-
     rows, _, _ = compare(classical_conditions(env, ("static", "follow", "kalman")), episodes,
                          int(seeds.VALIDATION.start))
     by = {r["controller"]: r["mean_rmse_deg"] for r in rows}

@@ -20,7 +20,7 @@ from ..env.config import DEFAULT_SETTING, SETTINGS
 from ..errors import UserInputError
 from ..resources import resolve
 from .reproduce_guard import check_results, check_runs, filled_rows
-from .residual_gate import GATE_FILE
+from .run_folder import GATE_FILE
 
 
 def _scenario_file(name: str) -> str:
@@ -269,8 +269,8 @@ def _train_and_evaluate(row: dict, seed: int, run: str, steps: int, resume: bool
             contextlib.redirect_stderr(log):
         r = Row(**row)
         if resume == "evaluate":
-            from .evaluate import resolve_run
             from .residual_gate import ensure_gate
+            from .run_folder import resolve_run
 
             ensure_gate(run_path, resolve_run(run_path)[0])
         else:
@@ -293,7 +293,7 @@ def evaluate_row_run(r: Row, run_path: Path, episodes: int, with_baselines: bool
     ``eval_formation/`` (every condition paired, starts included, in both protocols)."""
     from ..outputs import output_dir
     from .evaluate import evaluate_policy
-    from .residual_gate import GATE_FILE
+    from .run_folder import GATE_FILE
 
     physics = _scenario_file(r.eval_env) if r.eval_env else None
     baselines = ("static", "follow", "kalman") if with_baselines else ()
@@ -352,7 +352,7 @@ def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
         from ..env.config import with_step_actions
         from ..evaluation import seeds as seed_ranges
         from ..evaluation.compare import compare, limits
-        from .evaluate import classical_conditions
+        from ..evaluation.conditions import classical_conditions
 
         cfg = with_step_actions(load_scenario(_scenario_file(row.env), setting=row.setting, n_uavs=row.n_uavs,
                                               **row.env_overrides))

@@ -16,7 +16,7 @@ on a second validation block: ``benchmarks/gate_rule_holdout.py``).  It is chose
 (``STARTS``: the paper's random starts, and in formation).
 
 The choice is written to ``<run>/residual_gate.json`` with the checkpoint it was made for, and applied by
-every loader of a run's policy (``load_run_policy``: evaluate, export, register; export and register carry
+every loader of a run's policy (``run_folder.load_run_policy``: evaluate, export, register; export and register carry
 the random-start gate, the protocol the policy trained in).  Test episodes are never
 touched.  A run trained on for longer has another checkpoint, so its gate is chosen again.
 """
@@ -31,8 +31,14 @@ import numpy as np
 
 from ..errors import UserInputError
 from ..evaluation import seeds
-
-GATE_FILE = "residual_gate.json"
+from .run_folder import (
+    GATE_FILE,
+    check_not_folder,
+    gate_chosen_for,
+    load_checkpoint_policy,
+    read_run_config,
+    resolve_run,
+)
 
 
 def applies(scenario) -> bool:
@@ -50,10 +56,6 @@ STARTS = ("random", "formation")
 #: measurement unless the learned one is better by more than validation can tell); ``best`` the lowest mean
 #: (ties: the more learned candidate)
 RULES = ("one_se", "best")
-#: the policy's measurement: ``gru`` its GRU, ``kalman`` the Kalman tracker's estimate the GRU refines (the
-#: GRU's correction scaled by 0: ``InferencePolicy.estimate_scale``; the same as the Kalman filter on the
-#: policy's matches, which is how it is scored)
-MEASUREMENTS = ("kalman", "gru")
 EPISODES_FILE = "residual_gate_episodes.csv"
 #: mean RMSEs closer than this (deg) are a tie: a GRU that learned nothing reports its anchor, the tracker's
 #: estimate, to float32 rounding, and the two must not be told apart by rounding noise
@@ -88,9 +90,9 @@ def score_scales(policy, scenario, scales, episodes: int, num_envs: int = 100, s
     Returns (candidates (scale, measurement) in order of simplicity, their per-episode RMSE (n, episodes),
     the per-episode RMSE of each candidate's match, the first episode seed)."""
     from ..env import BatchedDepointEnv
+    from ..evaluation.conditions import PolicyController
     from ..evaluation.limits import centred_formation_deg
     from ..evaluation.rollout import run_episodes
-    from .evaluate import PolicyController
 
     if start not in STARTS:
         raise UserInputError(f"start {start!r}: allowed {', '.join(STARTS)}")
@@ -134,18 +136,10 @@ def select_scale(policy, scenario, scales, episodes: int, num_envs: int = 100, s
             "split": "validation", "first_episode_seed": first, "episodes": episodes, "candidates": rows}
 
 
-def _check_not_folder(path: Path) -> None:
-    """A gate file that is a folder (or another non-file) would be read as "no gate" and the ungated actor
-    evaluated: refused instead."""
-    if path.exists() and not path.is_file():
-        raise UserInputError(f"{path} is not a file (a folder?): the run's residual gate cannot be read or "
-                             f"written; move it aside and choose the gate again with depoint gate {path.parent}")
-
-
 def _write_gate(run: Path, record: dict, lines: list[str] | None, quiet: bool) -> None:
     files = [(run / GATE_FILE, json.dumps(record, indent=2))]
     for path in (run / GATE_FILE, run / EPISODES_FILE):
-        _check_not_folder(path)
+        check_not_folder(path)
     if lines is not None:
         files.insert(0, (run / EPISODES_FILE, "\n".join(lines) + "\n"))
     for path, text in files:
@@ -195,16 +189,15 @@ def choose_gate(run: Path, checkpoint: Path, settings=None, quiet: bool = False)
     (``STARTS``); None where no gate applies.  The per-episode scores go to ``residual_gate_episodes.csv``."""
     from ..env import load_scenario
     from ..policies import load_policy_config
-    from .train import read_run_config
 
     run, checkpoint = Path(run), Path(checkpoint)
-    _check_not_folder(run / GATE_FILE)  # before any episode is flown
+    check_not_folder(run / GATE_FILE)  # before any episode is flown
     saved = read_run_config(run / "config.json")
     scenario = load_scenario(saved["scenario"])
     settings = settings or load_policy_config(saved["policy"]).residual_gate
     if not settings.enabled or not applies(scenario):
         return None
-    policy = _load_checkpoint_policy(checkpoint)
+    policy = load_checkpoint_policy(checkpoint)
     by_start, lines = {}, [EPISODES_HEADER]
     for start in STARTS:
         scores = score_scales(policy, scenario, settings.scales, settings.episodes, start=start)
@@ -229,19 +222,10 @@ def episode_lines(start: str, scores) -> list[str]:
             for j in range(own.shape[1])]
 
 
-def gate_chosen_for(run: Path, checkpoint: Path) -> bool:
-    """Whether ``<run>/residual_gate.json`` was chosen for ``checkpoint`` (a resumed run that trained on
-    has a newer checkpoint, so it is chosen again)."""
-    try:
-        return json.loads((Path(run) / GATE_FILE).read_text()).get("checkpoint") == Path(checkpoint).name
-    except (OSError, ValueError, AttributeError):
-        return False
-
-
 def ensure_gate(run: Path, checkpoint: Path) -> dict | None:
     """The run's gate for ``checkpoint``, chosen (again) where none was, or where its file predates the
     per-start measurement gates; None where no gate applies."""
-    _check_not_folder(Path(run) / GATE_FILE)
+    check_not_folder(Path(run) / GATE_FILE)
     if gate_chosen_for(run, checkpoint):
         record = json.loads((Path(run) / GATE_FILE).read_text())
         if all("measurement" in r for r in record.get("by_start", {"random": {}}).values()):
@@ -249,70 +233,11 @@ def ensure_gate(run: Path, checkpoint: Path) -> dict | None:
     return choose_gate(run, checkpoint)
 
 
-def read_gate(run: Path, checkpoint: Path, start: str = "random") -> float:
-    """The residual scale chosen for ``checkpoint`` of ``run`` and the ``start`` protocol (1.0: none chosen,
-    or for another checkpoint; a gate file from before the per-start gates holds one scale for both)."""
-    return read_gate_choice(run, checkpoint, start)[0]
-
-
-def read_gate_choice(run: Path, checkpoint: Path, start: str = "random") -> tuple[float, float]:
-    """(residual scale, estimate scale) chosen for ``checkpoint`` and ``start``: the estimate scale is 0 where
-    the gate kept the Kalman tracker's estimate as the measurement, 1 for the GRU (and for files from before
-    the measurement gate); (1, 1) where none was chosen or it was chosen for another checkpoint."""
-    path = Path(run) / GATE_FILE
-    _check_not_folder(path)
-    if not path.is_file():
-        return 1.0, 1.0
-    try:
-        record = json.loads(path.read_text())
-        ckpt = record["checkpoint"]
-        chosen = record.get("by_start", {}).get(start, record)
-        scale, measurement = chosen["scale"], chosen.get("measurement", "gru")
-        if measurement not in MEASUREMENTS:
-            raise ValueError(f"measurement {measurement!r}: allowed {', '.join(MEASUREMENTS)}")
-    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
-        raise UserInputError(f"{path}: unreadable residual gate ({exc}); delete it and choose it again with "
-                             f"depoint gate {run}") from None
-    from ..policies.inference import checked_residual_scale
-
-    scale = checked_residual_scale(scale, path, "scale")
-    if ckpt != Path(checkpoint).name:
-        return 1.0, 1.0
-    return scale, 0.0 if measurement == "kalman" else 1.0
-
-
-def _load_checkpoint_policy(checkpoint: Path):
-    """The checkpoint's safe export (safetensors + JSON, ``<checkpoint>/policy``): the only way a run's
-    policy is loaded.  The RLlib checkpoint beside it is a pickle, which runs whatever code the file holds,
-    and its hash manifest does not stop whoever can rewrite the folder, so it is never opened here; a
-    checkpoint without the export is refused with the command that writes it, for a checkpoint one trusts."""
-    from ..policies.export import is_policy_folder, load_policy
-
-    checkpoint = Path(checkpoint)
-    if not is_policy_folder(checkpoint / "policy"):
-        run = checkpoint.parent.parent
-        raise UserInputError(
-            f"{str(checkpoint)!r} has no safe policy export (policy/policy.json + policy/policy.safetensors); "
-            f"depoint loads policies only from that and never unpickles a checkpoint to get one. If you trust "
-            f"where this checkpoint comes from (you trained it), write the export once with: depoint "
-            f"export-policy {run} --trust-pickle")
-    return load_policy(checkpoint / "policy")
-
-
-def load_run_policy(checkpoint: Path, run: Path, start: str = "random"):
-    """A run's policy as it measures: the checkpoint's actor with the run's residual gate for ``start``."""
-    policy = _load_checkpoint_policy(checkpoint)
-    policy.residual_scale, policy.estimate_scale = read_gate_choice(run, checkpoint, start)
-    return policy
-
-
 def cmd_gate(args) -> int:
     """``depoint gate RUN``: choose (again) the residual scale of a trained run on validation episodes."""
     from ..config_utils import validate
     from ..policies import load_policy_config
     from ..policies.config import ResidualGateSettings
-    from .evaluate import resolve_run
-    from .train import read_run_config
 
     ckpt, run = resolve_run(args.run)
     if args.from_scores:

@@ -27,7 +27,7 @@ from ..evaluation.controllers import ZeroResidualController
 def select_value(scenario, field: str, values: list, episodes: int = 200, controller: str = "formation",
                  n_uavs: int | None = None, overrides: dict | None = None) -> list[dict]:
     """Rows {value, match_rmse_deg, kalman_rmse_deg, best} of each candidate value on validation episodes."""
-    from .evaluate import CLASSICAL
+    from ..evaluation.conditions import CLASSICAL
 
     if not values:
         raise UserInputError("select: give at least one --values entry")

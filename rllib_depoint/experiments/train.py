@@ -16,7 +16,6 @@ A SIGKILL loses at most one checkpoint interval; ``--resume`` finds the newest i
 from __future__ import annotations
 
 import csv
-import json
 import signal
 import time
 from pathlib import Path
@@ -26,6 +25,7 @@ from ..env.settings import DEFAULT_SETTING
 from ..errors import UserInputError
 from . import checkpoints, manifest_checks
 from .references import REFERENCES_FILE, run_references
+from .run_folder import GATE_FILE, gate_chosen_for, read_run_config, write_json_atomic
 
 METRIC_COLUMNS = ("iteration", "env_steps", "episodes", "wall_s", "episode_return_mean", "depointing_rmse_deg",
                   "gru_rmse_deg", "collisions", "gru_heldout_rmse_deg", "anchor_heldout_rmse_deg",
@@ -213,10 +213,10 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
             rows = [r for r in read_metrics(out / "metrics.csv") if r["iteration"] <= latest.iteration]
             if steps != saved["steps"]:  # a longer (or shorter) target becomes the run's target
                 saved["steps"] = steps
-                _write_json(out / "config.json", saved)
+                write_json_atomic(out / "config.json", saved)
         else:
             out.mkdir(parents=True, exist_ok=True)
-            _write_json(out / "config.json", {"scenario": scen.model_dump(), "policy": pol.model_dump(),
+            write_json_atomic(out / "config.json", {"scenario": scen.model_dump(), "policy": pol.model_dump(),
                                               "setting": setting_name(setting),
                                               "seed": seed, "steps": steps, "num_env_runners": num_env_runners,
                                               "num_learners": num_learners})
@@ -231,7 +231,7 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
                 final = _loop(algo, out, ckpt_root, rows, steps, checkpoint_every_s, progress, pol.name,
                               tracker, stop, references=lambda: run_references(out, scen))
             # the actor gate (residual_gate.py): on validation episodes, once per final checkpoint
-            from .residual_gate import GATE_FILE, choose_gate, gate_chosen_for
+            from .residual_gate import choose_gate
 
             final = Path(final).resolve()
             if not gate_chosen_for(out, final):
@@ -247,25 +247,6 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
             tracker.close(status)
     finally:
         algo.stop()
-
-
-def _write_json(path: Path, data: dict) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    tmp.replace(path)
-
-
-def read_run_config(path: Path) -> dict:
-    try:
-        saved = json.loads(path.read_text())
-        for key in ("scenario", "policy", "seed", "steps"):
-            saved[key]  # noqa: B018 - presence check
-    except (OSError, ValueError) as exc:
-        raise UserInputError(f"{path}: not a readable run config ({exc}); the run folder is damaged") from None
-    except (KeyError, TypeError) as exc:
-        raise UserInputError(f"{path}: not a depoint run config (missing {exc}); the run folder is damaged or "
-                             f"foreign") from None
-    return saved
 
 
 def _loop(algo, out: Path, ckpt_root: Path, rows: list[dict], steps: int, checkpoint_every_s: float,

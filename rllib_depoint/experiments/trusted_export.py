@@ -1,7 +1,7 @@
 """``depoint export-policy RUN --trust-pickle``: the one explicit way to unpickle a checkpoint for its policy.
 
 Every command loads a run's policy from the checkpoint's safe export (``<checkpoint>/policy``:
-safetensors + JSON; ``residual_gate._load_checkpoint_policy``).  A checkpoint without it (written before the
+safetensors + JSON; ``run_folder.load_checkpoint_policy``).  A checkpoint without it (written before the
 export existed, or whose export was removed) is refused, with this command as the way out: it opens the
 RLlib checkpoint (a pickle: it runs whatever code the file holds, hence the flag, which says the user
 trusts where the checkpoint comes from), writes the safe export into the checkpoint and writes its
@@ -22,8 +22,7 @@ def export_from_trusted_checkpoint(source: str | Path, trust_pickle: bool = Fals
     the export folder.  ``UserInputError`` without ``trust_pickle`` (nothing is opened then)."""
     from ..policies.export import export_policy, is_policy_folder
     from . import checkpoints
-    from .evaluate import resolve_run
-    from .train import read_run_config
+    from .run_folder import read_run_config, resolve_run
 
     ckpt, run = resolve_run(source)  # the manifest verifies (hashes, config hash) before anything is opened
     folder = ckpt / "policy"

@@ -48,7 +48,7 @@ class MeasuringPolicy:
 
 def load_measuring_policy(source: str, start: str = "random", tracking_uri: str | None = None) -> MeasuringPolicy:
     """A run folder, a checkpoint, an exported policy folder or ``models:/<name>@<alias>``, loaded as
-    ``depoint evaluate`` loads it (a run's gate for ``start``: ``residual_gate.load_run_policy``)."""
+    ``depoint evaluate`` loads it (a run's gate for ``start``: ``run_folder.load_run_policy``)."""
     from ..env import load_scenario
     from ..policies.export import is_policy_folder, load_policy
 
@@ -64,9 +64,7 @@ def load_measuring_policy(source: str, start: str = "random", tracking_uri: str 
         policy = load_policy(source)
         scenario = policy.meta.get("scenario")
     else:
-        from ..experiments.evaluate import resolve_run
-        from ..experiments.residual_gate import load_run_policy
-        from ..experiments.train import read_run_config
+        from ..experiments.run_folder import load_run_policy, read_run_config, resolve_run
 
         ckpt, run = resolve_run(source)
         scenario = read_run_config(run / "config.json")["scenario"]

@@ -67,7 +67,7 @@ def simulate_sessions(out: Path, episodes: int, cfg=None, policy=None, split: st
         raise UserInputError(f"session format {suffix!r}: allowed .csv, .parquet")
     first = int(seeds.split(split).seeds(episodes, offset)[0])
     if policy is not None:
-        from ..experiments.evaluate import PolicyController
+        from ..evaluation.conditions import PolicyController
 
         cfg = policy.cfg
         env = BatchedDepointEnv(cfg, num_envs=min(num_envs, episodes), seed=first)

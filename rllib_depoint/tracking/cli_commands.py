@@ -44,7 +44,7 @@ def cmd_evaluate_model(args) -> int:
 
 def _load_source(source: str, tracking_uri: str | None, stack):
     """An InferencePolicy from a run folder, a checkpoint, an exported policy folder or a model URI."""
-    from ..experiments.evaluate import resolve_run
+    from ..experiments.run_folder import resolve_run
     from ..policies.export import is_policy_folder, load_policy
 
     if is_model_uri(source):
@@ -54,7 +54,7 @@ def _load_source(source: str, tracking_uri: str | None, stack):
         return load_policy(folder)
     if is_policy_folder(source):
         return load_policy(source)
-    from ..experiments.residual_gate import load_run_policy
+    from ..experiments.run_folder import load_run_policy
 
     ckpt, run = resolve_run(source)
     # the checkpoint's safe export (or, before it existed, the manifest-verified RLlib checkpoint), gated

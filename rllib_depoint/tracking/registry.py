@@ -175,8 +175,8 @@ def standard_evaluation(policy_folder: Path, episodes: int = STANDARD_EPISODES,
     ``physics_of``: take the physics sections from this scenario instead of the policy's own (to score a
     champion on a new version's episodes); the policy keeps its own action and observation settings."""
     from ..env import BatchedDepointEnv, load_scenario
+    from ..evaluation.conditions import PolicyController
     from ..evaluation.rollout import run_episodes
-    from ..experiments.evaluate import PolicyController
     from ..policies.export import load_policy
 
     policy = load_policy(policy_folder)
@@ -222,9 +222,7 @@ def pip_requirements() -> list[str]:
 def _run_policy_folder(run: str | Path, work: Path) -> tuple[Path, Path, Path, dict]:
     """(policy export folder, checkpoint, run folder, run config) of a run; a checkpoint written before the
     safe export existed is exported from its (manifest-verified) RLlib checkpoint once, into ``work``."""
-    from ..experiments.evaluate import resolve_run
-    from ..experiments.residual_gate import load_run_policy, read_gate_choice
-    from ..experiments.train import read_run_config
+    from ..experiments.run_folder import load_run_policy, read_gate_choice, read_run_config, resolve_run
     from ..policies.export import export_policy, is_policy_folder
 
     ckpt, run_dir = resolve_run(run)

@@ -39,8 +39,8 @@ def validation_figures(algorithm, episodes: int, score_from_step: int | None = N
     scores every trial from the same step).  Without a GRU (``estimator.kind: none``) the policy's
     measurement is the match, so both figures are the match's."""
     from ..env import BatchedDepointEnv
+    from ..evaluation.conditions import PolicyController
     from ..evaluation.rollout import run_episodes
-    from ..experiments.evaluate import PolicyController
     from ..policies import load_inference_policy
 
     seed = int(VALIDATION.seeds(episodes)[0])

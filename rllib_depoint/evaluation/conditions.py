@@ -1,0 +1,73 @@
+"""The controllers a comparison flies: the classical ones by name, and a trained policy as a controller.
+
+``depoint evaluate``, the residual gate, the references of a learning curve, the registry and the recorded
+flights all fly these same controllers on the same episodes (``evaluation.compare``).
+"""
+
+from __future__ import annotations
+
+from ..env.batched import BatchedDepointEnv
+from ..errors import UserInputError
+from .compare import Condition
+from .controllers import (
+    FollowController,
+    KalmanController,
+    RandomController,
+    ScheduledKalmanController,
+    StaticController,
+)
+from .tracker_baselines import TRACKER_BASELINES, TrackerController
+
+#: the classical controllers, by the name the CLI and the tables use
+CLASSICAL = {"static": StaticController, "follow": FollowController, "kalman": KalmanController,
+             "random": RandomController,
+             # issue 10: the Kalman controller with its formation scheduled on an ESA's steering
+             "kalman_scheduled": ScheduledKalmanController}
+
+
+class PolicyController:
+    """Adapter: a trained ``InferencePolicy`` as an evaluation controller (UAVs start at random)."""
+
+    name = "policy"
+    own_measurement = ("gru", "GRU measurement")
+
+    def __init__(self, policy, initial_positions_deg=None):
+        self.policy = policy
+        self._starts = initial_positions_deg  # None: random starts, as in the paper
+        if not policy.has_estimator:
+            self.estimate_deg = None  # the no-GRU ablation makes no measurement of its own
+
+    def estimate_deg(self, obs):
+        """The policy's GRU measurement of the current de-pointing (E, d), degrees."""
+        return self.policy.estimate_deg(obs)
+
+    def initial_positions_deg(self, env):
+        return self._starts
+
+    def reset(self, env):
+        self.policy.reset(env.num_envs)
+
+    def act(self, obs, env):
+        return self.policy.act(obs)
+
+
+def classical_conditions(env: BatchedDepointEnv, names=("static", "follow", "kalman"),
+                         tracker_params: dict[str, dict] | None = None) -> list[Condition]:
+    """The classical controllers on an env with step actions, labelled for the tables; a tracker baseline
+    (``TRACKER_BASELINES``: the Kalman controller's formation on another tracker) flies with its entry of
+    ``tracker_params`` (``evaluation.tracker_baselines.tracker_parameters``: tuned on validation episodes)."""
+    n, name = env.cfg.geometry.n_uavs, env.cfg.name
+    out = []
+    for b in names:
+        if b in TRACKER_BASELINES:
+            if tracker_params is None or b not in tracker_params:
+                raise UserInputError(f"tracker baseline {b!r} has no tuned parameters (tracker_parameters)")
+            label = f"{name} {b} tracker in the Kalman formation ({n} sensors)"
+            out.append(Condition(b, label, TrackerController(env, b, tracker_params[b]), env, kalman=False))
+            continue
+        if b not in CLASSICAL:
+            raise UserInputError(f"unknown controller {b!r}; allowed: {', '.join((*CLASSICAL, *TRACKER_BASELINES))}")
+        # the Kalman controller's own measurement is the filter on its match: no second filter
+        out.append(Condition(b, f"{name} {b} ({n} sensors)", CLASSICAL[b](env), env,
+                             kalman=b not in ("kalman", "kalman_scheduled")))
+    return out
