@@ -23,10 +23,10 @@ from rllib_depoint.physics.bounds import (
     RangeExtrema,
     cost_lower_bound,
     cost_range,
-    lattice_model,
 )
 from rllib_depoint.physics.estimator import PatternMatcher
 from rllib_depoint.physics.fast_matcher import FastPatternMatcher
+from rllib_depoint.physics.lattice_models import lattice_model
 from rllib_depoint.physics.measurement import ProbeNoise
 from rllib_depoint.physics.patterns import ParabolicDish, PlanarArray, UniformLinearArray
 

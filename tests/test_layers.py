@@ -187,8 +187,8 @@ def package_graph(graph: dict[str, set[str]], ignore: set[tuple[str, str]] = fro
 
 def test_the_graph_sees_module_level_and_function_level_imports():
     graph = import_graph()
-    assert "physics.tolerances" in graph["physics.bounds"]  # at module level
-    assert "physics.dish_kernels" in graph["physics.bounds"]  # inside a function (numba compiles on use)
+    assert "physics.tolerances" in graph["physics.lattice_models"]  # at module level
+    assert "physics.dish_kernels" in graph["physics.lattice_models"]  # inside a function (numba compiles on use)
     assert "experiments.train" in graph["cli"]  # inside cmd_train / cmd_demo
     assert "evaluation.seeds" in graph["experiments.select"]  # ``from ..evaluation import seeds``
     assert "" not in graph["experiments.select"]

@@ -1,4 +1,4 @@
-"""Fused, compiled loops of the dish lattice's bounds (``bounds.DishLattice``), for the fast matcher.
+"""Fused, compiled loops of the dish lattice's bounds (``lattice_models.DishLattice``), for the fast matcher.
 
 ``DishLattice.point_db`` + ``cost_range`` and ``DishLattice.interval_db`` + ``cost_lower_bound`` compose
 some sixty numpy operations, each writing an (N, P) temporary: at the evaluation's batch (E = 100 envs,
@@ -84,7 +84,7 @@ def block_lower_bounds(d_az, d_el, c12, el, cos1, meas, env, i_lo, i_hi, j_lo, j
                        inv_ds, last_cell):
     """Lower bound (P,) of the match cost over each block (rows i_lo..i_hi, columns j_lo..j_hi of env's
     window): ``cost_lower_bound(meas - hi, meas - lo)`` with (lo, hi) = ``DishLattice.interval_db``; the
-    non-tight range takes its bracketing nodes from ``bounds._NodeBrackets`` (no arcsine)."""
+    non-tight range takes its bracketing nodes from ``lattice_models._HalfSineNodes`` (no arcsine)."""
     n_probes = meas.shape[0]
     last = values.size - 1
     n_nodes = values.size
@@ -165,7 +165,7 @@ def point_cost_ranges(d_az, d_el, c12, meas, env, i, j, n_envs, values, slopes, 
 
 @njit(cache=True, nogil=True)
 def dish_context(positions_deg, az_deg, el_deg):
-    """``bounds._DishContext``'s arrays for probes (E, N, 2) and window axes az, el (E, L), degrees:
+    """``lattice_models._DishContext``'s arrays for probes (E, N, 2) and window axes az, el (E, L), degrees:
     cos1 (N, E); el (L * E,); d_az, d_el, c12 (N, L * E) (see there)."""
     n_envs, n_probes = positions_deg.shape[0], positions_deg.shape[1]
     size = az_deg.shape[1]

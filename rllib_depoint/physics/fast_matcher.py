@@ -39,8 +39,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bounds import Grid, LatticeModel, Pairs, lattice_model
+from .bounds import Grid, LatticeModel, Pairs
 from .estimator import PatternMatcher, parabolic_vertex_deg
+from .lattice_models import lattice_model
 
 # a block is dropped only if its bound exceeds the best cost by more than float64 rounding could explain
 _PRUNE_REL, _PRUNE_ABS = 1e-9, 1e-9
