@@ -10,13 +10,15 @@ from rllib_depoint.env import BatchedDepointEnv, load_scenario, obs_layout
 from rllib_depoint.errors import UserInputError
 from rllib_depoint.evaluation.controllers import ScheduledKalmanController
 from rllib_depoint.experiments import reproduce as rp
+from rllib_depoint.experiments import reproduce_results as results
+from rllib_depoint.experiments import reproduce_rows as rows
 from rllib_depoint.resources import resolve
 
 
 def test_beyond_rows_name_shipped_scenarios_with_layouts_the_policy_can_read(tmp_path):
-    assert {r.key for r in rp.BEYOND} >= {"leo_550_dish", "esa_scan_2d", "real_uav_1d", "real_uav_1d_perfect",
+    assert {r.key for r in rows.BEYOND} >= {"leo_550_dish", "esa_scan_2d", "real_uav_1d", "real_uav_1d_perfect",
                                           "ship_2d"}
-    for row in rp.BEYOND:
+    for row in rows.BEYOND:
         cfg = load_scenario(resolve(row.env, "scenario"), setting="project", n_uavs=row.n_uavs)
         assert row.policy is not None and row.steps <= 25_000
         if row.eval_env is not None:
@@ -24,7 +26,7 @@ def test_beyond_rows_name_shipped_scenarios_with_layouts_the_policy_can_read(tmp
             # evaluated on another scenario's UAVs: the policy's observation must not change
             assert obs_layout(other) == obs_layout(cfg) and other.uav is not None and cfg.uav is None
     # every condition of the beyond table starts alike: in the classical controllers' formation
-    assert {r.start for r in rp.BEYOND} == {"formation"} and {r.start for r in rp.TABLE1} == {"random"}
+    assert {r.start for r in rows.BEYOND} == {"formation"} and {r.start for r in rows.TABLE1} == {"random"}
     from rllib_depoint.evaluation.conditions import PolicyController
     from rllib_depoint.evaluation.controllers import ZeroResidualController
 
@@ -46,18 +48,18 @@ def test_beyond_rows_name_shipped_scenarios_with_layouts_the_policy_can_read(tmp
 
 
 def test_beyond_table_is_rewritten_and_keeps_its_analysis(tmp_path):
-    row = {k: float("nan") for k in rp.TABLE_COLUMNS}
+    row = {k: float("nan") for k in results.TABLE_COLUMNS}
     row.update(row="leo_550_dish", condition="LEO", seeds=3, ours_mean=0.07, ours_std=0.001, gru_mean=0.05,
                gru_std=0.002, kalman=0.06, follow=0.066, follow_kalman=0.04)
-    rp._write_beyond([row], tmp_path, False, 100)
+    results._write_beyond([row], tmp_path, False, 100)
     md = tmp_path / "beyond_paper.md"
     assert "| LEO | 0.0700 ± 0.0010 | 0.0500 ± 0.0020 |" in md.read_text()
     md.write_text(md.read_text() + "\n## What it says\n\nThe analysis.\n")
     row.update(ours_mean=0.08)
-    rp._write_beyond([row], tmp_path, False, 100)
+    results._write_beyond([row], tmp_path, False, 100)
     text = md.read_text()
     assert "| LEO | 0.0800 ± 0.0010 |" in text and text.endswith("## What it says\n\nThe analysis.\n")
-    assert text.count(rp.ANALYSIS_MARKER) == 1
+    assert text.count(results.ANALYSIS_MARKER) == 1
     assert (tmp_path / "beyond_paper.csv").read_text().splitlines()[0].startswith("row,condition,seeds")
 
 

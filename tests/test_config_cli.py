@@ -144,7 +144,7 @@ def test_baseline_and_reproduce_name_the_setting_in_their_first_line(tmp_path, c
 
 
 def test_reproduce_rows_take_the_commands_setting():
-    from rllib_depoint.experiments.reproduce import ROWS, TABLE1
+    from rllib_depoint.experiments.reproduce_rows import ROWS, TABLE1
 
     fixed = {r.key: r.setting for r in TABLE1 if r.setting}
     assert fixed == {"1d_uav_parabolic_paper": "paper", "1d_uav_parabolic_nogru": "paper"}

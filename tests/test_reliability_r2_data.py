@@ -251,7 +251,7 @@ def test_reproduce_refuses_a_mistyped_or_foreign_runs_folder_and_keeps_the_resul
 def test_reproduce_names_a_run_without_checkpoint_and_never_writes_an_emptier_table(tmp_path, capsys):
     from rllib_depoint.env import load_scenario
     from rllib_depoint.env.config import DEFAULT_SETTING
-    from rllib_depoint.experiments.reproduce import ROWS, _policy_file, _scenario_file
+    from rllib_depoint.experiments.reproduce_rows import ROWS, _policy_file, _scenario_file
     from rllib_depoint.policies import load_policy_config
 
     row = ROWS["1d_uav_parabolic"]
