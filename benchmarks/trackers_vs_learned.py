@@ -27,8 +27,8 @@ import numpy as np
 
 from rllib_depoint.env import load_scenario
 from rllib_depoint.env.config import with_step_actions
-from rllib_depoint.evaluation.tracker_baselines import score_tracker, tracker_parameters
-from rllib_depoint.physics.trackers.registry import LIMITS, NAMES, limit_params
+from rllib_depoint.evaluation.tracker_baselines import limit_params, score_tracker, tracker_parameters
+from rllib_depoint.physics.trackers.registry import LIMITS, NAMES
 
 CONFIGS = Path(__file__).resolve().parents[1] / "rllib_depoint" / "configs" / "env"
 

@@ -230,11 +230,14 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", default=None, help="output folder (default <run>/eval)")
     e.add_argument("--overwrite", action="store_true", help="replace an earlier evaluation in --out")
     e.add_argument("--baselines", nargs="*",
-                   choices=["static", "follow", "kalman", "kalman_scaled", "cv", "singer", "imm", "bayes_powers"],
+                   choices=["static", "follow", "kalman", "kalman_scaled", "cv", "singer", "imm", "bayes_powers",
+                            "vehicle_imm", "ship_oscillators"],
                    default=["static", "follow", "kalman"],
                    help="classical baselines evaluated on the same episodes (default: static follow kalman); "
                         "kalman_scaled, cv, singer, imm, bayes_powers: trackers flown in the Kalman "
-                        "controller's formation, tuned on validation episodes once (<run>/tracker_params.json)")
+                        "controller's formation, tuned on validation episodes once (<run>/tracker_params.json); "
+                        "vehicle_imm (land) and ship_oscillators (ship): model-based limits, the scenario's "
+                        "true dynamics, not tuned")
     e.add_argument("--start", choices=["random", "formation"], default="random",
                    help="where the policy's UAVs start: random (the paper's, default) or formation (in the "
                         "classical controllers' CRB formation on the nominal direction, where they start); "

@@ -127,3 +127,23 @@ def test_limits_take_the_scenario_not_a_grid():
     with pytest.raises(ValueError, match="land vehicle"):
         build_tracker("vehicle_imm", motion, 2, {})
     assert isinstance(build_tracker("vehicle_imm", motion, 2, {"vehicle": _land()}), VehicleIMMTracker)
+
+
+def test_evaluate_flies_the_limits_by_name_and_refuses_them_where_the_scenario_has_no_vehicle():
+    """``depoint evaluate --baselines vehicle_imm``: the limit is a condition built from the scenario's own
+    vehicle model; on a scenario without one (random acceleration) the name is refused, naming the field."""
+    from rllib_depoint.env.batched import BatchedDepointEnv
+    from rllib_depoint.env.config import load_scenario, with_step_actions
+    from rllib_depoint.errors import UserInputError
+    from rllib_depoint.evaluation.conditions import classical_conditions
+    from rllib_depoint.resources import shipped_path
+
+    land = BatchedDepointEnv(with_step_actions(load_scenario(shipped_path("scenario", "land_1d"), setting="project")),
+                             num_envs=2)
+    (cond,) = classical_conditions(land, ("vehicle_imm",))
+    assert cond.key == "vehicle_imm" and "model-based limit" in cond.label
+    assert isinstance(cond.controller.filter, VehicleIMMTracker)
+    dish = BatchedDepointEnv(with_step_actions(load_scenario(shipped_path("scenario", "parabolic_1d"),
+                                                      setting="project")), num_envs=2)
+    with pytest.raises(UserInputError, match="motion.kind"):
+        classical_conditions(dish, ("vehicle_imm",))

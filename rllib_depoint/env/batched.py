@@ -27,10 +27,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .seeds import TRAINING
 from .config import ScenarioConfig, load_scenario
 from .layout import ObsLayout, obs_layout
 from .scenario import Scenario, build_scenario
+from .seeds import TRAINING
 
 __all__ = ["BatchedDepointEnv", "EpisodeStreams", "ObsLayout", "obs_layout", "pair_collisions"]
 

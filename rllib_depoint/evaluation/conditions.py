@@ -16,7 +16,7 @@ from .controllers import (
     ScheduledKalmanController,
     StaticController,
 )
-from .tracker_baselines import TRACKER_BASELINES, TrackerController
+from .tracker_baselines import MODEL_LIMITS, TRACKER_BASELINES, TrackerController, limit_params
 
 #: the classical controllers, by the name the CLI and the tables use
 CLASSICAL = {"static": StaticController, "follow": FollowController, "kalman": KalmanController,
@@ -65,8 +65,21 @@ def classical_conditions(env: BatchedDepointEnv, names=("static", "follow", "kal
             label = f"{name} {b} tracker in the Kalman formation ({n} sensors)"
             out.append(Condition(b, label, TrackerController(env, b, tracker_params[b]), env, kalman=False))
             continue
+        if b in MODEL_LIMITS:  # the scenario's true dynamics: parameters from the scenario, not tuned
+            params = limit_params(env.cfg)
+            if params["vehicle"] is None:
+                raise UserInputError(f"model-based limit {b!r} needs a vehicle motion scenario (motion.kind ship "
+                                     f"or land); {name!r} has motion.kind random_acceleration")
+            label = f"{name} {b} model-based limit in the Kalman formation ({n} sensors)"
+            try:
+                controller = TrackerController(env, b, params)
+            except ValueError as exc:  # e.g. vehicle_imm on a ship, or in 2D
+                raise UserInputError(f"--baselines {b}: {exc}") from None
+            out.append(Condition(b, label, controller, env, kalman=False))
+            continue
         if b not in CLASSICAL:
-            raise UserInputError(f"unknown controller {b!r}; allowed: {', '.join((*CLASSICAL, *TRACKER_BASELINES))}")
+            raise UserInputError(f"unknown controller {b!r}; allowed: "
+                                 f"{', '.join((*CLASSICAL, *TRACKER_BASELINES, *MODEL_LIMITS))}")
         # the Kalman controller's own measurement is the filter on its match: no second filter
         out.append(Condition(b, f"{name} {b} ({n} sensors)", CLASSICAL[b](env), env,
                              kalman=b not in ("kalman", "kalman_scheduled")))

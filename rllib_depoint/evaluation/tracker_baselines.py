@@ -15,9 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from ..env.batched import BatchedDepointEnv
+from ..env.beyond import vehicle_model
 from ..env.config import ScenarioConfig
 from ..errors import UserInputError
-from ..physics.trackers.registry import NAMES, READS_POWERS, build_tracker, candidates, check_name
+from ..physics.trackers.registry import LIMITS, NAMES, READS_POWERS, build_tracker, candidates, check_name
 from . import seeds
 from .controllers import KalmanController
 from .rollout import run_episodes
@@ -28,6 +29,14 @@ TRACKER_PARAMS_FILE = "tracker_params.json"
 TUNE_EPISODES = 50
 #: the tracker baselines (every tracker but ``kalman``, which is ``KalmanController`` itself)
 TRACKER_BASELINES = tuple(n for n in NAMES if n != "kalman")
+#: the model-based limits (a column, not a competitor): causal filters given the scenario's true dynamics
+MODEL_LIMITS = tuple(LIMITS)
+
+
+def limit_params(cfg: ScenarioConfig) -> dict:
+    """The parameters of a model-based limit: the scenario's own vehicle model (``physics.vehicle``); read
+    from the scenario, nothing tuned.  Lives here, not in ``physics``, because it reads the env's config."""
+    return {"vehicle": vehicle_model(cfg)}
 
 
 class TrackerController(KalmanController):

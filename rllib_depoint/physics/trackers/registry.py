@@ -16,7 +16,7 @@ every scenario:
   model at ``q_scale``, the unknown level new every step (``level_memory`` 0) or one per episode (1),
   ``n_particles`` fixed;
 * ``vehicle_imm`` (a model-based limit, ``LIMITS``): the IMM over a land vehicle's own modes
-  (``vehicle_imm``), its parameters the scenario's vehicle model (``limit_params``), not tuned;
+  (``vehicle_imm``), its parameters the scenario's vehicle model (``evaluation.tracker_baselines.limit_params``), not tuned;
 * ``ship_oscillators`` (a model-based limit): the Kalman filter of a ship's roll/pitch oscillator comb
   with the motion's own mixing into de-pointing (``ship_oscillators``), from the scenario, not tuned.
 """
@@ -50,7 +50,7 @@ GRIDS: dict[str, dict[str, list]] = {
 READS_POWERS = {"bayes_powers"}
 NAMES = tuple(GRIDS)
 #: the model-based limits (a column, not competitors): given the scenario's true vehicle dynamics
-#: (``limit_params``), nothing tuned; kept out of ``NAMES`` so that no baseline list tunes them
+#: (``evaluation.tracker_baselines.limit_params``), nothing tuned; kept out of ``NAMES`` so that no baseline list tunes them
 LIMITS = ("vehicle_imm", "ship_oscillators")
 
 
@@ -58,13 +58,6 @@ def check_name(name: str) -> str:
     if name not in GRIDS and name not in LIMITS:
         raise ValueError(f"unknown tracker {name!r}; allowed: {', '.join(NAMES + LIMITS)}")
     return name
-
-
-def limit_params(cfg) -> dict:
-    """The parameters of a model-based limit: the scenario's own vehicle model (``physics.vehicle``)."""
-    from ...env.beyond import vehicle_model
-
-    return {"vehicle": vehicle_model(cfg)}
 
 
 def candidates(name: str) -> list[dict]:
@@ -99,14 +92,14 @@ def build_tracker(name: str, motion: DepointingMotion, num_envs: int, params: di
         from .vehicle_imm import VehicleIMMTracker
 
         if not isinstance(p.get("vehicle"), LandVehicleMotion):
-            raise ValueError("vehicle_imm needs the scenario's land vehicle model: params limit_params(cfg)")
+            raise ValueError("vehicle_imm needs the scenario's land vehicle model: params evaluation.tracker_baselines.limit_params(cfg)")
         return VehicleIMMTracker(p["vehicle"], num_envs)
     if name == "ship_oscillators":
         from ..vehicle import ShipMotion
         from .ship_oscillators import ShipOscillatorTracker
 
         if not isinstance(p.get("vehicle"), ShipMotion):
-            raise ValueError("ship_oscillators needs the scenario's ship model: params limit_params(cfg)")
+            raise ValueError("ship_oscillators needs the scenario's ship model: params evaluation.tracker_baselines.limit_params(cfg)")
         return ShipOscillatorTracker(p["vehicle"], num_envs)
     if name == "imm":
         models = [random_acceleration(motion, s) for s in p["q_scales"]]
