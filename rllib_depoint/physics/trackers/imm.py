@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .base import GaussianTracker
 from .kalman import GATE_PROBABILITY, LinearKalmanTracker
 from .models import LinearModel
 
@@ -26,7 +27,7 @@ def switching_matrix(n_modes: int, stay_probability: float) -> np.ndarray:
     return np.full((n_modes, n_modes), off) + np.eye(n_modes) * (stay_probability - off)
 
 
-class IMMTracker:
+class IMMTracker(GaussianTracker):
     """IMM over ``models`` (all with the same state size) for E envs and d axes; angles in degrees."""
 
     def __init__(self, models: list[LinearModel], transition: np.ndarray, dims: int, num_envs: int = 1,
@@ -91,30 +92,6 @@ class IMMTracker:
             f.predict()
         self._predicted = self.mode_probabilities @ self.transition
         self._combine()
-
-    def step(self, match_deg, var_deg2) -> np.ndarray:
-        ok = self.correct(match_deg, var_deg2)
-        self.predict()
-        return ok
-
-    update = step
-
-    @property
-    def angle_deg(self) -> np.ndarray:
-        return self.mean[..., 0]
-
-    @property
-    def angle_var_deg2(self) -> np.ndarray:
-        return self.cov[..., 0, 0]
-
-    @property
-    def prior_angle_deg(self) -> np.ndarray:
-        """The predicted de-pointing (E, d), degrees: the mixture of the modes' predictions."""
-        return self.prior_mean[..., 0]
-
-    @property
-    def prior_angle_var_deg2(self) -> np.ndarray:
-        return self.prior_cov[..., 0, 0]
 
 
 def _moments(weights: np.ndarray, means: np.ndarray, covs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

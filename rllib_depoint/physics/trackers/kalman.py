@@ -17,13 +17,14 @@ from __future__ import annotations
 import numpy as np
 from scipy.stats import chi2
 
+from .base import GaussianTracker
 from .models import LinearModel
 
 #: chi-square probability of the innovation gate, fixed a priori (``physics.kalman``)
 GATE_PROBABILITY = 0.999
 
 
-class LinearKalmanTracker:
+class LinearKalmanTracker(GaussianTracker):
     """Kalman filter of one linear model for E envs and d axes; angles in degrees throughout.
 
     Before any match the prior is the model's ``p0`` with mean 0 (where episodes start)."""
@@ -56,28 +57,9 @@ class LinearKalmanTracker:
         return self.mean.shape[0]
 
     @property
-    def angle_deg(self) -> np.ndarray:
-        """Filtered de-pointing (E, d), degrees: the estimate given every match up to this step."""
-        return self.mean[..., 0]
-
-    @property
     def rate_deg_s(self) -> np.ndarray:
         """Filtered de-pointing rate (E, d), degrees per second."""
         return self.mean[..., 1]
-
-    @property
-    def angle_var_deg2(self) -> np.ndarray:
-        """Posterior variance (E, d) of the filtered angle, deg^2."""
-        return self.cov[..., 0, 0]
-
-    @property
-    def prior_angle_deg(self) -> np.ndarray:
-        """Predicted de-pointing (E, d), degrees, for the next match (before it is seen)."""
-        return self.prior_mean[..., 0]
-
-    @property
-    def prior_angle_var_deg2(self) -> np.ndarray:
-        return self.prior_cov[..., 0, 0]
 
     def correct(self, match_deg, var_deg2) -> np.ndarray:
         """Take one step's match (E, d), degrees, variance (E, d) or scalar, deg^2, into the prior: the
@@ -108,11 +90,3 @@ class LinearKalmanTracker:
         """The next step's prior from the posterior."""
         self.prior_mean = self.mean @ self.a.T
         self.prior_cov = self.a @ self.cov @ self.a.T + self.q
-
-    def step(self, match_deg, var_deg2) -> np.ndarray:
-        """``correct`` then ``predict``; returns per env whether the match lay inside the gate."""
-        ok = self.correct(match_deg, var_deg2)
-        self.predict()
-        return ok
-
-    update = step  # the historic name (``DepointingKalmanFilter.update``): take the match and predict

@@ -32,6 +32,7 @@ from scipy.signal import cont2discrete, freqz
 from scipy.stats import chi2
 
 from ..vehicle import ShipMotion, attitude_matrix
+from .base import GaussianTracker
 from .kalman import GATE_PROBABILITY
 
 #: oscillators per degree of freedom over an irregular sea's period band
@@ -74,7 +75,7 @@ def oscillator_model(ship: ShipMotion, n_oscillators: int = N_OSCILLATORS, coher
     return a, q, np.diag(p_diag), np.hstack(h_cols)
 
 
-class ShipOscillatorTracker:
+class ShipOscillatorTracker(GaussianTracker):
     """Kalman filter of the oscillator comb (module docstring) for E envs; estimates (E, d), degrees."""
 
     def __init__(self, ship: ShipMotion, num_envs: int = 1, n_oscillators: int = N_OSCILLATORS,
@@ -145,10 +146,3 @@ class ShipOscillatorTracker:
     def predict(self) -> None:
         self.prior_mean = self.mean @ self.a.T
         self.prior_cov = self.a @ self.cov @ self.a.T + self.q
-
-    def step(self, match_deg, var_deg2) -> np.ndarray:
-        ok = self.correct(match_deg, var_deg2)
-        self.predict()
-        return ok
-
-    update = step
