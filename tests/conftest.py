@@ -23,9 +23,16 @@ Fixtures:
 
 from __future__ import annotations
 
+import os
+import tempfile
 from pathlib import Path
 
 import pytest
+
+# the checkpoint-signing key (experiments/manifest_checks.py: $XDG_CONFIG_HOME/rllib-depoint/) of the
+# suite's trainings lives in a folder of the session's own, not in the user's ~/.config; set before any
+# Ray or subprocess starts, so that every `depoint` the tests run signs and checks with the same key
+os.environ["XDG_CONFIG_HOME"] = tempfile.mkdtemp(prefix="depoint-test-config-")
 
 ROOT = Path(__file__).resolve().parent.parent
 
