@@ -57,8 +57,6 @@ KNOWN_CYCLES = {
     # TD3Config moved to td3_config.py, which builds the algorithm class that imports it back (algorithm.py
     # re-exports the config); the algorithm/config split of issue 23 item 3 is to remove it
     ("policies.algorithm", "policies.td3_config"),
-    # policy.json's typed check and the export share scenario_summary (issue 22's policies/export_meta.py)
-    ("policies.export", "policies.export_meta"),
 }
 
 

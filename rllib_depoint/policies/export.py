@@ -33,6 +33,7 @@ from torch import nn
 
 from ..errors import UserInputError
 from ..outputs import sha256_file
+from .export_meta import check_policy_meta, scenario_summary
 from .nets import Actors, GRUEstimator, StateFeaturizer
 
 FORMAT = "depoint-policy"
@@ -104,26 +105,6 @@ def _module_config(m) -> dict[str, Any]:
         "action_dim": int(mc["action_dim"]),
         "input_index": None if mc.get("input_index") is None else [int(i) for i in mc["input_index"]],
     }
-
-
-def setting_of(scenario: dict[str, Any]) -> str:
-    """``project`` (offset actions around the measurement it observes) or ``paper`` (everything else)."""
-    act, obs = scenario.get("action", {}), scenario.get("observation", {})
-    return "project" if act.get("mode") == "offset" and obs.get("include_estimate") else "paper"
-
-
-def scenario_summary(scenario: dict[str, Any]) -> dict[str, Any]:
-    geo, act = scenario["geometry"], scenario["action"]
-    return {
-        "name": scenario["name"], "aut": scenario["aut"]["kind"], "dims": int(geo["dims"]),
-        "n_uavs": int(geo["n_uavs"]), "max_step_deg": float(geo["max_step_deg"]),
-        "action_mode": act["mode"], "action_base": act.get("base", "none"),
-        "offset_range_deg": float(act.get("offset_range_deg", 0.0)),
-        "include_estimate": bool(scenario.get("observation", {}).get("include_estimate", False)),
-        "history": int(scenario["episode"]["history"]), "setting": setting_of(scenario),
-    }
-
-
 
 
 def export_policy(source, folder: str | Path, *, scenario: Any = None, policy_name: str | None = None) -> Path:
@@ -205,8 +186,6 @@ def read_policy_meta(folder: str | Path) -> dict[str, Any]:
     for key in ("structure", "modules", "weights"):
         if key not in meta:
             raise UserInputError(f"{path}: field {key!r} missing")
-    from .export_meta import check_policy_meta
-
     check_policy_meta(meta, path)  # every field typed, before anything reads or copies it (ONNX metadata)
     return meta
 

@@ -89,11 +89,29 @@ class PolicyMeta(StrictModel):
     weights: WeightsMeta
 
 
+# the scenario's summary in policy.json: written by the export (export.py), checked here
+def setting_of(scenario: dict[str, Any]) -> str:
+    """``project`` (offset actions around the measurement it observes) or ``paper`` (everything else)."""
+    act, obs = scenario.get("action", {}), scenario.get("observation", {})
+    return "project" if act.get("mode") == "offset" and obs.get("include_estimate") else "paper"
+
+
+def scenario_summary(scenario: dict[str, Any]) -> dict[str, Any]:
+    geo, act = scenario["geometry"], scenario["action"]
+    return {
+        "name": scenario["name"], "aut": scenario["aut"]["kind"], "dims": int(geo["dims"]),
+        "n_uavs": int(geo["n_uavs"]), "max_step_deg": float(geo["max_step_deg"]),
+        "action_mode": act["mode"], "action_base": act.get("base", "none"),
+        "offset_range_deg": float(act.get("offset_range_deg", 0.0)),
+        "include_estimate": bool(scenario.get("observation", {}).get("include_estimate", False)),
+        "history": int(scenario["episode"]["history"]), "setting": setting_of(scenario),
+    }
+
+
 def check_policy_meta(meta: dict[str, Any], path: str | Path) -> None:
     """``ConfigError`` (exit 2) naming the field of ``policy.json`` at ``path`` that the schema refuses, or
     an ``action`` / ``scenario_summary`` that contradicts the ``scenario`` it was exported with."""
     from ..env.config import ScenarioConfig
-    from .export import scenario_summary
 
     where = str(path)
     typed = validate(PolicyMeta, meta, where)
