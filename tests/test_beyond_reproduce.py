@@ -77,3 +77,20 @@ def test_scheduled_kalman_widens_the_formation_with_the_scan():
     plain = BatchedDepointEnv(load_scenario(resolve("parabolic_1d", "scenario")), num_envs=1)
     ctl = ScheduledKalmanController(plain)
     assert ctl.formation_at(700) is ctl.offsets
+
+
+def test_table1_keeps_its_hand_written_analysis_on_rewrite(tmp_path):
+    """table1.md, like beyond_paper.md: a rerun of reproduce rewrites the table above the marker and keeps
+    what was written below it (the round-8 tracker comparison in docs/results/table1.md)."""
+    from rllib_depoint.experiments import reproduce_results as results
+
+    md = tmp_path / "table1.md"
+    md.write_text("old table\n\n" + results.ANALYSIS_MARKER + "\n\n## Hand-written\nkept text\n")
+    results._write_keeping_analysis(md, ["# new table", "| a |"])
+    text = md.read_text()
+    assert text.startswith("# new table\n| a |\n") and "old table" not in text
+    assert text.count(results.ANALYSIS_MARKER) == 1 and text.endswith("## Hand-written\nkept text\n")
+    old = tmp_path / "beyond_paper.md"  # the marker's earlier wording is still recognised
+    old.write_text("t\n\n" + results._OLD_MARKERS[0] + "\nanalysis\n")
+    results._write_keeping_analysis(old, ["new"])
+    assert old.read_text() == "new\n\n" + results.ANALYSIS_MARKER + "\nanalysis\n"

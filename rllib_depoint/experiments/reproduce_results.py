@@ -249,21 +249,38 @@ def _write_results(table: list[dict], results: Path, quick: bool, episodes: int)
             f"{_pm(r['gru_formation_start'], r['gru_formation_start_std'])} | "
             f"{_ratio(r['gru_vs_kalman_formation_start'])} | {scales['residual_scales_formation_start']} | "
             f"{r['seeds']} |")
-    (results / "table1.md").write_text("\n".join(lines) + "\n")
+    _write_keeping_analysis(results / "table1.md", lines)
     print("\n".join(lines))
+
+
+#: where a results file's generated table ends and its hand-written analysis begins (kept on rewrite)
+ANALYSIS_MARKER = "<!-- analysis: everything below is kept when depoint reproduce rewrites the table -->"
+#: the marker's earlier wording (beyond_paper.md of rounds 5-7), still recognised
+_OLD_MARKERS = ("<!-- analysis: everything below is kept when depoint reproduce --table beyond rewrites the table -->",)
+
+
+def _write_keeping_analysis(md: Path, lines: list[str]) -> None:
+    """Write the generated ``lines`` to ``md``, then the marker and whatever an existing ``md`` held below
+    its marker (the hand-written analysis of table1.md and beyond_paper.md survives a rerun)."""
+    kept = ""
+    if md.is_file():
+        old = md.read_text()
+        for marker in (ANALYSIS_MARKER, *_OLD_MARKERS):
+            if marker in old:
+                kept = old.split(marker, 1)[1]
+                break
+    md.write_text("\n".join(lines) + "\n\n" + ANALYSIS_MARKER + (kept if kept else "\n"))
 
 
 def _ratio(x) -> str:
     return "–" if x is None or x != x else f"{x:.3f}"
 
 
-#: where beyond_paper.md's generated table ends and its hand-written analysis begins (kept on rewrite)
-ANALYSIS_MARKER = "<!-- analysis: everything below is kept when depoint reproduce --table beyond rewrites the table -->"
 
 
 def _write_beyond(table: list[dict], results: Path, quick: bool, episodes: int) -> None:
     """docs/results/beyond_paper.{md,csv}: the issue-10 scenarios, the same columns as Table I without the
-    paper's; the analysis below ``ANALYSIS_MARKER`` in an existing file is kept."""
+    paper's; the analysis below ``ANALYSIS_MARKER`` in an existing file is kept (``_write_keeping_analysis``)."""
     import csv
 
     results.mkdir(parents=True, exist_ok=True)
@@ -272,10 +289,6 @@ def _write_beyond(table: list[dict], results: Path, quick: bool, episodes: int) 
                            restval=float("nan"), extrasaction="ignore")
         w.writeheader()
         w.writerows(table)
-    md = results / "beyond_paper.md"
-    kept = ""
-    if md.is_file() and ANALYSIS_MARKER in md.read_text():
-        kept = md.read_text().split(ANALYSIS_MARKER, 1)[1]
     lines = [f"# Beyond the paper: LEO passes, a scanned ESA, real UAVs, vehicle motion{' (quick)' if quick else ''}",
              "", "Command: `depoint reproduce --table beyond" + (" --quick" if quick else "")
              + f" --episodes {episodes}`; plots in `beyond/`: `curve_<row>.png` (learning curves, all seeds), "
@@ -304,6 +317,5 @@ def _write_beyond(table: list[dict], results: Path, quick: bool, episodes: int) 
             f"{_num(r['kalman'])} | {_num(r['follow'])} / {_num(r['follow_kalman'])} | "
             f"{_num(r['static'])} / {_num(r['static_kalman'])} | {_num(r['formation'])} | {_num(r['crb'])} | "
             f"{_num(r['floor'])} | {_ratio(r['gru_vs_kalman'])} | {r['seeds']} |")
-    text = "\n".join(lines) + "\n\n" + ANALYSIS_MARKER + (kept if kept else "\n")
-    md.write_text(text)
+    _write_keeping_analysis(results / "beyond_paper.md", lines)
     print("\n".join(lines))
