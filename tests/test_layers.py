@@ -52,8 +52,6 @@ KNOWN_VIOLATIONS = {
 
 # Module circles found today (the sorted modules of one strongly connected component), each with why.
 KNOWN_CYCLES = {
-    # the sweep schema and its corner checks call each other (issue 22's tune/corners.py)
-    ("tune.config", "tune.corners"),
     # TD3Config moved to td3_config.py, which builds the algorithm class that imports it back (algorithm.py
     # re-exports the config); the algorithm/config split of issue 23 item 3 is to remove it
     ("policies.algorithm", "policies.td3_config"),

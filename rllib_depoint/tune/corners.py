@@ -18,14 +18,15 @@ import itertools
 import math
 from typing import Any
 
+from ..errors import ConfigError
+from .distributions import Choice, IntRange, Layers, LogUniform, Uniform
+
 #: at most this many combinations per kind (policy, scenario): ~1-3 ms each
 MAX_CORNERS = 1024
 
 
 def corner_values(dist) -> list[Any]:
     """The values of a distribution its corners combine (see the module docstring)."""
-    from .config import Choice, IntRange, LogUniform, Uniform
-
     if isinstance(dist, (Uniform, LogUniform, IntRange)):
         return [dist.low, dist.high]
     if isinstance(dist, Choice):
@@ -36,8 +37,6 @@ def corner_values(dist) -> list[Any]:
 
 def corners(space: dict[str, Any]) -> list[dict[str, Any]]:
     """The combinations ``{field: value}`` of a kind's searched fields to check (module docstring)."""
-    from .config import Choice, Layers
-
     fields = list(space)
     values = {f: corner_values(space[f]) for f in fields}
     if math.prod(len(v) for v in values.values()) <= MAX_CORNERS:
@@ -57,8 +56,6 @@ def corners(space: dict[str, Any]) -> list[dict[str, Any]]:
 def check_corners(kind: str, space: dict[str, Any], loader, where: str) -> None:
     """Load the base ``kind`` (``loader(**values)``) at every corner of ``space``; ``ConfigError`` naming
     the searched fields and the corner that fails."""
-    from ..errors import ConfigError
-
     if len(space) < 2:
         return  # one field: its values alone, which check_fields tried first
     for corner in corners(space):
