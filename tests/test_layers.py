@@ -3,7 +3,7 @@
 Every ``import`` of a project module counts, at module level and inside functions alike (a function-level
 import hides a circle from Python, not from the design). A module may import its own layer or one below:
 
-    base (errors, resources, config_utils, outputs, argtypes, ray_runtime, ray_watchdog)
+    base (errors, resources, config_utils, outputs, argtypes, ray_runtime, ray_watchdog, mlflow_tracking)
       -> physics -> env -> policies | evaluation -> experiments | measure | learned_filter -> tune | tracking
       -> cli (cli, config_cli, and each package's cli_commands: its subcommands' argparse wiring)
 
@@ -25,7 +25,7 @@ PKG = ROOT / "rllib_depoint"
 # the layer of each top-level module or sub-package of rllib_depoint ("" is the package's __init__)
 LAYERS = {
     "": 0, "errors": 0, "resources": 0, "config_utils": 0, "outputs": 0, "argtypes": 0, "ray_runtime": 0,
-    "ray_watchdog": 0,
+    "ray_watchdog": 0, "mlflow_tracking": 0,
     "physics": 1,
     "env": 2,
     "policies": 3, "evaluation": 3,
@@ -38,11 +38,6 @@ LAYERS = {
 # Imports that break the rule today (importer -> imported, both rllib_depoint modules), each with why it
 # is still here. Remove an entry when its import goes (the test says so); the lists may never grow.
 KNOWN_VIOLATIONS = {
-    # mlflow_tracking belongs below experiments/ (issue 23, item 1): experiments import the tracker today,
-    # and tracking/ imports experiments/ (the registry evaluates runs)
-    ("experiments.reproduce", "tracking"),
-    ("experiments.reproduce", "tracking.mlflow_tracking"),
-    ("experiments.train", "tracking"),
     # reproduce loads its scenarios through the CLI's checked loader; it moves down when a scenario is
     # loaded once per command and passed as a typed object (issue 23, item 2)
     ("experiments.reproduce", "config_cli"),

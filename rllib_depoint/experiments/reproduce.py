@@ -18,6 +18,7 @@ from pathlib import Path
 
 from ..env.config import DEFAULT_SETTING
 from ..errors import UserInputError
+from ..mlflow_tracking import absolute_uri, check_tracking_uri, prepare_store
 from .reproduce_guard import check_results, check_runs, filled_rows
 from .reproduce_results import _archive_summaries, _row_result, _write_beyond, _write_plots, _write_results
 from .reproduce_rows import (
@@ -131,8 +132,6 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
         from ..config_cli import load_checked_scenario
         from ..policies import load_policy_config
         from ..ray_runtime import ray_session
-        from ..tracking import check_tracking_uri
-        from ..tracking.mlflow_tracking import absolute_uri, prepare_store
 
         uri = absolute_uri(check_tracking_uri(tracking_uri))  # Ray workers may run in another folder
         names = set()

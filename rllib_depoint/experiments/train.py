@@ -23,6 +23,7 @@ from typing import Any
 
 from ..env.settings import DEFAULT_SETTING
 from ..errors import UserInputError
+from ..mlflow_tracking import RunTracker, check_tracking_uri
 from . import checkpoints, manifest_checks
 from .references import REFERENCES_FILE, run_references
 from .run_folder import GATE_FILE, gate_chosen_for, read_run_config, write_json_atomic
@@ -160,7 +161,6 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
     from ..env.config import setting_name
     from ..outputs import fresh_run_folder
     from ..policies import load_policy_config, make_algorithm_config
-    from ..tracking import RunTracker, check_tracking_uri
 
     out = Path(out).resolve()  # RLlib's save_to_path reads a relative path as a URI without a scheme
     ckpt_root = out / "checkpoints"

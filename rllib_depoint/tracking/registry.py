@@ -41,8 +41,8 @@ import numpy as np
 
 from ..errors import UserInputError
 from ..evaluation.seeds import VALIDATION
+from ..mlflow_tracking import check_tracking_uri
 from .champion import CHAMPION, decide, format_scores, parse_scores
-from .mlflow_tracking import check_tracking_uri
 
 STANDARD_EPISODES = 100
 #: the score's name in the protocol tag: a champion scored under another metric is evaluated again
