@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import ConfigError, UserInputError
+from .experiments.scenario_input import load_checked_scenario  # noqa: F401 (the commands import it from here)
 
 KINDS = ("scenario", "policy", "setting", "sweep")
 
@@ -57,20 +58,6 @@ def setting_label(setting: str | None) -> str:
     from .env.config import setting_name
 
     return setting_name(setting)
-
-
-# ---------------------------------------------------------------------------- inputs before Ray starts
-def load_checked_scenario(source: Any, setting: str | None, n_uavs: int | None = None,
-                          env_set: dict[str, Any] | None = None):
-    """The scenario a command runs on: the YAML, the setting, then ``n_uavs`` / ``env_set``, validated
-    and its physics built (motion, patterns, pattern files): every bad input fails here, before Ray
-    starts or a folder is created.  The built physics is cached, so the env reuses it."""
-    from .env import load_scenario
-    from .env.scenario import build_scenario
-
-    cfg = load_scenario(source, setting=setting, n_uavs=n_uavs, **dict(env_set or {}))
-    build_scenario(cfg)
-    return cfg
 
 
 # ------------------------------------------------------------------------------------ config show

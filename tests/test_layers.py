@@ -38,9 +38,6 @@ LAYERS = {
 # Imports that break the rule today (importer -> imported, both rllib_depoint modules), each with why it
 # is still here. Remove an entry when its import goes (the test says so); the lists may never grow.
 KNOWN_VIOLATIONS = {
-    # reproduce loads its scenarios through the CLI's checked loader; it moves down when a scenario is
-    # loaded once per command and passed as a typed object (issue 23, item 2)
-    ("experiments.reproduce", "config_cli"),
     # a recorded flight's policy may be a registry model (issue 21's measure/, in progress)
     ("measure.chain", "tracking.registry"),
 }

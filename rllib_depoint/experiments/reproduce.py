@@ -31,6 +31,7 @@ from .reproduce_rows import (
     _scenario_file,
 )
 from .run_folder import GATE_FILE
+from .scenario_input import load_checked_scenario
 
 
 def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, results: Path, parallel: int,
@@ -129,7 +130,6 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
         return table
 
     if not report_only and jobs:
-        from ..config_cli import load_checked_scenario
         from ..policies import load_policy_config
         from ..ray_runtime import ray_session
 
