@@ -37,10 +37,7 @@ LAYERS = {
 
 # Imports that break the rule today (importer -> imported, both rllib_depoint modules), each with why it
 # is still here. Remove an entry when its import goes (the test says so); the lists may never grow.
-KNOWN_VIOLATIONS = {
-    # a recorded flight's policy may be a registry model (issue 21's measure/, in progress)
-    ("measure.chain", "tracking.registry"),
-}
+KNOWN_VIOLATIONS: set[tuple[str, str]] = set()  # none left (issue 23)
 
 # Module circles found today (the sorted modules of one strongly connected component), each with why.
 KNOWN_CYCLES = {

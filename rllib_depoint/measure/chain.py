@@ -18,6 +18,7 @@ import numpy as np
 
 from ..env.batched import BatchedDepointEnv
 from ..errors import UserInputError
+from ..experiments.registered_policy import downloaded_policy
 from .format import Session
 
 #: ``--power-unit``: ``auto`` (the file's units, with the linear-power heuristic), ``db``, ``w`` (linear watts,
@@ -55,8 +56,6 @@ def load_measuring_policy(source: str, start: str = "random", tracking_uri: str 
     if start not in ("random", "formation"):
         raise UserInputError(f"start {start!r}: allowed random, formation")
     if str(source).startswith("models:"):
-        from ..tracking.registry import downloaded_policy
-
         with downloaded_policy(str(source), tracking_uri) as (folder, _mv):
             policy = load_policy(folder)  # read into memory: the download may go
         scenario = policy.meta.get("scenario")

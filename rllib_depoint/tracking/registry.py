@@ -29,7 +29,6 @@ import contextlib
 import hashlib
 import importlib.metadata as md
 import json
-import os
 import re
 import shutil
 import tempfile
@@ -41,7 +40,14 @@ import numpy as np
 
 from ..errors import UserInputError
 from ..evaluation.seeds import VALIDATION
-from ..mlflow_tracking import check_tracking_uri
+from ..experiments.registered_policy import (  # noqa: F401 (downloaded_policy, parse_model_uri: read from here)
+    download_policy,
+    downloaded_policy,
+    is_missing,
+    parse_model_uri,
+    registry_client,
+    resolve_model_version,
+)
 from .champion import CHAMPION, decide, format_scores, parse_scores
 
 STANDARD_EPISODES = 100
@@ -50,7 +56,6 @@ METRIC = "measurement_rmse_deg"
 EXPERIMENT = "depoint/registry"
 T = "depoint."  # tag prefix
 _NAME_OK = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
-_URI = re.compile(r"^models:/(?P<name>[^/@]+)(?:@(?P<alias>[^/@]+)|/(?P<version>[0-9]+))$")
 #: what the served model needs at import time (pinned to this environment's versions)
 _RUNTIME = ("mlflow", "torch", "numpy", "safetensors", "ray", "gymnasium", "pydantic", "PyYAML", "scipy", "rich",
             "psutil")
@@ -80,81 +85,6 @@ def check_model_name(name: str) -> str:
         raise UserInputError(f"--name {name!r}: a registered model name is 1-128 letters, digits, '.', '_' or "
                              f"'-', starting with a letter or digit")
     return name
-
-
-def parse_model_uri(uri: str) -> tuple[str, str | None, str | None]:
-    """(name, alias, version) of ``models:/<name>@<alias>`` or ``models:/<name>/<version>``."""
-    m = _URI.match(uri or "")
-    if not m:
-        raise UserInputError(f"model URI {uri!r} is malformed: expected models:/<name>@<alias> (e.g. "
-                             f"models:/depoint-parabolic-1d-2uav@{CHAMPION}) or models:/<name>/<version>")
-    return m["name"], m["alias"], m["version"]
-
-
-def _client(tracking_uri: str | None):
-    import mlflow
-    from mlflow.tracking import MlflowClient
-
-    uri = check_tracking_uri(tracking_uri)
-    if uri.lower() == "none":
-        raise UserInputError("the model registry needs a tracking URI (--tracking-uri or MLFLOW_TRACKING_URI), "
-                             "not 'none'")
-    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
-    mlflow.set_tracking_uri(uri)
-    mlflow.set_registry_uri(uri)
-    return MlflowClient(tracking_uri=uri, registry_uri=uri), uri
-
-
-def _missing(exc) -> bool:
-    return getattr(exc, "error_code", "") in ("RESOURCE_DOES_NOT_EXIST", "NOT_FOUND", "INVALID_PARAMETER_VALUE")
-
-
-def resolve_model_version(uri: str, tracking_uri: str | None = None):
-    """The ``ModelVersion`` a model URI names; ``UserInputError`` for an unknown name, alias or version."""
-    from mlflow.exceptions import MlflowException
-
-    name, alias, version = parse_model_uri(uri)
-    client, store = _client(tracking_uri)
-    try:
-        model = client.get_registered_model(name)
-    except MlflowException as exc:
-        if not _missing(exc):
-            raise
-        known = sorted(m.name for m in client.search_registered_models(max_results=200))
-        raise UserInputError(f"model URI {uri!r}: no registered model {name!r} in {store} (registered: "
-                             f"{', '.join(known) or 'none'})") from None
-    try:
-        if alias is not None:
-            return client.get_model_version_by_alias(name, alias)
-        return client.get_model_version(name, version)
-    except MlflowException as exc:
-        if not _missing(exc):
-            raise
-        what = f"alias {alias!r}" if alias is not None else f"version {version}"
-        aliases = sorted(getattr(model, "aliases", {}) or {})
-        raise UserInputError(f"model URI {uri!r}: registered model {name!r} has no {what} (aliases: "
-                             f"{', '.join(aliases) or 'none'})") from None
-
-
-def download_policy(uri: str, dst: Path, tracking_uri: str | None = None) -> tuple[Path, Any]:
-    """Download a registered version's artifacts into ``dst``; returns (safe policy folder, ModelVersion).
-    Nothing of the download is executed: only ``policy.json`` / ``policy.safetensors`` are read later."""
-    import mlflow
-    from mlflow.exceptions import MlflowException
-
-    from ..policies.export import is_policy_folder
-
-    mv = resolve_model_version(uri, tracking_uri)
-    _, store = _client(tracking_uri)
-    dst.mkdir(parents=True, exist_ok=True)
-    try:  # only the policy export: the model's code is not needed (and not run) to evaluate or export it
-        folder = Path(mlflow.artifacts.download_artifacts(
-            artifact_uri=f"models:/{mv.name}/{mv.version}/artifacts/policy", dst_path=str(dst), tracking_uri=store))
-    except MlflowException as exc:
-        raise UserInputError(f"{uri!r} (version {mv.version}) holds no depoint policy export ({exc.message})") from None
-    if not is_policy_folder(folder):
-        raise UserInputError(f"{uri!r} (version {mv.version}) holds no depoint policy export")
-    return folder, mv
 
 
 # -------------------------------------------------------------------------------------- evaluation
@@ -280,7 +210,7 @@ def register_run(run: str | Path, name: str | None = None, tracking_uri: str | N
 
     from ..policies.export import read_policy_meta, scenario_summary
 
-    client, store = _client(tracking_uri)
+    client, store = registry_client(tracking_uri)
     with tempfile.TemporaryDirectory(prefix="depoint-register-") as tmp:
         work = Path(tmp)
         folder, ckpt, run_dir, saved = _run_policy_folder(run, work)
@@ -301,7 +231,7 @@ def register_run(run: str | Path, name: str | None = None, tracking_uri: str | N
                     raise UserInputError(f"registered model {name!r} holds policies with {key}={have!r}; this run "
                                          f"has {value!r}: register it under another --name")
         except MlflowException as exc:
-            if not _missing(exc):
+            if not is_missing(exc):
                 raise
             model = None
 
@@ -380,13 +310,3 @@ def register_run(run: str | Path, name: str | None = None, tracking_uri: str | N
             raise
         return Registration(name, str(mv.version), score["rmse_deg"], better, reason,
                             None if champ is None else str(champ.version), f"models:/{name}/{mv.version}")
-
-
-@contextlib.contextmanager
-def downloaded_policy(uri: str, tracking_uri: str | None = None):
-    """``with downloaded_policy("models:/<name>@champion") as (folder, mv):`` -- a temp copy, removed after."""
-    tmp = Path(tempfile.mkdtemp(prefix="depoint-model-"))
-    try:
-        yield download_policy(uri, tmp, tracking_uri)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
