@@ -54,12 +54,22 @@ ROWS = {
                    "beyond_paper.md, GRU, 3 seeds x 50 test episodes", 0.1010, {"estimator.matcher": "fast"}),
     "2d_2uav": Row("2D dish, 2 UAVs, unknown level (Table I 2D 2UAVs)", "parabolic_2d", 2, 0.4924,
                    "table1.md, GRU, formation starts, 3 seeds x 200 test episodes", 0.7454),
+    "leo_2d": Row("LEO 550 km zenith pass, 2D dish, 3 UAVs at 200 m", "leo_550_dish", 3, 0.1004,
+                  "beyond_paper.md, GRU, 3 seeds x 50 test episodes", 0.0659),
+    "real_uav_1d": Row("Real UAVs (limits, RTK, gusts, 1 m), 1D dish, 2 UAVs", "real_uav_1d", 2, 0.0258,
+                       "beyond_paper.md, GRU (retrained), 3 seeds x 50 test episodes", 0.0256),
+    "esa_2d": Row("ESA 24x24 scanned -50..+50 deg, 3 UAVs at 50 m", "esa_scan_2d", 3, 0.0610,
+                  "beyond_paper.md, GRU, 3 seeds x 50 test episodes", 0.0607),
+    "2d_2uav_cal": Row("2D dish, 2 UAVs, calibrated level (Table I 2D 2UAVs, calibrated)", "parabolic_2d", 2,
+                       0.0555, "table1.md, GRU, formation starts, 3 seeds x 200 test episodes", 0.0555,
+                       {"estimator.gain_offset": "calibrated"}),
 }
 
 
 #: each row's model-based limit (a column, not a competitor): a Bayes filter given the scenario's true
 #: dynamics; for the ambiguous 2D row the particle filter on the raw powers already there
-LIMIT_OF = {"land_1d": "vehicle_imm", "ship_2d": "ship_oscillators", "2d_2uav": "bayes_powers"}
+LIMIT_OF = {"land_1d": "vehicle_imm", "ship_2d": "ship_oscillators", "2d_2uav": "bayes_powers",
+            "2d_2uav_cal": "bayes_powers"}
 
 
 def config(row: Row):
