@@ -40,11 +40,7 @@ LAYERS = {
 KNOWN_VIOLATIONS: set[tuple[str, str]] = set()  # none left (issue 23)
 
 # Module circles found today (the sorted modules of one strongly connected component), each with why.
-KNOWN_CYCLES = {
-    # TD3Config moved to td3_config.py, which builds the algorithm class that imports it back (algorithm.py
-    # re-exports the config); the algorithm/config split of issue 23 item 3 is to remove it
-    ("policies.algorithm", "policies.td3_config"),
-}
+KNOWN_CYCLES: set[tuple[str, ...]] = set()  # none left (issue 23)
 
 
 def _module_name(path: Path) -> str:

@@ -1,4 +1,5 @@
-"""``TD3Config``: the settings of GRU-TD3 (policies/algorithm.py has the algorithm, ``TD3``).
+"""``TD3Config``: the settings of GRU-TD3, and ``TD3``, the algorithm they build (its training loop:
+``TD3Training`` in td3_training.py), side by side as in RLlib's SAC.
 
 Its TD3 and GRU defaults come from the typed policy schema (``TD3Settings()`` / ``EstimatorSettings()`` in
 policies/config.py); ``validate()`` rejects RLlib settings this TD3 does not honour instead of ignoring them.
@@ -26,6 +27,7 @@ from .env_runners import TD3MultiAgentEnvRunner, TD3SingleAgentEnvRunner
 from .learner import TEAM_CRITIC_ID, TD3TorchLearner
 from .nets import ObsLayout, StateFeaturizer
 from .rl_modules import TD3ActorRLModule, TD3TorchRLModule, TeamCriticRLModule
+from .td3_training import TD3Training
 
 _OBS_LIMIT = 1e4
 
@@ -42,8 +44,6 @@ class TD3Config(AlgorithmConfig):
     """TD3 (Fujimoto et al. 2018 defaults) with a GRU de-pointing estimator; see ``training()``."""
 
     def __init__(self, algo_class=None):
-        from .algorithm import TD3  # the algorithm module imports this one
-
         super().__init__(algo_class=algo_class or TD3)
         # --- TD3 (Fujimoto 2018) and the GRU estimator (estimator_config): the defaults of the typed
         # policy schema, TD3Settings() / EstimatorSettings() in policies/config.py, the one source the
@@ -294,3 +294,12 @@ class TD3Config(AlgorithmConfig):
 def _rllib_defaults() -> AlgorithmConfig:
     """RLlib's defaults of the settings ``TD3Config.validate`` checks (a plain ``AlgorithmConfig``)."""
     return AlgorithmConfig()
+
+
+class TD3(TD3Training):
+    """GRU-TD3 (td3_training.py has its training loop), with ``TD3Config`` as its default config."""
+
+    @classmethod
+    @override(TD3Training)
+    def get_default_config(cls) -> TD3Config:
+        return TD3Config()
