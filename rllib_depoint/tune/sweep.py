@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import UserInputError
-from ..tracking.mlflow_tracking import absolute_uri, check_tracking_uri
+from ..mlflow_tracking import absolute_uri, check_tracking_uri
 from .config import SweepConfig, load_sweep
 from .evaluation import METRIC_PREFIX, METRICS
 from .results import (  # noqa: F401  (the results' names, importable from here as before the split)

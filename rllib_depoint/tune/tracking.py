@@ -31,7 +31,7 @@ from typing import Any
 from ray.rllib.callbacks.callbacks import RLlibCallback
 from ray.tune import Callback
 
-from ..tracking.mlflow_tracking import TAG_HOST, TAG_PID, TAG_PID_START, _process_start
+from ..mlflow_tracking import TAG_HOST, TAG_PID, TAG_PID_START, _process_start
 
 TAG_SWEEP = "depoint.sweep"
 TAG_SWEEP_DIR = "depoint.sweep_dir"
