@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Annotated, Any, TypeVar, get_args
 
 import yaml
 from pydantic import AllowInfNan, BaseModel, ConfigDict, ValidationError
 
-from .errors import ConfigError
+from .errors import ConfigError, UserInputError
 
 M = TypeVar("M", bound=BaseModel)
 
@@ -267,3 +268,22 @@ def validate(model: type[M], data: dict[str, Any], source: str) -> M:
         return model.model_validate(data)
     except ValidationError as exc:
         raise ConfigError(_format_errors(exc, source, model)) from None
+
+
+def read_format_json(path: Path, fmt: str, version: int, what: str, hint: str = "") -> dict[str, Any]:
+    """A JSON file of this project's formats (an exported policy, a recorded session's sidecar): an object
+    whose ``format`` is ``fmt`` and ``format_version`` is ``version``; ``UserInputError`` naming the file
+    and the field otherwise (``what``: what the file is, for the message; ``hint``: what to do about an
+    unsupported version)."""
+    try:
+        meta = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise UserInputError(f"{path}: unreadable {what} ({exc})") from None
+    if not isinstance(meta, dict) or meta.get("format") != fmt:
+        found = meta.get("format") if isinstance(meta, dict) else None
+        raise UserInputError(f"{path}: not a {what} (format {found!r}, expected {fmt!r})")
+    if meta.get("format_version") != version:
+        raise UserInputError(f"{path}: format_version {meta.get('format_version')!r} is not supported by this "
+                             f"version of depoint (supported: {version}){hint}")
+    return meta
+

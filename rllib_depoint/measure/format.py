@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config_utils import read_format_json
 from ..errors import UserInputError
 
 FORMAT = "depoint-session"
@@ -167,15 +168,7 @@ def _read_sidecar(path: Path) -> dict:
     if not side.is_file():
         raise UserInputError(f"{path}: its sidecar {side.name} is missing (format, format_version, aut, n_uavs, "
                              f"dims, units: docs/measurement.md)")
-    try:
-        meta = json.loads(side.read_text())
-    except (OSError, ValueError) as exc:
-        raise UserInputError(f"{side}: unreadable JSON ({exc})") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise UserInputError(f"{side}: format {meta.get('format') if isinstance(meta, dict) else None!r}: "
-                             f"expected {FORMAT!r}")
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise UserInputError(f"{side}: format_version {meta.get('format_version')!r}: supported {FORMAT_VERSION}")
+    meta = read_format_json(side, FORMAT, FORMAT_VERSION, "recorded session's sidecar")
     for key, allowed in (("n_uavs", None), ("dims", (1, 2))):
         v = meta.get(key)
         if not isinstance(v, int) or isinstance(v, bool) or v < 1 or (allowed and v not in allowed):

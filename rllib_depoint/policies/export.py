@@ -31,6 +31,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from ..config_utils import read_format_json
 from ..errors import UserInputError
 from ..outputs import sha256_file
 from .export_meta import check_policy_meta, scenario_summary
@@ -173,16 +174,7 @@ def read_policy_meta(folder: str | Path) -> dict[str, Any]:
     path = folder / JSON_NAME
     if not path.is_file():
         raise UserInputError(f"{str(folder)!r} is not an exported policy (no {JSON_NAME})")
-    try:
-        meta = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise UserInputError(f"{path}: unreadable policy description ({exc})") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise UserInputError(f"{path}: not a depoint policy export (format {meta.get('format') if isinstance(meta, dict) else None!r}, "
-                             f"expected {FORMAT!r})")
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise UserInputError(f"{path}: format_version {meta.get('format_version')!r} is not supported by this "
-                             f"version of depoint (supported: {FORMAT_VERSION}); export it again")
+    meta = read_format_json(path, FORMAT, FORMAT_VERSION, "depoint policy export", "; export it again")
     for key in ("structure", "modules", "weights"):
         if key not in meta:
             raise UserInputError(f"{path}: field {key!r} missing")
