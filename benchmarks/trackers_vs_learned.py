@@ -127,7 +127,7 @@ def report(out: Path) -> str:
             x = np.array(s["per_episode_rmse_deg"])
             paired = "–"
             if base is not None and base.size == x.size and name != "kalman":
-                d = x / base.mean() - 1
+                d = (x - base) / base.mean()  # per-episode differences on the same draws: paired
                 paired = f"{100 * d.mean():+.1f} % ± {100 * d.std(ddof=1) / np.sqrt(d.size):.1f}"
             p = ", ".join(f"{k} {v}" for k, v in s["params"].items()) or "–"
             if name in LIMITS:
