@@ -220,8 +220,11 @@ def test_sweep_runs_trials_and_best_reproduces(tmp_path, ray_session, capsys, mo
     assert run_cfg["scenario"]["action"]["mode"] == "offset" and run_cfg["steps"] == results[best_id][-1][
         "num_env_steps_sampled_lifetime"]
 
+    # the best trial's checkpoint (an RLlib pickle) is unpickled only when the user says it is trusted
+    assert main(["sweep", "--best", str(out), "--export", str(tmp_path / "untrusted_run")]) == 2
+    assert not (tmp_path / "untrusted_run").exists()
     # the best trial's checkpoint as a run folder, scored on test episodes by depoint evaluate
-    assert main(["sweep", "--best", str(out), "--export", str(tmp_path / "best_run"),
+    assert main(["sweep", "--best", str(out), "--export", str(tmp_path / "best_run"), "--trust-pickle",
                  "--plots", str(tmp_path / "plots")]) == 0
     assert main(["evaluate", str(tmp_path / "best_run"), "--split", "test", "--episodes", "2",
                  "--baselines", "static"]) == 0

@@ -24,7 +24,11 @@ def add_sweep_parser(sub) -> argparse.ArgumentParser:
     s.add_argument("--best", metavar="OUT", default=None,
                    help="print the trials of OUT, its best trial and the depoint train command for it")
     s.add_argument("--export", metavar="RUN", default=None,
-                   help="with --best: write the best trial's checkpoint as a run folder for depoint evaluate")
+                   help="with --best: write the best trial's checkpoint as a run folder for depoint evaluate "
+                        "(needs --trust-pickle: a Tune trial checkpoint is RLlib's pickle format)")
+    s.add_argument("--trust-pickle", action="store_true",
+                   help="with --export: unpickle the best trial's RLlib checkpoint (only for a sweep folder "
+                        "you ran yourself); the run folder it writes holds the safe policy export")
     s.add_argument("--plots", metavar="DIR", default=None,
                    help="with --best: write the metric-per-trial plot and Optuna's parameter importances")
     s.set_defaults(func=cmd_sweep)
@@ -44,6 +48,11 @@ def cmd_sweep(args) -> int:
     if args.best:
         sw.print_summary(Path(args.best))
         if args.export:
+            if not args.trust_pickle:  # issue 22: nothing is unpickled unless the user says it is trusted
+                raise UserInputError(f"--export: the best trial's checkpoint in {args.best!r} is an RLlib "
+                                     f"checkpoint (a pickle) that loading would execute; pass --trust-pickle "
+                                     f"if this sweep folder is yours (the run folder written then loads from "
+                                     f"safetensors + JSON only)")
             sw.export_best(Path(args.best), Path(args.export))
         if args.plots:
             from .report import write_plots
