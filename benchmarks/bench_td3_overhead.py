@@ -284,7 +284,7 @@ def main(argv=None) -> dict:
 
     torch.set_num_threads(1)
     load0 = os.getloadavg()
-    print(f"bench_td3: {args.rounds} interleaved rounds; {args.updates} updates and {args.steps} env steps per side "
+    print(f"bench_td3_overhead: {args.rounds} interleaved rounds; {args.updates} updates and {args.steps} env steps per side "
           f"and round; python {platform.python_version()}, torch {torch.__version__}, {os.cpu_count()} CPUs, "
           f"load average {load0[0]:.1f} / {load0[1]:.1f} / {load0[2]:.1f} (1 / 5 / 15 min)", flush=True)
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
