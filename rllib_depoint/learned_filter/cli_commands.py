@@ -17,7 +17,8 @@ def cmd_filter_train(args) -> int:
     cfg = load_checked_scenario(args.env, args.setting, n_uavs=args.n_uavs, env_set=dict(args.env_set))
     s = TrainSettings(train_episodes=args.train_episodes, val_episodes=args.val_episodes, hidden=args.hidden,
                       max_minutes=args.max_minutes, max_epochs=args.max_epochs, seed=args.seed, threads=args.threads,
-                      random_start_fraction=args.random_start_fraction, lr=args.lr, patience=args.patience)
+                      random_start_fraction=args.random_start_fraction, lr=args.lr, patience=args.patience,
+                      lr_schedule=args.lr_schedule)
     with output_dir(Path(args.out), "filter", overwrite=args.overwrite) as tmp:
         train_filter(cfg, tmp, s, Path(args.cache))
     return 0
@@ -77,6 +78,9 @@ def add_parsers(sub, scenario_file) -> None:
     t.add_argument("--random-start-fraction", type=finite_float(0.0, 1.0), default=0.5,
                    help="share of training batches from the paper's random UAV starts (default 0.5)")
     t.add_argument("--lr", type=positive_finite_float, default=2e-3, help="Adam step size (default 0.002)")
+    t.add_argument("--lr-schedule", choices=["plateau", "cosine"], default="plateau",
+                   help="plateau (default): x0.3 when validation stalls for half the patience; cosine: decay to 0 "
+                        "over --max-epochs")
     t.add_argument("--patience", type=positive_int, default=4,
                    help="validations (4 per epoch) without improvement before stopping (default 4)")
     t.add_argument("--seed", type=non_negative_int, default=0, help="torch / batching seed (not the data's)")

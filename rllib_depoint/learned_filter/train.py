@@ -37,6 +37,9 @@ class TrainSettings:
     chunk_steps: int = 50  # truncated BPTT length
     batch_episodes: int = 32
     lr: float = 2e-3
+    #: "plateau": x0.3 once validation stalls for half the patience; "cosine": a cosine decay to 0 over
+    #: ``max_epochs`` (the step size that let the first epochs move fast stops stirring the end's minimum)
+    lr_schedule: str = "plateau"
     max_epochs: int = 30
     patience: int = 4  # validations without improvement before stopping
     validations_per_epoch: int = 4
@@ -56,6 +59,11 @@ def episode_rmse_deg(estimate_deg: np.ndarray, truth_deg: np.ndarray, rows: np.n
     """Per-episode RMSE (n,), degrees, of the error norm over the scored rows; arrays (n, T, d)."""
     err = np.linalg.norm(estimate_deg[:, rows] - truth_deg[:, rows], axis=-1)
     return np.sqrt(np.mean(err**2, axis=1))
+
+
+def cosine_lr(lr: float, step: int, total_steps: int) -> float:
+    """The cosine schedule's step size at ``step`` of ``total_steps``: ``lr`` at 0, ``lr`` / 2 halfway, 0 at the end."""
+    return 0.5 * lr * (1.0 + np.cos(np.pi * min(step, total_steps) / max(total_steps, 1)))
 
 
 def data_key(cfg: ScenarioConfig, split: str, n: int, explore: bool, random_start_fraction: float) -> str:
@@ -115,12 +123,16 @@ def train_filter(cfg: ScenarioConfig, out: Path, settings: TrainSettings, cache_
             "state": {k: v.clone() for k, v in model.state_dict().items()}}
     log(f"validation: tracker {tracker_val:.5f} deg; untrained filter {best['val_rmse_deg']:.5f} deg")
     history, stale, t0 = [], 0, time.time()
-    groups_per_check = max(1, -(-n // s.batch_episodes) // s.validations_per_epoch)
+    groups_per_epoch = -(-n // s.batch_episodes)
+    groups_per_check = max(1, groups_per_epoch // s.validations_per_epoch)
     done = False
     for epoch in range(s.max_epochs):
         perm = rng.permutation(n)
         groups = [perm[i:i + s.batch_episodes] for i in range(0, n, s.batch_episodes)]
         for gi, g in enumerate(groups):
+            if s.lr_schedule == "cosine":
+                for pg in opt.param_groups:
+                    pg["lr"] = cosine_lr(s.lr, epoch * groups_per_epoch + gi, s.max_epochs * groups_per_epoch)
             model.train()
             state, idx = None, torch.from_numpy(g)
             xb, yb = x[idx], y[idx]
@@ -146,7 +158,7 @@ def train_filter(cfg: ScenarioConfig, out: Path, settings: TrainSettings, cache_
                 stale = 0
             else:
                 stale += 1
-                if stale == s.patience // 2:  # halfway to stopping: a smaller step first
+                if stale == s.patience // 2 and s.lr_schedule == "plateau":  # halfway to stopping: a smaller step first
                     for pg in opt.param_groups:
                         pg["lr"] *= 0.3
             if stale >= s.patience or time.time() - t0 > 60 * s.max_minutes:
