@@ -36,6 +36,7 @@ def test_consistent_kalman_filter_reads_consistent():
     assert out["nis_per_axis"][0] == pytest.approx(1.0, abs=0.05)
     assert all(abs(v) < 0.03 for v in out["innovation_autocorrelation"].values())
     assert abs(out["linear_share_explained"]) < 0.02  # the optimal filter's error is not predictable
+    assert abs(out["linear_share_explained_val_halves"]) < 0.05
 
 
 def test_overconfident_measurement_shows_in_nis():
@@ -43,6 +44,7 @@ def test_overconfident_measurement_shows_in_nis():
     out = diagnose(train, val, start_step=50, lags=3)
     assert out["nis_per_axis"][0] > 2.0
     assert out["linear_share_explained"] > 0.02  # a filter of its inputs can undo the wrong gain
+    assert out["linear_share_explained_val_halves"] > 0.02
 
 
 def test_lagged_and_autocorrelation_shapes():

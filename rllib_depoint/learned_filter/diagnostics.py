@@ -9,7 +9,9 @@ of ``depoint filter train`` (never on test episodes).
   consistent filter; structure here is motion the model does not describe.
 * **the tracker's error** (truth - posterior): its RMS, and the share of its variance a linear (ridge)
   regression on the step's inputs and their last ``lags`` values explains on the validation episodes,
-  fitted on the training episodes: what even a linear filter of the inputs would recover.
+  fitted on the training episodes: what even a linear filter of the inputs would recover; and the same
+  fitted on half the validation episodes and scored on the other half (the training data's exploration
+  residual and random starts shift the inputs' distribution, which a linear fit extrapolates badly).
 
     python -m rllib_depoint.learned_filter.diagnostics TRAIN.npz VAL.npz [--start-step 50]
 """
@@ -82,6 +84,8 @@ def diagnose(train: dict, val: dict, start_step: int = 50, lags: int = 5, max_tr
         "tracker_error_rms_deg": float(np.sqrt(np.mean(np.sum(err**2, axis=-1)))),
         "tracker_error_autocorrelation": {k: round(v, 3) for k, v in autocorrelation(err, (1, 5, 20, 50)).items()},
         "linear_share_explained": round(linear_share(small, val, rows, lags), 3),
+        "linear_share_explained_val_halves": round(linear_share({k: v[0::2] for k, v in val.items()},
+                                                                {k: v[1::2] for k, v in val.items()}, rows, lags), 3),
     }
 
 
