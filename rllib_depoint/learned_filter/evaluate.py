@@ -20,7 +20,7 @@ import numpy as np
 from ..env.batched import BatchedDepointEnv
 from ..env.config import load_scenario
 from ..errors import UserInputError
-from ..evaluation.tracker_baselines import TRACKER_BASELINES, score_tracker, tracker_parameters
+from ..evaluation.tracker_baselines import MODEL_LIMITS, TRACKER_BASELINES, score_tracker, tracker_parameters
 from .data import collect
 from .model import load_filter
 from .train import episode_rmse_deg, scored_rows
@@ -73,6 +73,9 @@ def evaluate_filter(folder: str | Path, episodes: int, split: str = "test", trac
         "strongest_classical": strongest,
         "vs_strongest": paired(learned, per_episode[strongest]),
         "vs": {n: paired(learned, per_episode[n]) for n in classical},
+        # the model-based limits flown on these episodes (a column, not a competitor: not in "strongest")
+        "vs_limit": {n: {"mean_rmse_deg": float(v.mean()), **paired(learned, v)}
+                     for n, v in stored_limits(scores, episodes, split).items()},
         "filter_val_rmse_deg": meta.get("training", {}).get("val_rmse_deg"),
         "wall_s": times,
     }
@@ -96,6 +99,20 @@ def _stored_scores(path, episodes: int, split: str, params: dict) -> dict[str, n
     return out
 
 
+def stored_limits(path, episodes: int, split: str) -> dict[str, np.ndarray]:
+    """Per-episode test RMSEs of the model-based limits (``MODEL_LIMITS``, given the scenario's own
+    dynamics, nothing tuned) in a scores JSON that holds at least ``episodes`` of them; read, never flown
+    here (benchmarks/trackers_vs_learned.py --trackers vehicle_imm flies them)."""
+    if path is None or split != "test":
+        return {}
+    try:
+        scores = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise UserInputError(f"--scores {path}: not a scores JSON ({exc})") from exc
+    return {n: np.asarray(scores[n]["per_episode_rmse_deg"][:episodes], float) for n in MODEL_LIMITS
+            if n in scores and len(scores[n].get("per_episode_rmse_deg", [])) >= episodes}
+
+
 def format_result(r: dict) -> str:
     """The result as a few readable lines."""
     lines = [f"{r['scenario']} ({r['n_uavs']} UAVs), {r['episodes']} {r['split']} episodes from seed "
@@ -108,4 +125,7 @@ def format_result(r: dict) -> str:
     s = r["vs_strongest"]
     lines.append(f"strongest classical: {r['strongest_classical']}; learned / strongest = {s['ratio']:.3f} "
                  f"({(1 - s['ratio']) * 100:+.1f} % below)")
+    for n, v in r.get("vs_limit", {}).items():
+        lines.append(f"model-based limit {n}: {v['mean_rmse_deg']:.5f}; learned / limit = {v['ratio']:.3f} "
+                     f"(learned - limit {v['diff_deg']:+.5f} +- {v['paired_se_deg']:.5f} paired SE)")
     return "\n".join(lines)
