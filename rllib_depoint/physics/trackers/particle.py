@@ -16,6 +16,22 @@ weights w_n = 1 / sigma_n^2, the marginal likelihood over a flat prior on c is
 (c* the weighted ML level); a calibrated level (``known_offset``) has c = 0.  Resampling is systematic,
 per env, when the effective sample size falls below half the particles.
 
+Roughening (``roughening`` > 0: a regularised particle filter, Musso, Oudjane & Le Gland 2001, with Liu &
+West's 2001 shrinkage): after resampling, each copy x of a parent is moved to a x + (1 - a) m + h L z, z ~
+N(0, I), with m and L L^T the weighted mean and covariance of the cloud before resampling, h =
+``roughening`` x Silverman's bandwidth (4 / (P (D + 2)))^(1 / (D + 4)) (D the state's size) and a =
+sqrt(1 - h^2): the copies are distinct and the cloud keeps its mean and covariance (a plain kernel, a = 1,
+adds h^2 of the covariance at every resampling, here nearly every step).  (A copy keeps its parent's
+level statistics.)  Why it was tried: on the 2-UAV 2D row with an unknown level the likelihood is sharp
+along the pair and flat across it, resampling duplicates a few parents every step, and on the episode
+that lost lock the cloud's spread had collapsed below its error (0.01-0.06 deg against 1-3 deg) while it
+followed a wrong hypothesis out of the beam.  Measured there (50 validation episodes, 1000 particles, q
+x4) it does not pay: mean 1.13 deg, median 0.30, 6 lost locks with roughening 1 (plain kernel: mean 1.04,
+median 0.38) against 0.35, 0.19 and 1 lost lock without.  The posterior is a curved, at times two-lobed
+ridge (the unknown level trades against the cross-pair offset) that one Gaussian kernel of the whole
+cloud smears across, and a moved copy's level statistics no longer fit its state.  What pays there is
+more particles (4000: no lost lock on those 50 episodes); it is off by default.
+
 The filter also takes a direct measurement of the angle (``correct(match_deg, var_deg2)``, the common
 interface): that is how it is checked against the Kalman filter on a linear-Gaussian case.
 """
@@ -53,8 +69,12 @@ def _apply(x: np.ndarray, m: np.ndarray) -> np.ndarray:
 class ParticleTracker:
     """Particle filter of one linear model for E envs and d axes (all axes in each particle)."""
 
-    def __init__(self, model: LinearModel, dims: int, num_envs: int = 1, n_particles: int = 2000, seed: int = 0):
+    def __init__(self, model: LinearModel, dims: int, num_envs: int = 1, n_particles: int = 2000, seed: int = 0,
+                 roughening: float = 0.0):
         self.model, self.dims, self.n_particles = model, int(dims), int(n_particles)
+        if not (np.isfinite(roughening) and roughening >= 0.0):
+            raise ValueError(f"roughening {roughening}: allowed a finite value >= 0 (0: off)")
+        self.roughening = float(roughening)
         self._sqrt_q, self._sqrt_p0 = _psd_sqrt(model.q), _psd_sqrt(model.p0)
         self._seed, self._resets = int(seed), 0
         self.reset(num_envs)
@@ -113,9 +133,38 @@ class ParticleTracker:
         idx = np.clip(idx, 0, p - 1)
         keep = np.where(rows[:, None], idx, np.arange(p)[None]) + np.arange(e)[:, None] * p
         flat = self.particles.reshape(e * p, -1)
+        kernel = self._kernel(w) if self.roughening > 0 else None
         self.particles = flat[keep.ravel()].reshape(self.particles.shape)
+        if kernel is not None:
+            self._roughen(*kernel, rows)
         self._resampled(keep.ravel())
         self.log_weights = np.where(rows[:, None], -np.log(p), self.log_weights)
+
+    def bandwidth(self) -> float:
+        """The kernel's scale h over the cloud's spread: ``roughening`` x Silverman's (module docstring),
+        at most 0.99 (the shrinkage needs h < 1)."""
+        n = self.dims * self.model.state_dim
+        return min(0.99, self.roughening * (4.0 / (self.n_particles * (n + 2))) ** (1.0 / (n + 4)))
+
+    def _kernel(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per env the weighted mean (E, D) and a square root (E, D, D) of the weighted covariance of the
+        whole state (all axes at once)."""
+        x = self.particles.reshape(w.shape + (-1,))  # (E, P, D)
+        mean = (w[..., None] * x).sum(axis=1)
+        dev = x - mean[:, None]
+        cov = np.einsum("ep,epi,epj->eij", w, dev, dev)
+        vals, vecs = np.linalg.eigh(0.5 * (cov + np.swapaxes(cov, -1, -2)))
+        return mean, vecs * np.sqrt(np.clip(vals, 0.0, None))[:, None, :]
+
+    def _roughen(self, mean: np.ndarray, sqrt_cov: np.ndarray, rows: np.ndarray) -> None:
+        """Shrink the resampled copies of the envs ``rows`` towards the mean and add the kernel's noise."""
+        e, p = self.log_weights.shape
+        h = self.bandwidth()
+        a = np.where(rows, np.sqrt(1.0 - h * h), 1.0)[:, None, None]
+        x = self.particles.reshape(e, p, -1)
+        z = self.rng.standard_normal(x.shape)
+        noise = np.einsum("eij,epj->epi", sqrt_cov, z) * (h * rows[:, None, None])
+        self.particles = (a * x + (1.0 - a) * mean[:, None] + noise).reshape(self.particles.shape)
 
     def _resampled(self, flat_index: np.ndarray) -> None:
         """Hook: per-particle quantities other than the state follow the resampling (flat env x particle
@@ -158,16 +207,42 @@ class PowerParticleTracker(ParticleTracker):
     Rao-Blackwellised.)"""
 
     def __init__(self, model: LinearModel, dims: int, noise: ProbeNoise, known_offset: bool, num_envs: int = 1,
-                 n_particles: int = 2000, seed: int = 0, level_memory: float = 0.0):
+                 n_particles: int = 2000, seed: int = 0, level_memory: float = 0.0, roughening: float = 0.0):
         self.noise, self.known_offset = noise, bool(known_offset)
         if not 0.0 <= level_memory <= 1.0:
             raise ValueError(f"level_memory {level_memory}: allowed 0 .. 1")
         self.level_memory = float(level_memory)
-        super().__init__(model, dims, num_envs, n_particles, seed)
+        super().__init__(model, dims, num_envs, n_particles, seed, roughening)
 
     def reset(self, num_envs: int) -> None:
         super().reset(num_envs)
         self._stats = np.zeros((3,) + self.log_weights.shape)  # (A, B, C) per env and particle
+
+    def bandwidth(self) -> float:
+        """The kernel's scale h over the cloud's spread: ``roughening`` x Silverman's (module docstring),
+        at most 0.99 (the shrinkage needs h < 1)."""
+        n = self.dims * self.model.state_dim
+        return min(0.99, self.roughening * (4.0 / (self.n_particles * (n + 2))) ** (1.0 / (n + 4)))
+
+    def _kernel(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per env the weighted mean (E, D) and a square root (E, D, D) of the weighted covariance of the
+        whole state (all axes at once)."""
+        x = self.particles.reshape(w.shape + (-1,))  # (E, P, D)
+        mean = (w[..., None] * x).sum(axis=1)
+        dev = x - mean[:, None]
+        cov = np.einsum("ep,epi,epj->eij", w, dev, dev)
+        vals, vecs = np.linalg.eigh(0.5 * (cov + np.swapaxes(cov, -1, -2)))
+        return mean, vecs * np.sqrt(np.clip(vals, 0.0, None))[:, None, :]
+
+    def _roughen(self, mean: np.ndarray, sqrt_cov: np.ndarray, rows: np.ndarray) -> None:
+        """Shrink the resampled copies of the envs ``rows`` towards the mean and add the kernel's noise."""
+        e, p = self.log_weights.shape
+        h = self.bandwidth()
+        a = np.where(rows, np.sqrt(1.0 - h * h), 1.0)[:, None, None]
+        x = self.particles.reshape(e, p, -1)
+        z = self.rng.standard_normal(x.shape)
+        noise = np.einsum("eij,epj->epi", sqrt_cov, z) * (h * rows[:, None, None])
+        self.particles = (a * x + (1.0 - a) * mean[:, None] + noise).reshape(self.particles.shape)
 
     def _resampled(self, flat_index: np.ndarray) -> None:
         self._stats = self._stats.reshape(3, -1)[:, flat_index].reshape(self._stats.shape)

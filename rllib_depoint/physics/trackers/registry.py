@@ -14,7 +14,8 @@ every scenario:
   staying in a mode with probability ``stay``;
 * ``bayes_powers``: the particle filter on the raw powers (``particle``) with the random-acceleration
   model at ``q_scale``, the unknown level new every step (``level_memory`` 0) or one per episode (1),
-  ``n_particles`` fixed;
+  ``n_particles`` (default ``N_PARTICLES``; a row's stored parameters may name more) and ``roughening`` (the
+  regularised resampling's kernel, 0: off; ``particle``) where a row's tuning names them;
 * ``vehicle_imm`` (a model-based limit, ``LIMITS``): the IMM over a land vehicle's own modes
   (``vehicle_imm``), its parameters the scenario's vehicle model (``evaluation.tracker_baselines.limit_params``), not tuned;
 * ``ship_oscillators`` (a model-based limit): the Kalman filter of a ship's roll/pitch oscillator comb
@@ -107,4 +108,5 @@ def build_tracker(name: str, motion: DepointingMotion, num_envs: int, params: di
     if noise is None:
         raise ValueError("bayes_powers needs the probe noise model")
     return PowerParticleTracker(random_acceleration(motion, p["q_scale"]), d, noise, known_offset, num_envs,
-                                int(p.get("n_particles", N_PARTICLES)), seed, float(p.get("level_memory", 0.0)))
+                                int(p.get("n_particles", N_PARTICLES)), seed, float(p.get("level_memory", 0.0)),
+                                float(p.get("roughening", 0.0)))
