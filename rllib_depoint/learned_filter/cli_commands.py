@@ -19,8 +19,11 @@ def cmd_filter_train(args) -> int:
                       max_minutes=args.max_minutes, max_epochs=args.max_epochs, seed=args.seed, threads=args.threads,
                       random_start_fraction=args.random_start_fraction, lr=args.lr, patience=args.patience,
                       lr_schedule=args.lr_schedule)
+    from .bayes_base import base_tracker
+
+    base = base_tracker(args.base_tracker, args.base_params, cfg.name)  # None: the Kalman tracker
     with output_dir(Path(args.out), "filter", overwrite=args.overwrite) as tmp:
-        train_filter(cfg, tmp, s, Path(args.cache))
+        train_filter(cfg, tmp, s, Path(args.cache), base=base)
     return 0
 
 
@@ -31,6 +34,17 @@ def cmd_filter_evaluate(args) -> int:
     from .evaluate import evaluate_filter, format_result
 
     torch.set_num_threads(args.threads)
+    from .bayes_base import base_of
+    from .model import load_filter
+
+    model, meta = load_filter(args.folder)
+    base = base_of(meta)
+    if base is not None:  # a filter on the Bayes base flies that filter's formation (bayes_evaluate)
+        from .bayes_evaluate import evaluate_bayes_filter, format_bayes_result
+
+        result = evaluate_bayes_filter(args.folder, model, meta, base, args.episodes, args.split, args.scores)
+        print(format_bayes_result(result))
+        return 0
     trackers = args.trackers or list(TRACKER_BASELINES)
     result = evaluate_filter(args.folder, args.episodes, args.split, trackers, args.tune_episodes,
                              tracker_params=args.tracker_params, scores=args.scores)
@@ -86,6 +100,12 @@ def add_parsers(sub, scenario_file) -> None:
     t.add_argument("--seed", type=non_negative_int, default=0, help="torch / batching seed (not the data's)")
     t.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1: a shared box)")
     t.add_argument("--cache", default=DEFAULT_CACHE, help=f"data cache folder (default {DEFAULT_CACHE})")
+    t.add_argument("--base-tracker", choices=["kalman", "bayes_powers"], default="kalman",
+                   help="the tracker whose residual the filter learns and whose formation the episodes fly "
+                        "(default kalman; bayes_powers: the particle filter on the raw powers)")
+    t.add_argument("--base-params", default=None,
+                   help="a tracker_params JSON (keyed by scenario) to read the bayes_powers parameters from "
+                        "(default q x4, one level per episode, 4000 particles)")
     t.set_defaults(func=cmd_filter_train)
     e = fsub.add_parser("evaluate", help="the filter against the tuned classical trackers on paired episodes")
     e.add_argument("folder", help="a depoint filter train --out folder")

@@ -95,10 +95,12 @@ class RecordingKalmanController(KalmanController):
 
 def collect(cfg: ScenarioConfig, split: str, n_episodes: int, offset: int = 0, explore: bool = False,
             random_start_fraction: float = 0.0, num_envs: int = 250, seed: int = 0,
-            progress=None) -> dict[str, np.ndarray]:
+            progress=None, make_controller=None) -> dict[str, np.ndarray]:
     """Episodes ``offset ..`` of ``split`` in the Kalman controller's formation (``explore``: the residual and
     random starts above).  Returns float32 arrays: ``features`` (n, T, F), ``truth_deg`` and ``tracker_deg``
-    (n, T, d), T = episode length + 1 (the reset's match first), plus ``episode_seeds`` (n,)."""
+    (n, T, d), T = episode length + 1 (the reset's match first), plus ``episode_seeds`` (n,).
+    ``make_controller(env, residual_std_deg, seed)``: another base tracker's recording controller
+    (``bayes_base.BayesBase.make_controller``; default the Kalman controller's)."""
     cfg = filter_scenario(cfg)
     env = BatchedDepointEnv(cfg, num_envs=min(int(num_envs), int(n_episodes)))
     rng = np.random.default_rng(seed)
@@ -108,7 +110,7 @@ def collect(cfg: ScenarioConfig, split: str, n_episodes: int, offset: int = 0, e
         batch = all_seeds[b:b + env.num_envs]
         batch = np.concatenate([batch, np.full(env.num_envs - batch.size, batch[-1])])  # pad the last batch
         std = rng.uniform(0.0, 2 * EXPLORATION_RESIDUAL_DEG, env.num_envs) if explore else None
-        ctl = RecordingKalmanController(env, std, seed=int(rng.integers(2**31)))
+        ctl = (make_controller or RecordingKalmanController)(env, std, seed=int(rng.integers(2**31)))
         random_start = explore and rng.random() < random_start_fraction
         obs = env.reset(episode_seeds=batch, positions_deg=None if random_start else ctl.initial_positions_deg(env))
         ctl.reset(env)

@@ -66,22 +66,30 @@ def cosine_lr(lr: float, step: int, total_steps: int) -> float:
     return 0.5 * lr * (1.0 + np.cos(np.pi * min(step, total_steps) / max(total_steps, 1)))
 
 
-def data_key(cfg: ScenarioConfig, split: str, n: int, explore: bool, random_start_fraction: float) -> str:
-    text = json.dumps({"cfg": filter_scenario(cfg).model_dump(mode="json"), "v": DATA_VERSION, "split": split,
-                       "n": n, "explore": explore, "rs": random_start_fraction}, sort_keys=True)
-    return f"{cfg.name}_{cfg.geometry.n_uavs}u_{split}_{n}_{hashlib.sha256(text.encode()).hexdigest()[:12]}.npz"
+def data_key(cfg: ScenarioConfig, split: str, n: int, explore: bool, random_start_fraction: float,
+             base=None) -> str:
+    """The cache file's name; ``base``: another base tracker than the Kalman one (``bayes_base``)."""
+    key = {"cfg": filter_scenario(cfg).model_dump(mode="json"), "v": DATA_VERSION, "split": split, "n": n,
+           "explore": explore, "rs": random_start_fraction}
+    if base is not None:
+        key["base"] = base.record()
+    text = json.dumps(key, sort_keys=True)
+    tag = "" if base is None else f"{base.name}_"
+    return f"{cfg.name}_{cfg.geometry.n_uavs}u_{tag}{split}_{n}_{hashlib.sha256(text.encode()).hexdigest()[:12]}.npz"
 
 
-def datasets(cfg: ScenarioConfig, s: TrainSettings, cache_dir: Path, log=print):
-    """(training, validation) data, from the cache where they are there; also the generation wall times."""
-    names = feature_names(cfg.geometry.n_uavs, cfg.geometry.dims)
+def datasets(cfg: ScenarioConfig, s: TrainSettings, cache_dir: Path, log=print, base=None):
+    """(training, validation) data, from the cache where they are there; also the generation wall times.
+    ``base``: the base tracker if not the Kalman one (``bayes_base.BayesBase``: its features and formation)."""
+    names = (feature_names if base is None else base.feature_names)(cfg.geometry.n_uavs, cfg.geometry.dims)
     times = {}
     out = []
     for split, n, explore in (("training", s.train_episodes, True), ("validation", s.val_episodes, False)):
-        path = cache_dir / data_key(cfg, split, n, explore, s.random_start_fraction)
+        path = cache_dir / data_key(cfg, split, n, explore, s.random_start_fraction, base)
         t0 = time.time()
         make = partial(collect, cfg, split, n, explore=explore, random_start_fraction=s.random_start_fraction,
-                       num_envs=s.num_envs, seed=17, progress=partial(_progress, log, split))
+                       num_envs=s.num_envs, seed=17, progress=partial(_progress, log, split),
+                       make_controller=None if base is None else base.make_controller)
         data = cached(path, make, len(names))
         times[split] = {"seconds": round(time.time() - t0, 1), "file": str(path),
                         "steps": int(data["features"].shape[0] * data["features"].shape[1])}
@@ -99,13 +107,15 @@ def _validate(model: LearnedFilter, val: dict, rows: np.ndarray) -> float:
     return float(episode_rmse_deg(val["tracker_deg"] + corr, val["truth_deg"], rows).mean())
 
 
-def train_filter(cfg: ScenarioConfig, out: Path, settings: TrainSettings, cache_dir: Path, log=print) -> dict:
-    """Train on ``settings.train_episodes`` training-seed episodes, select on validation; save into ``out``."""
+def train_filter(cfg: ScenarioConfig, out: Path, settings: TrainSettings, cache_dir: Path, log=print,
+                 base=None) -> dict:
+    """Train on ``settings.train_episodes`` training-seed episodes, select on validation; save into ``out``.
+    ``base``: the base tracker if not the Kalman one (``bayes_base.BayesBase``), kept in filter.json."""
     s = settings
     torch.set_num_threads(int(s.threads))
     torch.manual_seed(s.seed)
     rng = np.random.default_rng(s.seed)
-    train, val, data_times = datasets(cfg, s, cache_dir, log)
+    train, val, data_times = datasets(cfg, s, cache_dir, log, base)
     x_np = train["features"]
     n, t_len, f = x_np.shape
     rows = scored_rows(cfg, t_len)
@@ -167,8 +177,9 @@ def train_filter(cfg: ScenarioConfig, out: Path, settings: TrainSettings, cache_
         if done:
             break
     model.load_state_dict(best["state"])
-    record = {"scenario": filter_scenario(cfg).model_dump(mode="json"), "features": feature_names(
-        cfg.geometry.n_uavs, cfg.geometry.dims), "settings": asdict(s),
+    names = (feature_names if base is None else base.feature_names)(cfg.geometry.n_uavs, cfg.geometry.dims)
+    record = {"scenario": filter_scenario(cfg).model_dump(mode="json"), "features": names, "settings": asdict(s),
+              "base_tracker": {"name": "kalman"} if base is None else base.record(),
         "training": {"train_steps": int(n * t_len), "train_episodes": int(n),
                      "train_seeds": [int(train["episode_seeds"][0]), int(train["episode_seeds"][-1])],
                      "val_episodes": int(len(val["features"])),

@@ -1,0 +1,141 @@
+"""The Bayes filter on the raw powers as the 2-UAV 2D row's model-based limit (issue 19): its particles and
+roughening tuned on validation episodes, then scored once on the row's test episodes (``--stage test``
+writes ``bayes_powers`` into ``docs/results/trackers/scores_2d_2uav.json``, the episodes every tracker of
+that row met), and the scanning formation (``evaluation.bayes_scan``) likewise.
+
+    python benchmarks/bayes_powers_2d.py --stage tune --episodes 50
+    python benchmarks/bayes_powers_2d.py --stage test --episodes 50
+    python benchmarks/bayes_powers_2d.py --stage tune-scan --episodes 20
+    python benchmarks/bayes_powers_2d.py --stage test-scan --episodes 50
+
+The tuned record replaces ``bayes_powers`` in ``tracker_params_2d_2uav.json`` (the previous one is kept
+there as ``bayes_powers_round8``), with every candidate's validation score and wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from trackers_vs_learned import ROWS, config
+
+from rllib_depoint.env.batched import BatchedDepointEnv
+from rllib_depoint.evaluation import seeds
+from rllib_depoint.evaluation.bayes_scan import ScanningBayesController
+from rllib_depoint.evaluation.rollout import run_episodes
+from rllib_depoint.evaluation.tracker_baselines import score_tracker
+
+OUT = Path("docs/results/trackers")
+#: the candidates (level_memory 1: one level per episode, 0.19 against 0.52-0.59 with a new level every
+#: step on the earlier 5 validation episodes; tracker_params_2d_2uav.json's bayes_powers_round8)
+CANDIDATES = [{"q_scale": 4.0, "level_memory": 1.0, "n_particles": 4000},
+              {"q_scale": 1.0, "level_memory": 1.0, "n_particles": 4000},
+              {"q_scale": 4.0, "level_memory": 1.0, "n_particles": 1000}]
+#: the scan's rotation per step, degrees: the issue's 0.2 rad (11.46 deg), half and twice that
+SCAN_RATES = [round(float(np.degrees(r)), 3) for r in (0.1, 0.2, 0.4)]
+
+
+def _files():
+    return OUT / "tracker_params_2d_2uav.json", OUT / "scores_2d_2uav.json"
+
+
+def tune(episodes: int) -> None:
+    params_file, _ = _files()
+    everything = json.loads(params_file.read_text())
+    record = everything["parabolic_2d"]["trackers"]
+    env = BatchedDepointEnv(config(ROWS["2d_2uav"]), num_envs=episodes)
+    scored = []
+    for p in CANDIDATES:
+        t = time.time()
+        rmse = score_tracker(env, "bayes_powers", p, episodes)
+        scored.append({"params": p, "mean_rmse_deg": float(rmse.mean()), "median_rmse_deg": float(np.median(rmse)),
+                       "max_rmse_deg": float(rmse.max()), "wall_s": round(time.time() - t, 1)})
+        print(json.dumps(scored[-1]), flush=True)
+    best = min(scored, key=lambda s: s["mean_rmse_deg"])
+    if "bayes_powers_round8" not in record:
+        record["bayes_powers_round8"] = record["bayes_powers"]
+    record["bayes_powers"] = {"params": best["params"], "validation_episodes": episodes,
+                              "first_episode_seed": int(seeds.VALIDATION.start),
+                              "validation_mean_rmse_deg": best["mean_rmse_deg"], "candidates": scored,
+                              "tuned_by": "benchmarks/bayes_powers_2d.py --stage tune"}
+    params_file.write_text(json.dumps(everything, indent=2))
+    print(f"chosen: {best['params']}")
+
+
+def _bayes_params() -> dict:
+    params_file, _ = _files()
+    return json.loads(params_file.read_text())["parabolic_2d"]["trackers"]["bayes_powers"]["params"]
+
+
+def _store_score(name: str, params: dict, rmse: np.ndarray, wall: float) -> None:
+    _, scores_file = _files()
+    scores = json.loads(scores_file.read_text())
+    if name == "bayes_powers" and "bayes_powers_round8" not in scores:
+        scores["bayes_powers_round8"] = scores["bayes_powers"]
+    scores[name] = {"params": params, "episodes": int(rmse.size), "wall_s": round(wall, 1),
+                    "per_episode_rmse_deg": [round(float(x), 6) for x in rmse]}
+    scores_file.write_text(json.dumps(scores, indent=1))
+
+
+def test(episodes: int) -> None:
+    p = _bayes_params()
+    t = time.time()
+    rmse = score_tracker(config(ROWS["2d_2uav"]), "bayes_powers", p, episodes, split="test")
+    _store_score("bayes_powers", p, rmse, time.time() - t)
+    print(f"bayes_powers {p}: mean {rmse.mean():.4f} median {np.median(rmse):.4f} max {rmse.max():.3f} deg "
+          f"({time.time() - t:.0f} s)")
+
+
+def score_scan(params: dict, rate: float, episodes: int, split: str) -> np.ndarray:
+    env = BatchedDepointEnv(config(ROWS["2d_2uav"]), num_envs=min(100, episodes))
+    ctl = ScanningBayesController(env, params, rotation_deg_per_step=rate)
+    first = int(seeds.split(split).seeds(episodes, 0)[0])
+    return run_episodes(env, ctl, episodes, seed=first, with_crb=False, with_kalman=False).own_rmse_deg
+
+
+def tune_scan(episodes: int) -> None:
+    params_file, _ = _files()
+    everything = json.loads(params_file.read_text())
+    p, scored = _bayes_params(), []
+    for rate in SCAN_RATES:
+        t = time.time()
+        rmse = score_scan(p, rate, episodes, "validation")
+        scored.append({"rotation_deg_per_step": rate, "mean_rmse_deg": float(rmse.mean()),
+                       "median_rmse_deg": float(np.median(rmse)), "max_rmse_deg": float(rmse.max()),
+                       "wall_s": round(time.time() - t, 1)})
+        print(json.dumps(scored[-1]), flush=True)
+    best = min(scored, key=lambda s: s["mean_rmse_deg"])
+    everything["parabolic_2d"]["trackers"]["bayes_scan"] = {
+        "params": {**p, "rotation_deg_per_step": best["rotation_deg_per_step"]}, "validation_episodes": episodes,
+        "first_episode_seed": int(seeds.VALIDATION.start), "validation_mean_rmse_deg": best["mean_rmse_deg"],
+        "candidates": scored, "tuned_by": "benchmarks/bayes_powers_2d.py --stage tune-scan"}
+    params_file.write_text(json.dumps(everything, indent=2))
+    print(f"chosen rate: {best['rotation_deg_per_step']} deg per step")
+
+
+def test_scan(episodes: int) -> None:
+    params_file, _ = _files()
+    p = dict(json.loads(params_file.read_text())["parabolic_2d"]["trackers"]["bayes_scan"]["params"])
+    rate = p.pop("rotation_deg_per_step")
+    t = time.time()
+    rmse = score_scan(p, rate, episodes, "test")
+    _store_score("bayes_scan", {**p, "rotation_deg_per_step": rate}, rmse, time.time() - t)
+    print(f"bayes_scan {p} rate {rate}: mean {rmse.mean():.4f} median {np.median(rmse):.4f} max {rmse.max():.3f} "
+          f"deg ({time.time() - t:.0f} s)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--stage", choices=["tune", "test", "tune-scan", "test-scan"], required=True)
+    ap.add_argument("--episodes", type=int, default=30)
+    args = ap.parse_args()
+    t = time.time()
+    {"tune": tune, "test": test, "tune-scan": tune_scan, "test-scan": test_scan}[args.stage](args.episodes)
+    print(f"wall time {time.time() - t:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

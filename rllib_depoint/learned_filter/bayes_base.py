@@ -1,0 +1,146 @@
+"""The learned filter on the Bayes filter's base (``depoint filter train --base-tracker bayes_powers``): the
+GRU's residual is taken over the particle filter on the raw powers (``physics.trackers.particle``) instead
+of the Kalman tracker, and the episodes are flown in that filter's formation (the CRB pair on its own
+prediction), so the learned filter is scored where only the estimator differs from the row's Bayes filter.
+
+Why: on the ambiguous 2D rows (2 UAVs, unknown level) the Kalman tracker loses the beam and its formation
+follows the lost track, which no post-processing of its episodes recovers; the Bayes filter on the powers
+keeps the beam (its own prediction places the UAVs) and is the row's model-based limit, so a residual over
+it starts at the limit (output 0 = the Bayes filter) and learns only what that filter misses (its particle
+error, the motion model's q, the flat level prior).
+
+Inputs per step (``feature_names``; relative to the filter, like the Kalman base's): the filter's prior
+std, its correction (posterior minus prior), posterior std, posterior angle and rate, the posterior's
+angle correlation across the axes (the ridge of a 2-probe measurement), the UAV positions relative to the
+prediction, the powers minus their mean (the unknown level removed) and the phase.  Target: truth minus the
+filter's posterior.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..env.batched import BatchedDepointEnv
+from ..errors import UserInputError
+from ..evaluation.tracker_baselines import TrackerController
+from .data import EXPLORATION_RESIDUAL_DEG, PHASE_STEPS
+
+#: the base trackers ``--base-tracker`` accepts (kalman: the default, ``data.RecordingKalmanController``)
+BASE_TRACKERS = ("kalman", "bayes_powers")
+#: the Bayes base's parameters unless a tracker parameter file says otherwise: the 2-UAV 2D row's tuned
+#: ones (docs/results/trackers/tracker_params_2d_2uav.json)
+DEFAULT_BAYES_PARAMS = {"q_scale": 4.0, "level_memory": 1.0, "n_particles": 4000}
+
+
+def feature_names(n_uavs: int, dims: int) -> list[str]:
+    axes = [f"a{k}" for k in range(dims)]
+    names = []
+    for group in ("prior_std", "correction", "posterior_std", "posterior", "rate"):
+        names += [f"{group}_{a}" for a in axes]
+    if dims == 2:
+        names.append("posterior_corr")
+    names += [f"uav{i}_rel_{a}" for i in range(n_uavs) for a in axes]
+    names += [f"power{i}_db_minus_mean" for i in range(n_uavs)]
+    return names + ["phase"]
+
+
+class RecordingBayesController(TrackerController):
+    """The Bayes filter's controller (the CRB formation on its prediction) recording, at every step's
+    powers, the learned filter's inputs, the filter's posterior and the truth; ``residual_std_deg`` (E,)
+    adds the exploration residual (mean-free over the UAVs, as ``data.RecordingKalmanController``)."""
+
+    def __init__(self, env: BatchedDepointEnv, params: dict, residual_std_deg: np.ndarray | None = None,
+                 seed: int = 0):
+        super().__init__(env, "bayes_powers", params)
+        self.residual_std_deg = residual_std_deg
+        self._rng = np.random.default_rng(seed)
+        self.rows: list[np.ndarray] = []
+        self.truth: list[np.ndarray] = []
+        self.tracker_deg: list[np.ndarray] = []
+
+    def reset(self, env):
+        self.rows, self.truth, self.tracker_deg = [], [], []
+        super().reset(env)
+
+    def _take(self, info: dict, env: BatchedDepointEnv) -> None:
+        f = self.filter
+        prior, prior_var = f.prior_angle_deg.copy(), f.prior_angle_var_deg2.copy()
+        # what take_powers does, with the posterior read between the weights and the prediction
+        f.reweight(f.powers_log_likelihood(info["powers_db"], info["positions_deg"], env.pattern, commit=True))
+        post, post_var = f.angle_deg.copy(), f.angle_var_deg2.copy()
+        w = f._weights()
+        rate = (w[..., None] * f.particles[..., 1]).sum(axis=1)  # (E, d), deg/s
+        parts = [np.sqrt(prior_var), post - prior, np.sqrt(post_var), post, rate]
+        if f.dims == 2:
+            dev = f.particles[..., 0] - post[:, None]
+            cov = (w * dev[..., 0] * dev[..., 1]).sum(axis=1)
+            parts.append((cov / np.sqrt(np.maximum(post_var.prod(axis=1), 1e-30)))[:, None])
+        f.predict()
+        powers = info["powers_db"]
+        rel = (info["positions_deg"] - prior[:, None, :]).reshape(env.num_envs, -1)
+        phase = np.full((env.num_envs, 1), min(len(self.rows), PHASE_STEPS) / PHASE_STEPS)
+        self.rows.append(np.concatenate(parts + [rel, powers - powers.mean(axis=1, keepdims=True), phase],
+                                        axis=1).astype(np.float32))
+        self.truth.append(info["depointing_deg"].astype(np.float32))
+        self.tracker_deg.append(post.astype(np.float32))
+
+    def act(self, obs, env):
+        a = super().act(obs, env)
+        if self.residual_std_deg is None:
+            return a
+        res = self._rng.standard_normal(env.positions.shape) * self.residual_std_deg[:, None, None]
+        res -= res.mean(axis=1, keepdims=True)  # mean-free: the formation stays on the prediction
+        return np.clip(a + res / env.cfg.geometry.max_step_deg, -1.0, 1.0)
+
+
+@dataclass(frozen=True)
+class BayesBase:
+    """The Bayes filter as the learned filter's base tracker: what ``train.datasets`` needs of a base (its
+    features, its recording controller) and the record kept in filter.json."""
+
+    params: dict = field(default_factory=lambda: dict(DEFAULT_BAYES_PARAMS))
+    name: str = "bayes_powers"
+
+    def feature_names(self, n_uavs: int, dims: int) -> list[str]:
+        return feature_names(n_uavs, dims)
+
+    def make_controller(self, env: BatchedDepointEnv, residual_std_deg=None, seed: int = 0):
+        return RecordingBayesController(env, self.params, residual_std_deg, seed)
+
+    def record(self) -> dict:
+        return {"name": self.name, "params": dict(self.params)}
+
+
+def base_tracker(name: str, tracker_params: str | Path | None = None, scenario_name: str | None = None):
+    """The base of ``--base-tracker name`` (None for the Kalman tracker); its parameters from a tracker
+    parameter file (keyed by scenario, ``evaluation.tracker_baselines``) where given, else the defaults."""
+    if name not in BASE_TRACKERS:
+        raise UserInputError(f"--base-tracker {name!r}: allowed {', '.join(BASE_TRACKERS)}")
+    if name == "kalman":
+        return None
+    if tracker_params is None:
+        return BayesBase()
+    try:
+        record = json.loads(Path(tracker_params).read_text())
+        return BayesBase(dict(record[scenario_name]["trackers"]["bayes_powers"]["params"]))
+    except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise UserInputError(f"--tracker-params {tracker_params}: no bayes_powers parameters for scenario "
+                             f"{scenario_name!r} ({exc!r})") from exc
+
+
+def base_of(meta: dict):
+    """The base tracker a saved filter was trained on (its filter.json's ``base_tracker``; none: Kalman)."""
+    b = meta.get("base_tracker") or {"name": "kalman"}
+    if b.get("name") == "kalman":
+        return None
+    if b.get("name") != "bayes_powers":
+        raise UserInputError(f"filter.json: base_tracker {b.get('name')!r}; allowed {', '.join(BASE_TRACKERS)}")
+    return BayesBase(dict(b.get("params") or DEFAULT_BAYES_PARAMS))
+
+
+__all__ = ["BASE_TRACKERS", "BayesBase", "EXPLORATION_RESIDUAL_DEG", "RecordingBayesController", "base_of",
+           "base_tracker", "feature_names"]

@@ -1,0 +1,68 @@
+"""The learned filter on the Bayes base (learned_filter.bayes_base): its episodes are the Bayes filter's own
+(the recorded base equals the bayes_powers tracker flown alone), an untrained filter is that tracker, the
+gate keeps the best validation checkpoint, and the base is kept in filter.json."""
+
+import numpy as np
+import pytest
+
+from rllib_depoint.env import load_scenario
+from rllib_depoint.env.config import with_step_actions
+from rllib_depoint.errors import UserInputError
+from rllib_depoint.evaluation.tracker_baselines import score_tracker
+from rllib_depoint.learned_filter.bayes_base import BayesBase, base_of, base_tracker, feature_names
+from rllib_depoint.learned_filter.data import collect
+from rllib_depoint.learned_filter.model import LearnedFilter, load_filter
+from rllib_depoint.learned_filter.train import (
+    TrainSettings,
+    data_key,
+    episode_rmse_deg,
+    scored_rows,
+    train_filter,
+)
+
+PARAMS = {"q_scale": 4.0, "level_memory": 1.0, "n_particles": 200}
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return with_step_actions(load_scenario("rllib_depoint/configs/env/parabolic_2d.yaml", setting="project",
+                                           n_uavs=2, **{"episode.length": 40, "reward.start_step": 10}))
+
+
+def test_recorded_base_is_the_bayes_tracker_flown_alone(cfg):
+    base = BayesBase(PARAMS)
+    data = collect(cfg, "test", 3, make_controller=base.make_controller)
+    assert data["features"].shape == (3, 41, len(feature_names(2, 2)))
+    assert np.all(np.isfinite(data["features"]))
+    rows = scored_rows(cfg, 41)
+    recorded = episode_rmse_deg(data["tracker_deg"], data["truth_deg"], rows)
+    alone = score_tracker(cfg, "bayes_powers", PARAMS, 3, split="test")
+    np.testing.assert_allclose(recorded, alone, rtol=1e-5)  # float32 records
+
+
+def test_training_on_the_bayes_base_keeps_the_gate_and_the_base(cfg, tmp_path):
+    base = BayesBase(PARAMS)
+    s = TrainSettings(train_episodes=6, val_episodes=3, max_epochs=2, patience=2, num_envs=6,
+                      random_start_fraction=0.0, hidden=8)
+    record = train_filter(cfg, tmp_path / "f", s, tmp_path / "cache", log=lambda *a: None, base=base)
+    t = record["training"]
+    assert t["val_rmse_deg"] <= t["val_tracker_rmse_deg"] + 1e-9  # the gate: never worse than the base
+    assert record["base_tracker"] == {"name": "bayes_powers", "params": PARAMS}
+    model, meta = load_filter(tmp_path / "f")
+    assert base_of(meta) == base and meta["features"] == feature_names(2, 2)
+    # an untrained filter outputs 0: the base tracker
+    zero = LearnedFilter(len(feature_names(2, 2)), 2).correct_episodes(np.ones((2, 5, len(feature_names(2, 2))),
+                                                                               np.float32))
+    assert np.all(zero == 0)
+    # its cached data are the Bayes base's, apart from the Kalman base's
+    assert data_key(cfg, "training", 6, True, 0.0, base) != data_key(cfg, "training", 6, True, 0.0)
+    assert any("bayes_powers" in p.name for p in (tmp_path / "cache").iterdir())
+
+
+def test_base_choice_is_checked(tmp_path):
+    assert base_tracker("kalman") is None and base_of({}) is None
+    with pytest.raises(UserInputError, match="base-tracker"):
+        base_tracker("ukf")
+    (tmp_path / "p.json").write_text('{"other": {}}')
+    with pytest.raises(UserInputError, match="bayes_powers"):
+        base_tracker("bayes_powers", tmp_path / "p.json", "parabolic_2d")
