@@ -68,8 +68,13 @@ ROWS = {
 
 #: each row's model-based limit (a column, not a competitor): a Bayes filter given the scenario's true
 #: dynamics; for the ambiguous 2D row the particle filter on the raw powers already there
-LIMIT_OF = {"land_1d": "vehicle_imm", "ship_2d": "ship_oscillators", "2d_2uav": "bayes_powers",
+#: (2d_2uav: the Bayes filter in the scanning formation, benchmarks/bayes_powers_2d.py, a specialist row)
+LIMIT_OF = {"land_1d": "vehicle_imm", "ship_2d": "ship_oscillators", "2d_2uav": "bayes_scan",
             "2d_2uav_cal": "bayes_powers"}
+
+
+#: rows flown in another formation than the Kalman controller's (scored by benchmarks/bayes_powers_2d.py)
+SPECIALISTS = ("bayes_scan",)
 
 
 def config(row: Row):
@@ -122,7 +127,7 @@ def report(out: Path) -> str:
         base = np.array(scores["kalman"]["per_episode_rmse_deg"]) if "kalman" in scores else None
         lim_name = LIMIT_OF.get(key)
         limit = np.mean(scores[lim_name]["per_episode_rmse_deg"]) if lim_name in scores else None
-        for name in [n for n in NAMES + LIMITS if n in scores]:
+        for name in [n for n in NAMES + LIMITS + SPECIALISTS if n in scores]:
             s = scores[name]
             x = np.array(s["per_episode_rmse_deg"])
             paired = "–"
@@ -132,6 +137,8 @@ def report(out: Path) -> str:
             p = ", ".join(f"{k} {v}" for k, v in s["params"].items()) or "–"
             if name in LIMITS:
                 p = "the scenario's own dynamics (model-based limit)"
+            if name in SPECIALISTS:
+                p += " (scanning formation: the pair rotating about the prediction)"
             lines.append(f"| {row.label} | {name} | {p} | {x.size} | {x.mean():.4f} | "
                          f"{x.std(ddof=1) / np.sqrt(x.size):.4f} | {paired} | {x.mean() / row.learned_deg:.2f} | "
                          f"{_ratio(x.mean(), limit)} |")
