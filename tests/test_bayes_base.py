@@ -66,3 +66,19 @@ def test_base_choice_is_checked(tmp_path):
     (tmp_path / "p.json").write_text('{"other": {}}')
     with pytest.raises(UserInputError, match="bayes_powers"):
         base_tracker("bayes_powers", tmp_path / "p.json", "parabolic_2d")
+
+
+def test_scan_base_records_the_scanning_bayes_filter(cfg):
+    from rllib_depoint.env import BatchedDepointEnv
+    from rllib_depoint.evaluation.bayes_scan import ScanningBayesController
+    from rllib_depoint.evaluation.rollout import run_episodes
+
+    base = BayesBase(PARAMS, rotation_deg_per_step=11.0)
+    assert base.name == "bayes_scan" and base.record()["params"]["rotation_deg_per_step"] == 11.0
+    assert base_of({"base_tracker": base.record()}) == base
+    data = collect(cfg, "test", 2, make_controller=base.make_controller)
+    recorded = episode_rmse_deg(data["tracker_deg"], data["truth_deg"], scored_rows(cfg, 41))
+    env = BatchedDepointEnv(cfg, num_envs=2)
+    alone = run_episodes(env, ScanningBayesController(env, PARAMS, 11.0), 2, seed=10_000_000, with_crb=False,
+                         with_kalman=False).own_rmse_deg
+    np.testing.assert_allclose(recorded, alone, rtol=1e-5)

@@ -34,7 +34,7 @@ class ScanningBayesController(TrackerController):
 
     def __init__(self, env: BatchedDepointEnv, params: dict | None = None,
                  rotation_deg_per_step: float = ISSUE_ROTATION_DEG_PER_STEP, seed: int = 0):
-        if env.dims != 2:
+        if env.dims != 2 and rotation_deg_per_step != 0:
             raise ValueError(f"a conical scan needs a 2D pattern (the scenario has {env.dims} axis)")
         if not np.isfinite(rotation_deg_per_step):
             raise ValueError(f"rotation_deg_per_step {rotation_deg_per_step}: allowed a finite angle in degrees")
@@ -44,7 +44,9 @@ class ScanningBayesController(TrackerController):
         self._base = self.offsets.copy()
 
     def formation_at(self, k: int) -> np.ndarray:
-        """The formation's offsets (N, 2), degrees, from the prediction at step boundary ``k``."""
+        """The formation's offsets (N, d), degrees, from the prediction at step boundary ``k``."""
+        if self.rotation_deg_per_step == 0:
+            return self._base
         return rotated(self._base, k * self.rotation_deg_per_step)
 
     def initial_positions_deg(self, env):

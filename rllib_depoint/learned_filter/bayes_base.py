@@ -26,11 +26,12 @@ import numpy as np
 
 from ..env.batched import BatchedDepointEnv
 from ..errors import UserInputError
-from ..evaluation.tracker_baselines import TrackerController
+from ..evaluation.bayes_scan import ISSUE_ROTATION_DEG_PER_STEP, ScanningBayesController
 from .data import EXPLORATION_RESIDUAL_DEG, PHASE_STEPS
 
-#: the base trackers ``--base-tracker`` accepts (kalman: the default, ``data.RecordingKalmanController``)
-BASE_TRACKERS = ("kalman", "bayes_powers")
+#: the base trackers ``--base-tracker`` accepts (kalman: the default, ``data.RecordingKalmanController``;
+#: bayes_scan: the Bayes filter in the scanning formation, ``evaluation.bayes_scan``)
+BASE_TRACKERS = ("kalman", "bayes_powers", "bayes_scan")
 #: the Bayes base's parameters unless a tracker parameter file says otherwise: the 2-UAV 2D row's tuned
 #: ones (docs/results/trackers/tracker_params_2d_2uav.json)
 DEFAULT_BAYES_PARAMS = {"q_scale": 4.0, "level_memory": 1.0, "n_particles": 4000}
@@ -48,14 +49,15 @@ def feature_names(n_uavs: int, dims: int) -> list[str]:
     return names + ["phase"]
 
 
-class RecordingBayesController(TrackerController):
-    """The Bayes filter's controller (the CRB formation on its prediction) recording, at every step's
+class RecordingBayesController(ScanningBayesController):
+    """The Bayes filter's controller (the CRB formation on its prediction, rotated by
+    ``rotation_deg_per_step`` about it: 0, the Kalman controller's formation) recording, at every step's
     powers, the learned filter's inputs, the filter's posterior and the truth; ``residual_std_deg`` (E,)
     adds the exploration residual (mean-free over the UAVs, as ``data.RecordingKalmanController``)."""
 
     def __init__(self, env: BatchedDepointEnv, params: dict, residual_std_deg: np.ndarray | None = None,
-                 seed: int = 0):
-        super().__init__(env, "bayes_powers", params)
+                 seed: int = 0, rotation_deg_per_step: float = 0.0):
+        super().__init__(env, params, rotation_deg_per_step)
         self.residual_std_deg = residual_std_deg
         self._rng = np.random.default_rng(seed)
         self.rows: list[np.ndarray] = []
@@ -103,16 +105,24 @@ class BayesBase:
     features, its recording controller) and the record kept in filter.json."""
 
     params: dict = field(default_factory=lambda: dict(DEFAULT_BAYES_PARAMS))
-    name: str = "bayes_powers"
+    #: the scanning formation's rotation (degrees per step; 0: the Kalman controller's formation)
+    rotation_deg_per_step: float = 0.0
+
+    @property
+    def name(self) -> str:
+        return "bayes_scan" if self.rotation_deg_per_step else "bayes_powers"
 
     def feature_names(self, n_uavs: int, dims: int) -> list[str]:
         return feature_names(n_uavs, dims)
 
     def make_controller(self, env: BatchedDepointEnv, residual_std_deg=None, seed: int = 0):
-        return RecordingBayesController(env, self.params, residual_std_deg, seed)
+        return RecordingBayesController(env, self.params, residual_std_deg, seed, self.rotation_deg_per_step)
 
     def record(self) -> dict:
-        return {"name": self.name, "params": dict(self.params)}
+        out = {"name": self.name, "params": dict(self.params)}
+        if self.rotation_deg_per_step:
+            out["params"]["rotation_deg_per_step"] = self.rotation_deg_per_step
+        return out
 
 
 def base_tracker(name: str, tracker_params: str | Path | None = None, scenario_name: str | None = None):
@@ -123,13 +133,18 @@ def base_tracker(name: str, tracker_params: str | Path | None = None, scenario_n
     if name == "kalman":
         return None
     if tracker_params is None:
-        return BayesBase()
+        return BayesBase() if name == "bayes_powers" else BayesBase(rotation_deg_per_step=ISSUE_ROTATION_DEG_PER_STEP)
     try:
         record = json.loads(Path(tracker_params).read_text())
-        return BayesBase(dict(record[scenario_name]["trackers"]["bayes_powers"]["params"]))
+        return _from_params(dict(record[scenario_name]["trackers"][name]["params"]))
     except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
-        raise UserInputError(f"--tracker-params {tracker_params}: no bayes_powers parameters for scenario "
+        raise UserInputError(f"--base-params {tracker_params}: no {name} parameters for scenario "
                              f"{scenario_name!r} ({exc!r})") from exc
+
+
+def _from_params(params: dict) -> BayesBase:
+    rotation = float(params.pop("rotation_deg_per_step", 0.0))
+    return BayesBase(params, rotation)
 
 
 def base_of(meta: dict):
@@ -137,9 +152,9 @@ def base_of(meta: dict):
     b = meta.get("base_tracker") or {"name": "kalman"}
     if b.get("name") == "kalman":
         return None
-    if b.get("name") != "bayes_powers":
+    if b.get("name") not in BASE_TRACKERS:
         raise UserInputError(f"filter.json: base_tracker {b.get('name')!r}; allowed {', '.join(BASE_TRACKERS)}")
-    return BayesBase(dict(b.get("params") or DEFAULT_BAYES_PARAMS))
+    return _from_params(dict(b.get("params") or DEFAULT_BAYES_PARAMS))
 
 
 __all__ = ["BASE_TRACKERS", "BayesBase", "EXPLORATION_RESIDUAL_DEG", "RecordingBayesController", "base_of",

@@ -58,15 +58,15 @@ def evaluate_bayes_filter(folder: str | Path, model: LearnedFilter, meta: dict, 
     rows = scored_rows(cfg, data["features"].shape[1])
     learned = episode_rmse_deg(data["tracker_deg"] + model.correct_episodes(data["features"]), data["truth_deg"],
                                rows)
-    per_episode = {"learned_filter": learned, "bayes_powers": episode_rmse_deg(data["tracker_deg"],
-                                                                               data["truth_deg"], rows)}
+    per_episode = {"learned_filter": learned, base.name: episode_rmse_deg(data["tracker_deg"], data["truth_deg"],
+                                                                          rows)}
     wall = {"learned_and_base_s": round(time.time() - t0, 1)}
     stored = _stored(scores, episodes) if split == "test" else {}
     check = None
-    if "bayes_powers" in stored and stored["bayes_powers"].get("params") == base.params:
+    if base.name in stored and stored[base.name].get("params") == base.record()["params"]:
         # the same filter on the same episodes: the recorded base must equal the stored column
-        check = float(np.max(np.abs(np.asarray(stored["bayes_powers"]["per_episode_rmse_deg"][:episodes])
-                                    - per_episode["bayes_powers"])))
+        check = float(np.max(np.abs(np.asarray(stored[base.name]["per_episode_rmse_deg"][:episodes])
+                                    - per_episode[base.name])))
     for name, s in stored.items():
         if name not in per_episode and not name.startswith("learned"):
             per_episode[name] = np.asarray(s["per_episode_rmse_deg"][:episodes], float)
@@ -84,7 +84,7 @@ def evaluate_bayes_filter(folder: str | Path, model: LearnedFilter, meta: dict, 
         "first_episode_seed": int(data["episode_seeds"][0]), "base_tracker": base.record(),
         "mean_rmse_deg": {n: float(v.mean()) for n, v in per_episode.items()},
         "median_rmse_deg": {n: float(np.median(v)) for n, v in per_episode.items()},
-        "vs_base": _paired(learned, per_episode["bayes_powers"]),
+        "vs_base": _paired(learned, per_episode[base.name]),
         "model_based_limit": limit, "vs_limit": _paired(learned, per_episode[limit]),
         "strongest_classical": strongest, "vs_strongest": _paired(learned, per_episode[strongest]),
         "vs": {n: _paired(learned, v) for n, v in per_episode.items() if n != "learned_filter"},
@@ -110,5 +110,5 @@ def format_bayes_result(r: dict) -> str:
                  f"= {r['vs_limit']['ratio']:.3f}; learned / strongest classical ({r['strongest_classical']}) = "
                  f"{r['vs_strongest']['ratio']:.3f}")
     if r["base_matches_stored_scores_max_abs_deg"] is not None:
-        lines.append(f"base vs the stored bayes_powers column: max |difference| {r['base_matches_stored_scores_max_abs_deg']:.2e} deg")
+        lines.append(f"base vs the stored {r['base_tracker']['name']} column: max |difference| {r['base_matches_stored_scores_max_abs_deg']:.2e} deg")
     return "\n".join(lines)

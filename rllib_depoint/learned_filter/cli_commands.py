@@ -100,12 +100,13 @@ def add_parsers(sub, scenario_file) -> None:
     t.add_argument("--seed", type=non_negative_int, default=0, help="torch / batching seed (not the data's)")
     t.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1: a shared box)")
     t.add_argument("--cache", default=DEFAULT_CACHE, help=f"data cache folder (default {DEFAULT_CACHE})")
-    t.add_argument("--base-tracker", choices=["kalman", "bayes_powers"], default="kalman",
+    t.add_argument("--base-tracker", choices=["kalman", "bayes_powers", "bayes_scan"], default="kalman",
                    help="the tracker whose residual the filter learns and whose formation the episodes fly "
-                        "(default kalman; bayes_powers: the particle filter on the raw powers)")
+                        "(default kalman; bayes_powers: the particle filter on the raw powers; bayes_scan: "
+                        "that filter in the scanning formation, the CRB pair rotating about its prediction)")
     t.add_argument("--base-params", default=None,
-                   help="a tracker_params JSON (keyed by scenario) to read the bayes_powers parameters from "
-                        "(default q x4, one level per episode, 4000 particles)")
+                   help="a tracker_params JSON (keyed by scenario) to read the base's parameters from "
+                        "(default q x4, one level per episode, 4000 particles; bayes_scan 0.2 rad per step)")
     t.set_defaults(func=cmd_filter_train)
     e = fsub.add_parser("evaluate", help="the filter against the tuned classical trackers on paired episodes")
     e.add_argument("folder", help="a depoint filter train --out folder")
