@@ -147,3 +147,10 @@ def test_evaluate_flies_the_limits_by_name_and_refuses_them_where_the_scenario_h
                                                       setting="project")), num_envs=2)
     with pytest.raises(UserInputError, match="motion.kind"):
         classical_conditions(dish, ("vehicle_imm",))
+    ship = BatchedDepointEnv(with_step_actions(load_scenario(shipped_path("scenario", "ship_2d"), setting="project")),
+                             num_envs=2)
+    # the wrong vehicle for the limit: refused up front, naming the limit's vehicle and the allowed pairs
+    with pytest.raises(UserInputError, match=r"vehicle_imm models a LandVehicleMotion scenario.*ShipMotion"):
+        classical_conditions(ship, ("vehicle_imm",))
+    (cond,) = classical_conditions(ship, ("ship_oscillators",))
+    assert "model-based limit" in cond.label

@@ -16,7 +16,13 @@ from .controllers import (
     ScheduledKalmanController,
     StaticController,
 )
-from .tracker_baselines import MODEL_LIMITS, TRACKER_BASELINES, TrackerController, limit_params
+from .tracker_baselines import (
+    MODEL_LIMITS,
+    TRACKER_BASELINES,
+    TrackerController,
+    limit_mismatch,
+    limit_params,
+)
 
 #: the classical controllers, by the name the CLI and the tables use
 CLASSICAL = {"static": StaticController, "follow": FollowController, "kalman": KalmanController,
@@ -66,15 +72,11 @@ def classical_conditions(env: BatchedDepointEnv, names=("static", "follow", "kal
             out.append(Condition(b, label, TrackerController(env, b, tracker_params[b]), env, kalman=False))
             continue
         if b in MODEL_LIMITS:  # the scenario's true dynamics: parameters from the scenario, not tuned
-            params = limit_params(env.cfg)
-            if params["vehicle"] is None:
-                raise UserInputError(f"model-based limit {b!r} needs a vehicle motion scenario (motion.kind ship "
-                                     f"or land); {name!r} has motion.kind random_acceleration")
+            why_not = limit_mismatch(b, env.cfg)
+            if why_not is not None:
+                raise UserInputError(f"--baselines {b}: {why_not}")
             label = f"{name} {b} model-based limit in the Kalman formation ({n} sensors)"
-            try:
-                controller = TrackerController(env, b, params)
-            except ValueError as exc:  # e.g. vehicle_imm on a ship, or in 2D
-                raise UserInputError(f"--baselines {b}: {exc}") from None
+            controller = TrackerController(env, b, limit_params(env.cfg))
             out.append(Condition(b, label, controller, env, kalman=False))
             continue
         if b not in CLASSICAL:

@@ -39,6 +39,24 @@ def limit_params(cfg: ScenarioConfig) -> dict:
     return {"vehicle": vehicle_model(cfg)}
 
 
+#: what each model-based limit models: the vehicle model's class name and the axes it covers (None: any)
+LIMIT_APPLIES = {"vehicle_imm": ("LandVehicleMotion", 1), "ship_oscillators": ("ShipMotion", None)}
+
+
+def limit_mismatch(name: str, cfg: ScenarioConfig) -> str | None:
+    """Why model-based limit ``name`` does not model scenario ``cfg`` (None: it does), checked before any
+    filter is built so that a user's wrong pairing gets a message, not an internal error."""
+    kind, dims = LIMIT_APPLIES[name]
+    vehicle = vehicle_model(cfg)
+    allowed = ", ".join(f"{n} ({k}{'' if d is None else f', {d}D'})" for n, (k, d) in LIMIT_APPLIES.items())
+    if vehicle is None or type(vehicle).__name__ != kind:
+        got = "no vehicle motion" if vehicle is None else type(vehicle).__name__
+        return f"{name} models a {kind} scenario; {cfg.name!r} has {got} (motion.kind {cfg.motion.kind}); limits: {allowed}"
+    if dims is not None and vehicle.dims != dims:
+        return f"{name} models a {dims}D scenario; {cfg.name!r} is {vehicle.dims}D; limits: {allowed}"
+    return None
+
+
 class TrackerController(KalmanController):
     """The Kalman controller's formation (the CRB formation on the tracker's prediction) with another
     tracker (``registry.build_tracker``) as its estimator; its own measurement is that tracker's estimate.
