@@ -2,6 +2,8 @@
 (the recorded base equals the bayes_powers tracker flown alone), an untrained filter is that tracker, the
 gate keeps the best validation checkpoint, and the base is kept in filter.json."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -10,6 +12,7 @@ from rllib_depoint.env.config import with_step_actions
 from rllib_depoint.errors import UserInputError
 from rllib_depoint.evaluation.tracker_baselines import score_tracker
 from rllib_depoint.learned_filter.bayes_base import BayesBase, base_of, base_tracker, feature_names
+from rllib_depoint.learned_filter.bayes_evaluate import evaluate_bayes_filter
 from rllib_depoint.learned_filter.data import collect
 from rllib_depoint.learned_filter.model import LearnedFilter, load_filter
 from rllib_depoint.learned_filter.train import (
@@ -54,6 +57,16 @@ def test_training_on_the_bayes_base_keeps_the_gate_and_the_base(cfg, tmp_path):
     zero = LearnedFilter(len(feature_names(2, 2)), 2).correct_episodes(np.ones((2, 5, len(feature_names(2, 2))),
                                                                                np.float32))
     assert np.all(zero == 0)
+    # evaluated on test episodes beside stored scores of the same episodes: its base equals the stored column
+    scores = {"bayes_powers": {"params": PARAMS, "per_episode_rmse_deg": list(
+        score_tracker(cfg, "bayes_powers", PARAMS, 2, split="test"))},
+        "kalman_scaled": {"params": {"q_scale": 0.25}, "per_episode_rmse_deg": [9.0, 9.0]}}
+    (tmp_path / "scores.json").write_text(json.dumps(scores))
+    r = evaluate_bayes_filter(tmp_path / "f", model, meta, base, 2, "test", tmp_path / "scores.json",
+                              cache_dir=tmp_path / "cache")
+    assert r["base_matches_stored_scores_max_abs_deg"] < 1e-5
+    assert r["strongest_classical"] in ("kalman", "kalman_scaled") and r["model_based_limit"] == "bayes_powers"
+    assert r["vs_base"]["ratio"] <= 1 + 1e-6 or t["best_epoch"] > 0  # the untrained checkpoint is the base
     # its cached data are the Bayes base's, apart from the Kalman base's
     assert data_key(cfg, "training", 6, True, 0.0, base) != data_key(cfg, "training", 6, True, 0.0)
     assert any("bayes_powers" in p.name for p in (tmp_path / "cache").iterdir())

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -22,9 +23,9 @@ from ..env.config import load_scenario
 from ..errors import UserInputError
 from ..evaluation.tracker_baselines import score_tracker
 from .bayes_base import BayesBase
-from .data import collect
+from .data import cached, collect
 from .model import LearnedFilter
-from .train import episode_rmse_deg, scored_rows
+from .train import data_key, episode_rmse_deg, scored_rows
 
 RESULT_FILE = "evaluation_{split}.json"
 #: the scores of a row's Bayes filters (the model-based limit's candidates): not "classical" competitors
@@ -48,13 +49,18 @@ def _stored(path, episodes: int) -> dict[str, dict]:
 
 
 def evaluate_bayes_filter(folder: str | Path, model: LearnedFilter, meta: dict, base: BayesBase, episodes: int,
-                          split: str = "test", scores: str | Path | None = None, log=print) -> dict:
+                          split: str = "test", scores: str | Path | None = None, log=print,
+                          cache_dir: str | Path = "runs/learned_filter_cache") -> dict:
     """Score the filter in ``folder`` on ``episodes`` episodes of ``split`` against its Bayes base and the
     trackers of ``scores`` (test split only); also written to ``folder``/evaluation_<split>.json."""
     folder = Path(folder)
     cfg = load_scenario(meta["scenario"])
     t0 = time.time()
-    data = collect(cfg, split, episodes, num_envs=min(100, episodes), make_controller=base.make_controller)
+    # the base's episodes are the costly part (the particle filter) and the same for every training seed:
+    # cached like the training data
+    make = partial(collect, cfg, split, episodes, num_envs=min(100, episodes), make_controller=base.make_controller)
+    names = base.feature_names(cfg.geometry.n_uavs, cfg.geometry.dims)
+    data = cached(Path(cache_dir) / data_key(cfg, split, episodes, False, 0.0, base), make, len(names))
     rows = scored_rows(cfg, data["features"].shape[1])
     learned = episode_rmse_deg(data["tracker_deg"] + model.correct_episodes(data["features"]), data["truth_deg"],
                                rows)
