@@ -39,3 +39,14 @@ def test_format_shows_the_ratio_to_the_limit():
          "vs_limit": {"vehicle_imm": {"mean_rmse_deg": 0.01, **paired(learned, lim)}}}
     text = format_result(r)
     assert "model-based limit vehicle_imm: 0.01000; learned / limit = 1.150" in text
+
+
+def test_comparison_where_the_reference_holds_lock():
+    from rllib_depoint.learned_filter.evaluate import where_reference_holds
+
+    learned = np.array([0.04, 0.05, 0.06, 0.05])
+    reference = np.array([0.03, 0.04, 5.0, 0.06])  # episode 2: lost lock
+    r = where_reference_holds(learned, reference, lost_deg=0.2)
+    assert r["held"] == 3 and r["learned_held_deg"] == pytest.approx(0.14 / 3)
+    assert r["reference_held_deg"] == pytest.approx(0.13 / 3) and r["learned_lower"] == 2
+    assert r["diff_deg"] == pytest.approx((0.01 + 0.01 - 0.01) / 3)

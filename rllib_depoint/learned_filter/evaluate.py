@@ -129,3 +129,15 @@ def format_result(r: dict) -> str:
         lines.append(f"model-based limit {n}: {v['mean_rmse_deg']:.5f}; learned / limit = {v['ratio']:.3f} "
                      f"(learned - limit {v['diff_deg']:+.5f} +- {v['paired_se_deg']:.5f} paired SE)")
     return "\n".join(lines)
+
+
+def where_reference_holds(learned: np.ndarray, reference: np.ndarray, lost_deg: float) -> dict:
+    """The learned filter against a reference filter that can lose lock (a particle filter: per-episode
+    RMSE above ``lost_deg``), on the episodes where the reference holds it: a favourable estimate of a
+    limit, not a bound.  Also the medians over every episode and the episodes where learned is lower."""
+    learned, reference = np.asarray(learned, float), np.asarray(reference, float)
+    hold = reference <= lost_deg
+    return {"episodes": int(learned.size), "held": int(hold.sum()), "learned_held_deg": float(learned[hold].mean()),
+            "reference_held_deg": float(reference[hold].mean()), **paired(learned[hold], reference[hold]),
+            "learned_median_deg": float(np.median(learned)), "reference_median_deg": float(np.median(reference)),
+            "learned_lower": int((learned < reference).sum())}
