@@ -4,11 +4,21 @@ episodes where that particle filter holds lock (learned_filter.md, the LEO bulle
 selection: the filters were chosen on validation before.
 
     OMP_NUM_THREADS=1 python benchmarks/learned_filter_leo_limit.py     # ~50 s (50 LEO test episodes)
+    OMP_NUM_THREADS=1 python benchmarks/learned_filter_leo_limit.py --particles 4000   # also flies that filter
+
+``--particles N`` flies ``bayes_powers`` with the row's true motion (q x 1, one level per episode: nothing
+tuned) and N particles on the same 50 test episodes in the Kalman controller's formation (4000: the count
+with which the 2-UAV 2D row lost no lock, trackers.md) and keeps its per-episode RMSEs in
+runs/learned_filter/leo_bayes_powers_<N>.json (the 4000-particle run of 2026-12-21 is kept as
+docs/results/learned_filter_leo_bayes_powers_4000.json); the stored 1000-particle column otherwise.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
+import time
+from pathlib import Path
 
 import numpy as np
 
@@ -23,9 +33,32 @@ EPISODES = 50
 LOST_DEG = 0.2
 
 
+def fly_reference(cfg, particles: int) -> np.ndarray:
+    """bayes_powers with the true motion and ``particles`` particles on the test episodes (cached)."""
+    from rllib_depoint.evaluation.tracker_baselines import score_tracker
+
+    path = Path(f"runs/learned_filter/leo_bayes_powers_{particles}.json")
+    if path.is_file():
+        return np.asarray(json.loads(path.read_text())["per_episode_rmse_deg"])
+    params = {"q_scale": 1.0, "level_memory": 1.0, "n_particles": int(particles)}
+    t0 = time.time()
+    r = score_tracker(cfg, "bayes_powers", params, EPISODES, split="test")
+    path.write_text(json.dumps({"params": params, "split": "test", "seconds": round(time.time() - t0, 1),
+                                "per_episode_rmse_deg": [float(v) for v in r]}))
+    print(f"bayes_powers {params}: {r.mean():.5f} deg (median {np.median(r):.5f}, max {r.max():.4f}), "
+          f"{time.time() - t0:.0f} s")
+    return r
+
+
 def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--particles", type=int, default=None, help="fly bayes_powers with this many particles")
+    args = ap.parse_args()
     scores = json.load(open("docs/results/trackers/scores_leo_2d.json"))
     reference = np.asarray(scores["bayes_powers"]["per_episode_rmse_deg"][:EPISODES])
+    if args.particles:
+        _, meta = load_filter("runs/learned_filter/leo_2d_s0")
+        reference = fly_reference(load_scenario(meta["scenario"]), args.particles)
     data = rows = None
     for seed in (0, 1, 2):
         model, meta = load_filter(f"runs/learned_filter/leo_2d_s{seed}")
