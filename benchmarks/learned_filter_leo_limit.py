@@ -38,6 +38,8 @@ def fly_reference(cfg, particles: int) -> np.ndarray:
     from rllib_depoint.evaluation.tracker_baselines import score_tracker
 
     path = Path(f"runs/learned_filter/leo_bayes_powers_{particles}.json")
+    kept = Path(f"docs/results/learned_filter_leo_bayes_powers_{particles}.json")
+    path = path if path.is_file() or not kept.is_file() else kept
     if path.is_file():
         return np.asarray(json.loads(path.read_text())["per_episode_rmse_deg"])
     params = {"q_scale": 1.0, "level_memory": 1.0, "n_particles": int(particles)}
@@ -53,15 +55,16 @@ def fly_reference(cfg, particles: int) -> np.ndarray:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--particles", type=int, default=None, help="fly bayes_powers with this many particles")
+    ap.add_argument("--runs", default="leo_2d_s", help="the filters' folders runs/learned_filter/<runs><seed>")
     args = ap.parse_args()
     scores = json.load(open("docs/results/trackers/scores_leo_2d.json"))
     reference = np.asarray(scores["bayes_powers"]["per_episode_rmse_deg"][:EPISODES])
     if args.particles:
-        _, meta = load_filter("runs/learned_filter/leo_2d_s0")
+        _, meta = load_filter(f"runs/learned_filter/{args.runs}0")
         reference = fly_reference(load_scenario(meta["scenario"]), args.particles)
     data = rows = None
     for seed in (0, 1, 2):
-        model, meta = load_filter(f"runs/learned_filter/leo_2d_s{seed}")
+        model, meta = load_filter(f"runs/learned_filter/{args.runs}{seed}")
         if data is None:
             cfg = load_scenario(meta["scenario"])
             data = collect(cfg, "test", EPISODES)
