@@ -95,3 +95,15 @@ def test_scan_base_records_the_scanning_bayes_filter(cfg):
     alone = run_episodes(env, ScanningBayesController(env, PARAMS, 11.0), 2, seed=10_000_000, with_crb=False,
                          with_kalman=False).own_rmse_deg
     np.testing.assert_allclose(recorded, alone, rtol=1e-5)
+
+
+def test_cli_refuses_a_wrong_base_and_writes_nothing(tmp_path, capsys):
+    from rllib_depoint.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["filter", "train", "--env", "parabolic_2d", "--out", str(tmp_path / "f"), "--base-tracker", "ukf"])
+    assert exc.value.code == 2
+    (tmp_path / "p.json").write_text('{"parabolic_2d": {"trackers": {}}}')
+    assert main(["filter", "train", "--env", "parabolic_2d", "--n-uavs", "2", "--out", str(tmp_path / "f"),
+                 "--base-tracker", "bayes_scan", "--base-params", str(tmp_path / "p.json")]) == 2
+    assert "bayes_scan" in capsys.readouterr().err and not (tmp_path / "f").exists()
