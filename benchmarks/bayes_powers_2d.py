@@ -7,6 +7,9 @@ that row met), and the scanning formation (``evaluation.bayes_scan``) likewise.
     python benchmarks/bayes_powers_2d.py --stage test --episodes 50
     python benchmarks/bayes_powers_2d.py --stage tune-scan --episodes 20
     python benchmarks/bayes_powers_2d.py --stage test-scan --episodes 50
+    python benchmarks/bayes_powers_2d.py --row 2d_2uav_cal --stage tune --episodes 24   # calibrated level
+
+``--row 2d_2uav_cal`` does the same on the calibrated-level row (its own files and candidates, below).
 
 The tuned record replaces ``bayes_powers`` in ``tracker_params_2d_2uav.json`` (the previous one is kept
 there as ``bayes_powers_round8``), with every candidate's validation score and wall time.
@@ -36,19 +39,27 @@ CANDIDATES = [{"q_scale": 4.0, "level_memory": 1.0, "n_particles": 4000},
               {"q_scale": 4.0, "level_memory": 1.0, "n_particles": 1000}]
 #: the scan's rotation per step, degrees: the issue's 0.2 rad (11.46 deg), half and twice that
 SCAN_RATES = [round(float(np.degrees(r)), 3) for r in (0.1, 0.2, 0.4)]
+#: the calibrated-level row: its stored parameters (q_scale 1, tuned on 3 validation episodes; level_memory
+#: has no effect with a known level) at 1000 and 4000 particles; the scan at 0 (the filter's own
+#: prediction, no rotation), 0.1 and 0.2 rad per step
+ROW_CANDIDATES = {"2d_2uav_cal": [{"q_scale": 1.0, "level_memory": 0.0, "n_particles": 1000},
+                                  {"q_scale": 1.0, "level_memory": 0.0, "n_particles": 4000}]}
+ROW_SCAN_RATES = {"2d_2uav_cal": [0.0] + SCAN_RATES[:2]}
+#: the row the stages run on (``--row``)
+ROW = "2d_2uav"
 
 
 def _files():
-    return OUT / "tracker_params_2d_2uav.json", OUT / "scores_2d_2uav.json"
+    return OUT / f"tracker_params_{ROW}.json", OUT / f"scores_{ROW}.json"
 
 
 def tune(episodes: int) -> None:
     params_file, _ = _files()
     everything = json.loads(params_file.read_text())
     record = everything["parabolic_2d"]["trackers"]
-    env = BatchedDepointEnv(config(ROWS["2d_2uav"]), num_envs=episodes)
+    env = BatchedDepointEnv(config(ROWS[ROW]), num_envs=episodes)
     scored = []
-    for p in CANDIDATES:
+    for p in ROW_CANDIDATES.get(ROW, CANDIDATES):
         t = time.time()
         rmse = score_tracker(env, "bayes_powers", p, episodes)
         scored.append({"params": p, "mean_rmse_deg": float(rmse.mean()), "median_rmse_deg": float(np.median(rmse)),
@@ -60,7 +71,7 @@ def tune(episodes: int) -> None:
     record["bayes_powers"] = {"params": best["params"], "validation_episodes": episodes,
                               "first_episode_seed": int(seeds.VALIDATION.start),
                               "validation_mean_rmse_deg": best["mean_rmse_deg"], "candidates": scored,
-                              "tuned_by": "benchmarks/bayes_powers_2d.py --stage tune"}
+                              "tuned_by": f"benchmarks/bayes_powers_2d.py --row {ROW} --stage tune"}
     params_file.write_text(json.dumps(everything, indent=2))
     print(f"chosen: {best['params']}")
 
@@ -83,14 +94,14 @@ def _store_score(name: str, params: dict, rmse: np.ndarray, wall: float) -> None
 def test(episodes: int) -> None:
     p = _bayes_params()
     t = time.time()
-    rmse = score_tracker(config(ROWS["2d_2uav"]), "bayes_powers", p, episodes, split="test")
+    rmse = score_tracker(config(ROWS[ROW]), "bayes_powers", p, episodes, split="test")
     _store_score("bayes_powers", p, rmse, time.time() - t)
     print(f"bayes_powers {p}: mean {rmse.mean():.4f} median {np.median(rmse):.4f} max {rmse.max():.3f} deg "
           f"({time.time() - t:.0f} s)")
 
 
 def score_scan(params: dict, rate: float, episodes: int, split: str) -> np.ndarray:
-    env = BatchedDepointEnv(config(ROWS["2d_2uav"]), num_envs=min(100, episodes))
+    env = BatchedDepointEnv(config(ROWS[ROW]), num_envs=min(100, episodes))
     ctl = ScanningBayesController(env, params, rotation_deg_per_step=rate)
     first = int(seeds.split(split).seeds(episodes, 0)[0])
     return run_episodes(env, ctl, episodes, seed=first, with_crb=False, with_kalman=False).own_rmse_deg
@@ -100,7 +111,7 @@ def tune_scan(episodes: int) -> None:
     params_file, _ = _files()
     everything = json.loads(params_file.read_text())
     p, scored = _bayes_params(), []
-    for rate in SCAN_RATES:
+    for rate in ROW_SCAN_RATES.get(ROW, SCAN_RATES):
         t = time.time()
         rmse = score_scan(p, rate, episodes, "validation")
         scored.append({"rotation_deg_per_step": rate, "mean_rmse_deg": float(rmse.mean()),
@@ -111,7 +122,7 @@ def tune_scan(episodes: int) -> None:
     everything["parabolic_2d"]["trackers"]["bayes_scan"] = {
         "params": {**p, "rotation_deg_per_step": best["rotation_deg_per_step"]}, "validation_episodes": episodes,
         "first_episode_seed": int(seeds.VALIDATION.start), "validation_mean_rmse_deg": best["mean_rmse_deg"],
-        "candidates": scored, "tuned_by": "benchmarks/bayes_powers_2d.py --stage tune-scan"}
+        "candidates": scored, "tuned_by": f"benchmarks/bayes_powers_2d.py --row {ROW} --stage tune-scan"}
     params_file.write_text(json.dumps(everything, indent=2))
     print(f"chosen rate: {best['rotation_deg_per_step']} deg per step")
 
@@ -131,7 +142,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--stage", choices=["tune", "test", "tune-scan", "test-scan"], required=True)
     ap.add_argument("--episodes", type=int, default=30)
+    ap.add_argument("--row", choices=["2d_2uav", "2d_2uav_cal"], default="2d_2uav")
     args = ap.parse_args()
+    global ROW
+    ROW = args.row
     t = time.time()
     {"tune": tune, "test": test, "tune-scan": tune_scan, "test-scan": test_scan}[args.stage](args.episodes)
     print(f"wall time {time.time() - t:.0f} s")
