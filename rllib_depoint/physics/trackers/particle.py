@@ -218,32 +218,6 @@ class PowerParticleTracker(ParticleTracker):
         super().reset(num_envs)
         self._stats = np.zeros((3,) + self.log_weights.shape)  # (A, B, C) per env and particle
 
-    def bandwidth(self) -> float:
-        """The kernel's scale h over the cloud's spread: ``roughening`` x Silverman's (module docstring),
-        at most 0.99 (the shrinkage needs h < 1)."""
-        n = self.dims * self.model.state_dim
-        return min(0.99, self.roughening * (4.0 / (self.n_particles * (n + 2))) ** (1.0 / (n + 4)))
-
-    def _kernel(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per env the weighted mean (E, D) and a square root (E, D, D) of the weighted covariance of the
-        whole state (all axes at once)."""
-        x = self.particles.reshape(w.shape + (-1,))  # (E, P, D)
-        mean = (w[..., None] * x).sum(axis=1)
-        dev = x - mean[:, None]
-        cov = np.einsum("ep,epi,epj->eij", w, dev, dev)
-        vals, vecs = np.linalg.eigh(0.5 * (cov + np.swapaxes(cov, -1, -2)))
-        return mean, vecs * np.sqrt(np.clip(vals, 0.0, None))[:, None, :]
-
-    def _roughen(self, mean: np.ndarray, sqrt_cov: np.ndarray, rows: np.ndarray) -> None:
-        """Shrink the resampled copies of the envs ``rows`` towards the mean and add the kernel's noise."""
-        e, p = self.log_weights.shape
-        h = self.bandwidth()
-        a = np.where(rows, np.sqrt(1.0 - h * h), 1.0)[:, None, None]
-        x = self.particles.reshape(e, p, -1)
-        z = self.rng.standard_normal(x.shape)
-        noise = np.einsum("eij,epj->epi", sqrt_cov, z) * (h * rows[:, None, None])
-        self.particles = (a * x + (1.0 - a) * mean[:, None] + noise).reshape(self.particles.shape)
-
     def _resampled(self, flat_index: np.ndarray) -> None:
         self._stats = self._stats.reshape(3, -1)[:, flat_index].reshape(self._stats.shape)
 
