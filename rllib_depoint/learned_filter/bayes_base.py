@@ -27,7 +27,7 @@ import numpy as np
 from ..env.batched import BatchedDepointEnv
 from ..errors import UserInputError
 from ..evaluation.bayes_scan import ISSUE_ROTATION_DEG_PER_STEP, ScanningBayesController
-from .data import EXPLORATION_RESIDUAL_DEG, PHASE_STEPS
+from .data import EXPLORATION_RESIDUAL_DEG, PHASE_STEPS, Recording
 
 #: the base trackers ``--base-tracker`` accepts (kalman: the default, ``data.RecordingKalmanController``;
 #: bayes_scan: the Bayes filter in the scanning formation, ``evaluation.bayes_scan``)
@@ -49,7 +49,7 @@ def feature_names(n_uavs: int, dims: int) -> list[str]:
     return names + ["phase"]
 
 
-class RecordingBayesController(ScanningBayesController):
+class RecordingBayesController(Recording, ScanningBayesController):
     """The Bayes filter's controller (the CRB formation on its prediction, rotated by
     ``rotation_deg_per_step`` about it: 0, the Kalman controller's formation) recording, at every step's
     powers, the learned filter's inputs, the filter's posterior and the truth; ``residual_std_deg`` (E,)
@@ -58,15 +58,7 @@ class RecordingBayesController(ScanningBayesController):
     def __init__(self, env: BatchedDepointEnv, params: dict, residual_std_deg: np.ndarray | None = None,
                  seed: int = 0, rotation_deg_per_step: float = 0.0):
         super().__init__(env, params, rotation_deg_per_step)
-        self.residual_std_deg = residual_std_deg
-        self._rng = np.random.default_rng(seed)
-        self.rows: list[np.ndarray] = []
-        self.truth: list[np.ndarray] = []
-        self.tracker_deg: list[np.ndarray] = []
-
-    def reset(self, env):
-        self.rows, self.truth, self.tracker_deg = [], [], []
-        super().reset(env)
+        self._start_recording(residual_std_deg, seed)
 
     def _take(self, info: dict, env: BatchedDepointEnv) -> None:
         f = self.filter
@@ -89,14 +81,6 @@ class RecordingBayesController(ScanningBayesController):
                                         axis=1).astype(np.float32))
         self.truth.append(info["depointing_deg"].astype(np.float32))
         self.tracker_deg.append(post.astype(np.float32))
-
-    def act(self, obs, env):
-        a = super().act(obs, env)
-        if self.residual_std_deg is None:
-            return a
-        res = self._rng.standard_normal(env.positions.shape) * self.residual_std_deg[:, None, None]
-        res -= res.mean(axis=1, keepdims=True)  # mean-free: the formation stays on the prediction
-        return np.clip(a + res / env.cfg.geometry.max_step_deg, -1.0, 1.0)
 
 
 @dataclass(frozen=True)

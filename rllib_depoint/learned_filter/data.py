@@ -52,12 +52,13 @@ def filter_scenario(cfg: ScenarioConfig) -> ScenarioConfig:
     return with_step_actions(cfg)
 
 
-class RecordingKalmanController(KalmanController):
-    """The Kalman controller that records, at every match it takes, the learned filter's inputs, the
-    tracker's posterior and the truth; ``residual_std_deg`` (E,) adds the exploration residual."""
+class Recording:
+    """What a recording controller shares, whatever its base tracker: the rows it records (features, truth,
+    the tracker's posterior), cleared at reset, and the exploration residual ``residual_std_deg`` (E,) on
+    its formation, mean-free over the UAVs.  Mixed in before the controller class; call
+    ``_start_recording`` from ``__init__``."""
 
-    def __init__(self, env: BatchedDepointEnv, residual_std_deg: np.ndarray | None = None, seed: int = 0):
-        super().__init__(env)
+    def _start_recording(self, residual_std_deg: np.ndarray | None, seed: int) -> None:
         self.residual_std_deg = residual_std_deg
         self._rng = np.random.default_rng(seed)
         self.rows: list[np.ndarray] = []
@@ -67,6 +68,23 @@ class RecordingKalmanController(KalmanController):
     def reset(self, env):
         self.rows, self.truth, self.tracker_deg = [], [], []
         super().reset(env)
+
+    def act(self, obs, env):
+        a = super().act(obs, env)
+        if self.residual_std_deg is None:
+            return a
+        res = self._rng.standard_normal(env.positions.shape) * self.residual_std_deg[:, None, None]
+        res -= res.mean(axis=1, keepdims=True)  # mean-free: the formation stays on the prediction
+        return np.clip(a + res / env.cfg.geometry.max_step_deg, -1.0, 1.0)
+
+
+class RecordingKalmanController(Recording, KalmanController):
+    """The Kalman controller that records, at every match it takes, the learned filter's inputs, the
+    tracker's posterior and the truth; ``residual_std_deg`` (E,) adds the exploration residual."""
+
+    def __init__(self, env: BatchedDepointEnv, residual_std_deg: np.ndarray | None = None, seed: int = 0):
+        super().__init__(env)
+        self._start_recording(residual_std_deg, seed)
 
     def _take(self, info: dict, env: BatchedDepointEnv) -> None:
         f = self.filter
@@ -83,15 +101,6 @@ class RecordingKalmanController(KalmanController):
                                          phase], axis=1).astype(np.float32))
         self.truth.append(info["depointing_deg"].astype(np.float32))
         self.tracker_deg.append(post.astype(np.float32))
-
-    def act(self, obs, env):
-        a = super().act(obs, env)
-        if self.residual_std_deg is None:
-            return a
-        res = self._rng.standard_normal(env.positions.shape) * self.residual_std_deg[:, None, None]
-        res -= res.mean(axis=1, keepdims=True)  # mean-free: the formation stays on the prediction
-        return np.clip(a + res / env.cfg.geometry.max_step_deg, -1.0, 1.0)
-
 
 def collect(cfg: ScenarioConfig, split: str, n_episodes: int, offset: int = 0, explore: bool = False,
             random_start_fraction: float = 0.0, num_envs: int = 250, seed: int = 0,
