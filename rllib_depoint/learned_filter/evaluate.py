@@ -83,15 +83,21 @@ def evaluate_filter(folder: str | Path, episodes: int, split: str = "test", trac
     return result
 
 
+def _read_scores(path) -> dict:
+    """A scores JSON (``{tracker: {params, episodes, per_episode_rmse_deg}}``); UserInputError naming the flag
+    if it is not one."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise UserInputError(f"--scores {path}: not a scores JSON ({exc})") from exc
+
+
 def _stored_scores(path, episodes: int, split: str, params: dict) -> dict[str, np.ndarray]:
     """Per-episode RMSEs from a scores JSON (``{tracker: {params, episodes, per_episode_rmse_deg}}``) for the
     trackers flown on these test episodes with the parameters in use; the others are flown here."""
     if path is None or split != "test":
         return {}
-    try:
-        scores = json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise UserInputError(f"--scores {path}: not a scores JSON ({exc})") from exc
+    scores = _read_scores(path)
     out = {}
     for name, s in scores.items():
         if name in params and s.get("params") == params[name] and len(s.get("per_episode_rmse_deg", [])) >= episodes:
@@ -105,10 +111,7 @@ def stored_limits(path, episodes: int, split: str) -> dict[str, np.ndarray]:
     here (benchmarks/trackers_vs_learned.py --trackers vehicle_imm flies them)."""
     if path is None or split != "test":
         return {}
-    try:
-        scores = json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise UserInputError(f"--scores {path}: not a scores JSON ({exc})") from exc
+    scores = _read_scores(path)
     return {n: np.asarray(scores[n]["per_episode_rmse_deg"][:episodes], float) for n in MODEL_LIMITS
             if n in scores and len(scores[n].get("per_episode_rmse_deg", [])) >= episodes}
 
