@@ -20,31 +20,21 @@ from pathlib import Path
 import numpy as np
 
 from ..env.config import load_scenario
-from ..errors import UserInputError
 from ..evaluation.tracker_baselines import score_tracker
 from .bayes_base import BayesBase
 from .data import cached, collect
+from .evaluate import RESULT_FILE, paired, read_scores
 from .model import LearnedFilter
 from .train import data_key, episode_rmse_deg, scored_rows
 
-RESULT_FILE = "evaluation_{split}.json"
 #: the scores of a row's Bayes filters (the model-based limit's candidates): not "classical" competitors
 BAYES_NAMES = ("bayes_powers", "bayes_scan")
-
-
-def _paired(a: np.ndarray, b: np.ndarray) -> dict:
-    diff = np.asarray(a) - np.asarray(b)
-    se = float(diff.std(ddof=1) / np.sqrt(diff.size)) if diff.size > 1 else float("nan")
-    return {"diff_deg": float(diff.mean()), "paired_se_deg": se, "ratio": float(np.mean(a) / np.mean(b))}
 
 
 def _stored(path, episodes: int) -> dict[str, dict]:
     if path is None:
         return {}
-    try:
-        scores = json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise UserInputError(f"--scores {path}: not a scores JSON ({exc})") from exc
+    scores = read_scores(path)
     return {n: s for n, s in scores.items() if len(s.get("per_episode_rmse_deg", [])) >= episodes}
 
 
@@ -90,10 +80,10 @@ def evaluate_bayes_filter(folder: str | Path, model: LearnedFilter, meta: dict, 
         "first_episode_seed": int(data["episode_seeds"][0]), "base_tracker": base.record(),
         "mean_rmse_deg": {n: float(v.mean()) for n, v in per_episode.items()},
         "median_rmse_deg": {n: float(np.median(v)) for n, v in per_episode.items()},
-        "vs_base": _paired(learned, per_episode[base.name]),
-        "model_based_limit": limit, "vs_limit": _paired(learned, per_episode[limit]),
-        "strongest_classical": strongest, "vs_strongest": _paired(learned, per_episode[strongest]),
-        "vs": {n: _paired(learned, v) for n, v in per_episode.items() if n != "learned_filter"},
+        "vs_base": paired(learned, per_episode[base.name]),
+        "model_based_limit": limit, "vs_limit": paired(learned, per_episode[limit]),
+        "strongest_classical": strongest, "vs_strongest": paired(learned, per_episode[strongest]),
+        "vs": {n: paired(learned, v) for n, v in per_episode.items() if n != "learned_filter"},
         "base_matches_stored_scores_max_abs_deg": check,
         "filter_val_rmse_deg": meta.get("training", {}).get("val_rmse_deg"),
         "per_episode_rmse_deg": {"learned_filter": [round(float(x), 6) for x in learned]},

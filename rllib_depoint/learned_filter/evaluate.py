@@ -83,7 +83,7 @@ def evaluate_filter(folder: str | Path, episodes: int, split: str = "test", trac
     return result
 
 
-def _read_scores(path) -> dict:
+def read_scores(path) -> dict:
     """A scores JSON (``{tracker: {params, episodes, per_episode_rmse_deg}}``); UserInputError naming the flag
     if it is not one."""
     try:
@@ -97,7 +97,7 @@ def _stored_scores(path, episodes: int, split: str, params: dict) -> dict[str, n
     trackers flown on these test episodes with the parameters in use; the others are flown here."""
     if path is None or split != "test":
         return {}
-    scores = _read_scores(path)
+    scores = read_scores(path)
     out = {}
     for name, s in scores.items():
         if name in params and s.get("params") == params[name] and len(s.get("per_episode_rmse_deg", [])) >= episodes:
@@ -111,7 +111,7 @@ def stored_limits(path, episodes: int, split: str) -> dict[str, np.ndarray]:
     here (benchmarks/trackers_vs_learned.py --trackers vehicle_imm flies them)."""
     if path is None or split != "test":
         return {}
-    scores = _read_scores(path)
+    scores = read_scores(path)
     return {n: np.asarray(scores[n]["per_episode_rmse_deg"][:episodes], float) for n in MODEL_LIMITS
             if n in scores and len(scores[n].get("per_episode_rmse_deg", [])) >= episodes}
 
