@@ -107,3 +107,9 @@ def test_cli_refuses_a_wrong_base_and_writes_nothing(tmp_path, capsys):
     assert main(["filter", "train", "--env", "parabolic_2d", "--n-uavs", "2", "--out", str(tmp_path / "f"),
                  "--base-tracker", "bayes_scan", "--base-params", str(tmp_path / "p.json")]) == 2
     assert "bayes_scan" in capsys.readouterr().err and not (tmp_path / "f").exists()
+    # the scan on a 1D scenario: refused before any data is flown, naming the bases allowed there
+    assert main(["filter", "train", "--env", "parabolic_1d", "--out", str(tmp_path / "f"), "--cache",
+                 str(tmp_path / "cache"), "--base-tracker", "bayes_scan"]) == 2
+    err = capsys.readouterr().err
+    assert "is 1D (allowed there: kalman, bayes_powers)" in err
+    assert not (tmp_path / "f").exists() and not (tmp_path / "cache").exists()

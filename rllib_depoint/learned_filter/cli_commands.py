@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from ..errors import UserInputError
+
 #: where generated data sets are cached (gitignored: /runs/)
 DEFAULT_CACHE = "runs/learned_filter_cache"
 
@@ -22,6 +24,10 @@ def cmd_filter_train(args) -> int:
     from .bayes_base import base_tracker
 
     base = base_tracker(args.base_tracker, args.base_params, cfg.name)  # None: the Kalman tracker
+    if base is not None and base.rotation_deg_per_step and cfg.geometry.dims != 2:
+        # checked here, before any data is flown: the scanning controller itself only raises ValueError
+        raise UserInputError(f"--base-tracker bayes_scan rotates the formation about a 2D prediction; "
+                             f"{cfg.name!r} is {cfg.geometry.dims}D (allowed there: kalman, bayes_powers)")
     with output_dir(Path(args.out), "filter", overwrite=args.overwrite) as tmp:
         train_filter(cfg, tmp, s, Path(args.cache), base=base)
     return 0
