@@ -27,6 +27,8 @@ estimator:      # GRU de-pointing estimator (paper III-C, Fig. 3)
   epochs: 20              # x one episode of rows per training (~80 GRU steps of 256)
   batch_size: 256
   gate: true              # a trained GRU acts only once it measures a fresh episode better
+env_runners:    # sampling (RLlib's env_runners naming)
+  num_envs_per_env_runner: 1  # envs stepped together per EnvRunner (batched actor call)
 residual_gate:  # after training: the residual formation's scale, chosen on validation episodes (offset actions)
   enabled: true
   episodes: 200           # per candidate scale and start protocol (random, formation)

@@ -144,7 +144,7 @@ def cmd_reproduce(args) -> int:
               args.episodes or (50 if args.quick else 500), args.resume, steps=args.steps,
               report_only=args.report_only, address=args.address, tracking_uri=args.tracking_uri,
               setting=args.setting, table=args.table, reevaluate=args.reevaluate,
-              overwrite_results=args.overwrite_results)
+              overwrite_results=args.overwrite_results, policy_overrides=dict(args.set))
     return 0
 
 
@@ -279,6 +279,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--overwrite-results", action="store_true",
                    help="replace a results table even with one that has fewer filled rows (otherwise refused: "
                         "e.g. a mistyped --runs)")
+    r.add_argument("--set", type=_override, action="append", default=[], metavar="KEY=VALUE",
+                   help="override a policy YAML field of every policy row, dotted, over the row's own "
+                        "(e.g. --set td3.updates_per_env_step=0.25)")
     add_setting_option(r, "each Table I row (the Fig. 4 rows keep the paper's)")
     r.set_defaults(func=cmd_reproduce)
 

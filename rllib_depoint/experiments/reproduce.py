@@ -38,14 +38,15 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
               episodes: int, resume: bool, steps: int | None = None, report_only: bool = False,
               address: str | None = None, tracking_uri: str | None = None,
               setting: str | None = DEFAULT_SETTING, table: str = "table1", reevaluate: bool = False,
-              overwrite_results: bool = False) -> list[dict]:
+              overwrite_results: bool = False, policy_overrides: dict | None = None) -> list[dict]:
     """``setting``: the measurement-system setting of every row that does not fix its own (the Fig. 4
     rows run the paper's); None or ``none``: the scenario YAMLs as written.  ``table``: ``table1`` (the
     paper's Table I) or ``beyond`` (the scenarios beyond the paper, docs/results/beyond_paper.md).
     ``reevaluate``: train nothing; every finished training's actor gate is chosen again where its file
     predates the per-start gates, and its test evaluations are run again (e.g. after an evaluation change).
     ``overwrite_results``: write the table even where it has fewer filled rows than the results file it
-    replaces (reproduce_guard.py; otherwise refused, nothing written)."""
+    replaces (reproduce_guard.py; otherwise refused, nothing written).  ``policy_overrides``: dotted policy
+    YAML fields (``--set``) applied to every policy row over the row's own overrides."""
     from ..env.config import setting_name
 
     if table not in TABLES:
@@ -56,6 +57,8 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
         raise UserInputError(f"--rows: unknown row(s) {unknown}; allowed: {', '.join(all_rows)}")
     setting = setting or "none"
     selected = [replace(all_rows[k], setting=all_rows[k].setting or setting) for k in (rows or all_rows)]
+    if policy_overrides:  # --set: every policy row, over its own fields (the run folders record them)
+        selected = [replace(r, overrides={**r.overrides, **policy_overrides}) if r.policy else r for r in selected]
     if quick:  # the actor gate on fewer validation episodes (the full budget's 200 x 2 starts x 3 scales)
         selected = [replace(r, overrides={**r.overrides, "residual_gate.episodes": QUICK_GATE_EPISODES})
                     if r.policy else r for r in selected]

@@ -32,6 +32,7 @@ MAX_WIDTH = 4096
 MAX_LAYERS = 8
 MAX_BATCH = 65_536
 MAX_BUFFER = 10_000_000
+MAX_ENVS = 256
 
 
 class TD3Settings(StrictModel):
@@ -112,6 +113,15 @@ class ResidualGateSettings(StrictModel):
                               "more learned candidate)")
 
 
+class EnvRunnerSettings(StrictModel):
+    """Sampling (RLlib's ``AlgorithmConfig.env_runners`` naming): several envs per EnvRunner step as one batch,
+    so the actor's forward pass and the env's vectorized physics run once per step for all of them."""
+
+    num_envs_per_env_runner: int = Field(1, ge=1, le=MAX_ENVS, description=f"envs each EnvRunner steps together "
+                                                                         f"(one batched actor call per step), "
+                                                                         f"1..{MAX_ENVS}")
+
+
 class PolicyConfig(StrictModel):
     name: str = Field("policy", min_length=1, max_length=100, description="policy name (progress bar, "
                                                                           "MLflow), 1-100 chars")
@@ -122,6 +132,8 @@ class PolicyConfig(StrictModel):
     td3: TD3Settings = Field(default_factory=TD3Settings, description="TD3 (Fujimoto et al. 2018)")
     estimator: EstimatorSettings = Field(default_factory=EstimatorSettings,
                                          description="GRU de-pointing estimator (paper III-C, Fig. 3)")
+    env_runners: EnvRunnerSettings = Field(default_factory=EnvRunnerSettings,
+                                           description="sampling: envs per EnvRunner (RLlib's env_runners)")
     residual_gate: ResidualGateSettings = Field(default_factory=ResidualGateSettings,
                                                 description="actor gate: the residual formation acts only as far "
                                                             "as it measures validation episodes better")

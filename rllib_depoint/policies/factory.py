@@ -20,7 +20,7 @@ def make_algorithm_config(
     n_uavs: int | None = None,
     num_env_runners: int = 0,
     num_learners: int = 0,
-    num_envs_per_env_runner: int = 1,
+    num_envs_per_env_runner: int | None = None,
     rollout_fragment_length: int = 50,
     env_steps_per_iteration: int | None = None,
     minibatches_per_update: int = 50,
@@ -31,6 +31,7 @@ def make_algorithm_config(
 
     ``policy_overrides`` are dotted keys of the policy YAML (``**{"td3.warmup_steps": 500}``).
     ``num_learners`` > 0 puts the Learner in Ray actors; > 1 trains data-parallel (learner.py).
+    ``num_envs_per_env_runner`` None: the policy YAML's ``env_runners.num_envs_per_env_runner``.
     ``env_steps_per_iteration`` defaults to one episode per env.  The scenario travels as a dict in
     ``env_config`` so remote EnvRunners need no access to the YAML file.
     """
@@ -39,6 +40,8 @@ def make_algorithm_config(
     scen = load_scenario(scenario_cfg_or_path, n_uavs=n_uavs)
     pol = load_policy_config(policy_cfg_or_path, **policy_overrides)
     register_envs()
+    if num_envs_per_env_runner is None:
+        num_envs_per_env_runner = pol.env_runners.num_envs_per_env_runner
     team = pol.structure != "centralized"
     per_iter = env_steps_per_iteration or scen.episode.length * max(1, num_envs_per_env_runner) * max(1, num_env_runners)
     cfg = (

@@ -37,4 +37,5 @@ def apply_depoint_overrides(cfg) -> None:
     team = pol.structure != "centralized"
     seed = (cfg.env_config or {}).get("seed", cfg.seed)
     cfg.environment(MULTI_AGENT_ENV if team else TEAM_ENV, env_config={"scenario": scen.model_dump(), "seed": seed})
+    cfg.env_runners(num_envs_per_env_runner=pol.env_runners.num_envs_per_env_runner)
     cfg.training(**policy_training_fields(pol, scen))
