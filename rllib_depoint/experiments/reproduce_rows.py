@@ -63,6 +63,10 @@ STEPS_1D, STEPS_2D = 12_000, 15_000
 #: project's setting only, and round 4 trained Fig. 4 with them for 30k steps: the GRU did not learn
 #: (0.29 deg over 3 seeds against round 1's 0.047 deg; docs/results/README.md)
 STEPS_FIG4 = 40_000
+#: ... and Fujimoto's TD3 as round 1 trained it, pinned so that the shipped defaults (policies/*.yaml) can
+#: change without moving Fig. 4: 256-256 nets, the 64-unit GRU, one update per env step, one env per runner
+FIG4_PINS = {"td3.hidden": [256, 256], "estimator.hidden": 64, "td3.updates_per_env_step": 1.0,
+             "env_runners.num_envs_per_env_runner": 1}
 #: ``--quick``: validation episodes per candidate of the actor gate (the policy YAMLs' 200 otherwise)
 QUICK_GATE_EPISODES = 20
 
@@ -93,9 +97,9 @@ TABLE1 = [
     # Fig. 4's ablation (not a Table I row in the paper), in the paper's own setting: the 1D dish with
     # and without the GRU estimator
     Row("1d_uav_parabolic_paper", "1D UAVs, Parabolic, paper setting (Fig. 4)", "parabolic_1d", "centralized",
-        2, 0.039, 0.036, 0.124, STEPS_FIG4, setting="paper"),
+        2, 0.039, 0.036, 0.124, STEPS_FIG4, overrides=FIG4_PINS, setting="paper"),
     Row("1d_uav_parabolic_nogru", "1D UAVs, Parabolic, paper setting, no GRU (Fig. 4)", "parabolic_1d",
-        "centralized", 2, float("nan"), float("nan"), float("nan"), STEPS_FIG4, overrides={"estimator.kind": "none"},
+        "centralized", 2, float("nan"), float("nan"), float("nan"), STEPS_FIG4, overrides={**FIG4_PINS, "estimator.kind": "none"},
         setting="paper"),
 ]
 ROWS = {r.key: r for r in TABLE1}
