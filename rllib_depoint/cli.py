@@ -120,18 +120,26 @@ def cmd_evaluate(args) -> int:
     from .tracking.cli_commands import cmd_evaluate_model, is_model_uri
 
     if is_model_uri(args.source):  # models:/<name>@<alias>: a registered policy
+        if args.learned_filter is not None or args.tune_episodes is not None:
+            raise UserInputError("--learned-filter and --tune-episodes take a run folder or an exported policy "
+                                 "as the source, not a models:/ URI (evaluate the run folder it was registered from)")
         return cmd_evaluate_model(args)
-    _, run = resolve_run(args.source)
     from .experiments.run_folder import read_run_config
+    from .policies.export import is_policy_folder, read_policy_meta
 
-    saved = read_run_config(run / "config.json") if (run / "config.json").is_file() else {}
+    if is_policy_folder(args.source):  # an exported policy (policy.json + .safetensors): evaluate_policy reads it
+        run, saved = Path(args.source), {"scenario": read_policy_meta(args.source).get("scenario") or {}}
+    else:
+        _, run = resolve_run(args.source)
+        saved = read_run_config(run / "config.json") if (run / "config.json").is_file() else {}
     print(f"evaluate: {run}/ ({saved.get('scenario', {}).get('name', '?')}, setting "
           f"{saved.get('setting', 'unrecorded')}), {args.episodes} {args.split} episodes", flush=True)
     out = Path(args.out) if args.out else run / "eval"
     check_output_target(out, overwrite=args.overwrite)
     with output_dir(out, "evaluate", overwrite=args.overwrite) as tmp:
         evaluate_policy(args.source, episodes=args.episodes, out=tmp, baselines=tuple(args.baselines),
-                        split=args.split, start=args.start)
+                        split=args.split, start=args.start, learned_filter=args.learned_filter,
+                        **({} if args.tune_episodes is None else {"tune_episodes": args.tune_episodes}))
     print(f"wrote {out}/")
     return 0
 
@@ -222,22 +230,28 @@ def build_parser() -> argparse.ArgumentParser:
     t.set_defaults(func=cmd_train)
 
     e = sub.add_parser("evaluate", help="evaluate a trained run or checkpoint on test episodes (Table I format)")
-    e.add_argument("source", help="run folder (runs/<name>), a checkpoint inside one, or models:/<name>@<alias>")
+    e.add_argument("source", help="run folder (runs/<name>), a checkpoint inside one, an exported policy folder "
+                                  "(policy.json + policy.safetensors) or models:/<name>@<alias>")
     e.add_argument("--episodes", type=positive_int, default=500, help="test episodes (default 500)")
     e.add_argument("--split", choices=["test", "validation"], default="test",
                    help="episode seed range (evaluation/seeds.py): test (default; for reported tables) or "
                         "validation (for anything tuned or selected)")
     e.add_argument("--out", default=None, help="output folder (default <run>/eval)")
     e.add_argument("--overwrite", action="store_true", help="replace an earlier evaluation in --out")
-    e.add_argument("--baselines", nargs="*",
-                   choices=["static", "follow", "kalman", "kalman_scaled", "cv", "singer", "imm", "bayes_powers",
-                            "vehicle_imm", "ship_oscillators"],
-                   default=["static", "follow", "kalman"],
-                   help="classical baselines evaluated on the same episodes (default: static follow kalman); "
-                        "kalman_scaled, cv, singer, imm, bayes_powers: trackers flown in the Kalman "
-                        "controller's formation, tuned on validation episodes once (<run>/tracker_params.json); "
-                        "vehicle_imm (land) and ship_oscillators (ship): model-based limits, the scenario's "
-                        "true dynamics, not tuned")
+    # one list of names and its help, from the registries
+    from .evaluation.conditions import EVALUATE_BASELINES, EVALUATE_BASELINES_HELP
+    from .evaluation.tracker_baselines import TUNE_EPISODES
+
+    e.add_argument("--baselines", nargs="*", choices=list(EVALUATE_BASELINES), default=["static", "follow", "kalman"],
+                   help=EVALUATE_BASELINES_HELP)
+    e.add_argument("--tune-episodes", type=positive_int, default=None,
+                   help=f"validation episodes per candidate where a tracker baseline is tuned (default "
+                        f"{TUNE_EPISODES}; kept in <run>/tracker_params.json, read there afterwards)")
+    e.add_argument("--learned-filter", default=None, metavar="DIR",
+                   help="a depoint filter train --out folder scored as a column on the same episodes, flown in "
+                        "its base's formation; its learned output used only if its validation episodes say it "
+                        "beats its base by more than the paired SE (else the base is reported; "
+                        "<DIR>/gate_validation.json)")
     e.add_argument("--start", choices=["random", "formation"], default="random",
                    help="where the policy's UAVs start: random (the paper's, default) or formation (in the "
                         "classical controllers' CRB formation on the nominal direction, where they start); "

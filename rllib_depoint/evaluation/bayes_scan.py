@@ -14,10 +14,39 @@ from __future__ import annotations
 import numpy as np
 
 from ..env.batched import BatchedDepointEnv
+from ..env.config import ScenarioConfig
 from .tracker_baselines import TrackerController
 
 #: the issue's rotation per step: 0.2 rad
 ISSUE_ROTATION_DEG_PER_STEP = float(np.degrees(0.2))
+#: the rotations ``depoint evaluate --baselines bayes_scan`` tunes over on validation episodes, degrees per
+#: step: none (the Kalman controller's formation: a row where the scan does not pay keeps the fixed pair),
+#: the issue's 0.2 rad, half and twice that (benchmarks/bayes_powers_2d.py's SCAN_RATES)
+SCAN_RATES_DEG = (0.0, *(round(float(np.degrees(r)), 3) for r in (0.1, 0.2, 0.4)))
+#: the key of the rotation in a bayes_scan parameter record (the rest are bayes_powers's)
+ROTATION_KEY = "rotation_deg_per_step"
+
+
+def scan_mismatch(cfg: ScenarioConfig) -> str | None:
+    """Why ``bayes_scan`` cannot fly scenario ``cfg`` (None: it can): the scan turns the formation about a 2D
+    prediction, so it needs a 2D pattern (every scenario has 2 or more UAVs: ``geometry.n_uavs``)."""
+    if cfg.geometry.dims == 2:
+        return None
+    return (f"bayes_scan rotates the CRB formation about the Bayes filter's 2D prediction: it needs "
+            f"geometry.dims 2; {cfg.name!r} has geometry.dims {cfg.geometry.dims} (allowed: the 2D scenarios, "
+            f"e.g. parabolic_2d, ship_2d, leo_550_dish, ura_2d, esa_scan_2d; bayes_powers flies the fixed "
+            f"formation on any scenario)")
+
+
+def scan_candidates(filter_params: dict) -> list[dict]:
+    """The bayes_scan candidates: the tuned ``bayes_powers`` parameters at every rotation of ``SCAN_RATES_DEG``."""
+    return [{**filter_params, ROTATION_KEY: rate} for rate in SCAN_RATES_DEG]
+
+
+def scan_controller(env: BatchedDepointEnv, params: dict) -> ScanningBayesController:
+    """The scanning controller of a bayes_scan parameter record (``scan_candidates``)."""
+    p = dict(params)
+    return ScanningBayesController(env, p, rotation_deg_per_step=float(p.pop(ROTATION_KEY, 0.0)))
 
 
 def rotated(offsets_deg: np.ndarray, angle_deg: float) -> np.ndarray:

@@ -17,6 +17,7 @@ from .controllers import (
     StaticController,
 )
 from .tracker_baselines import (
+    FORMATION_BASELINES,
     MODEL_LIMITS,
     TRACKER_BASELINES,
     TrackerController,
@@ -29,6 +30,39 @@ CLASSICAL = {"static": StaticController, "follow": FollowController, "kalman": K
              "random": RandomController,
              # issue 10: the Kalman controller with its formation scheduled on an ESA's steering
              "kalman_scheduled": ScheduledKalmanController}
+#: the classical controllers ``depoint evaluate --baselines`` offers (random, kalman_scheduled: ``depoint baseline``)
+EVALUATE_CLASSICAL = ("static", "follow", "kalman")
+#: every name ``depoint evaluate --baselines`` accepts, from the registries (one list: the CLI's choices)
+EVALUATE_BASELINES = (*EVALUATE_CLASSICAL, *TRACKER_BASELINES, *FORMATION_BASELINES, *MODEL_LIMITS)
+#: the help of ``depoint evaluate --baselines``, built from the same registries
+EVALUATE_BASELINES_HELP = (
+    f"classical baselines evaluated on the same episodes (default: static follow kalman); "
+    f"{', '.join(TRACKER_BASELINES)}: trackers flown in the Kalman controller's formation, tuned on validation "
+    f"episodes once (<run>/tracker_params.json); {', '.join(FORMATION_BASELINES)}: the bayes_powers filter with "
+    f"the CRB pair rotating about its prediction (a conical scan; 2D scenarios), its rotation tuned likewise; "
+    f"{', '.join(MODEL_LIMITS)}: model-based limits (land vehicle, ship), the scenario's true dynamics, not tuned")
+
+
+def baseline_mismatch(name: str, cfg) -> str | None:
+    """Why baseline ``name`` cannot fly scenario ``cfg`` (None: it can), checked before anything is tuned or
+    written, so that a wrong pairing is a message naming the allowed scenarios, not an internal error."""
+    if name in MODEL_LIMITS:
+        return limit_mismatch(name, cfg)
+    if name in FORMATION_BASELINES:
+        from .bayes_scan import scan_mismatch
+
+        return scan_mismatch(cfg)
+    return None
+
+
+def check_baselines(cfg, names) -> None:
+    """UserInputError for the first of ``names`` that is unknown or cannot fly ``cfg``."""
+    for b in names:
+        if b not in EVALUATE_BASELINES and b not in CLASSICAL:
+            raise UserInputError(f"--baselines {b!r}: unknown; allowed: {', '.join(EVALUATE_BASELINES)}")
+        why_not = baseline_mismatch(b, cfg)
+        if why_not is not None:
+            raise UserInputError(f"--baselines {b}: {why_not}")
 
 
 class PolicyController:
@@ -71,6 +105,16 @@ def classical_conditions(env: BatchedDepointEnv, names=("static", "follow", "kal
             label = f"{name} {b} tracker in the Kalman formation ({n} sensors)"
             out.append(Condition(b, label, TrackerController(env, b, tracker_params[b]), env, kalman=False))
             continue
+        if b in FORMATION_BASELINES:  # the Bayes filter in its scanning formation (evaluation.bayes_scan)
+            check_baselines(env.cfg, (b,))
+            if tracker_params is None or b not in tracker_params:
+                raise UserInputError(f"baseline {b!r} has no tuned parameters (tracker_parameters)")
+            from .bayes_scan import ROTATION_KEY, scan_controller
+
+            rate = float(tracker_params[b].get(ROTATION_KEY, 0.0))
+            label = f"{name} {b}: bayes_powers tracker, formation rotating {rate:g} deg per step ({n} sensors)"
+            out.append(Condition(b, label, scan_controller(env, tracker_params[b]), env, kalman=False))
+            continue
         if b in MODEL_LIMITS:  # the scenario's true dynamics: parameters from the scenario, not tuned
             why_not = limit_mismatch(b, env.cfg)
             if why_not is not None:
@@ -81,7 +125,7 @@ def classical_conditions(env: BatchedDepointEnv, names=("static", "follow", "kal
             continue
         if b not in CLASSICAL:
             raise UserInputError(f"unknown controller {b!r}; allowed: "
-                                 f"{', '.join((*CLASSICAL, *TRACKER_BASELINES, *MODEL_LIMITS))}")
+                                 f"{', '.join((*CLASSICAL, *TRACKER_BASELINES, *FORMATION_BASELINES, *MODEL_LIMITS))}")
         # the Kalman controller's own measurement is the filter on its match: no second filter
         out.append(Condition(b, f"{name} {b} ({n} sensors)", CLASSICAL[b](env), env,
                              kalman=b not in ("kalman", "kalman_scheduled")))

@@ -31,6 +31,10 @@ TUNE_EPISODES = 50
 TRACKER_BASELINES = tuple(n for n in NAMES if n != "kalman")
 #: the model-based limits (a column, not a competitor): causal filters given the scenario's true dynamics
 MODEL_LIMITS = tuple(LIMITS)
+#: baselines that fly a formation of their own (``evaluation.bayes_scan``: the Bayes filter with the CRB pair
+#: rotating about its prediction), tuned like the trackers: the filter's parameters are bayes_powers's, tuned
+#: first, then the formation's on the same validation episodes
+FORMATION_BASELINES = ("bayes_scan",)
 
 
 def limit_params(cfg: ScenarioConfig) -> dict:
@@ -91,18 +95,23 @@ def score_tracker(scenario, name: str, params: dict | None, episodes: int, split
     formation, on ``episodes`` episodes of ``split`` from ``offset``."""
     env = _env(scenario, episodes)
     first = int(seeds.split(split).seeds(episodes, offset)[0])
-    ctl = KalmanController(env) if name == "kalman" else TrackerController(env, name, params)
+    if name == "bayes_scan":
+        from .bayes_scan import scan_controller  # it builds on TrackerController: imported here
+
+        ctl = scan_controller(env, params)
+    else:
+        ctl = KalmanController(env) if name == "kalman" else TrackerController(env, name, params)
     stats = run_episodes(env, ctl, episodes, seed=first, with_crb=False, with_kalman=False)
     return stats.own_rmse_deg
 
 
 def tune_tracker(scenario: ScenarioConfig | BatchedDepointEnv, name: str, episodes: int = TUNE_EPISODES,
-                 scores: list | None = None) -> dict:
+                 scores: list | None = None, grid: list[dict] | None = None) -> dict:
     """The parameters of tracker ``name`` with the lowest mean RMSE over ``episodes`` validation episodes
-    (every candidate of its grid on the same episodes); ``scores``, if given, receives (params, mean RMSE)
-    for every candidate."""
+    (every candidate of its grid, or of ``grid`` where given, on the same episodes); ``scores``, if given,
+    receives (params, mean RMSE) for every candidate."""
     best, best_rmse = None, np.inf
-    for params in candidates(name):
+    for params in candidates(name) if grid is None else grid:
         rmse = float(score_tracker(scenario, name, params, episodes).mean())
         if scores is not None:
             scores.append((params, rmse))
@@ -116,7 +125,7 @@ def tracker_parameters(cfg: ScenarioConfig, names, stored: Path | None = None,
     """Tuned parameters of the tracker baselines among ``names``: read from ``stored`` (a
     ``TRACKER_PARAMS_FILE``, keyed by scenario name) where it holds them for this scenario, tuned on
     ``episodes`` validation episodes otherwise and then written there (``stored`` None: tuned, not kept)."""
-    wanted = [n for n in names if n in TRACKER_BASELINES]
+    wanted = [n for n in names if n in TRACKER_BASELINES or n in FORMATION_BASELINES]
     if not wanted:
         return {}
     everything: dict = {}  # by scenario name: one file serves a run evaluated with other physics too
@@ -127,15 +136,24 @@ def tracker_parameters(cfg: ScenarioConfig, names, stored: Path | None = None,
             raise UserInputError(f"{stored}: not a tracker parameter file ({exc})") from exc
     record = everything.setdefault(cfg.name, {"split": "validation", "trackers": {}})
     missing = [n for n in wanted if n not in record["trackers"]]
+    if "bayes_scan" in missing and "bayes_powers" not in record["trackers"] and "bayes_powers" not in missing:
+        missing.insert(missing.index("bayes_scan"), "bayes_powers")  # the scan flies the tuned Bayes filter
     if missing:
         env = env or BatchedDepointEnv(cfg, num_envs=min(100, episodes))
         for n in missing:
             scores: list = []
-            params = tune_tracker(env, n, episodes, scores)
+            grid = None
+            if n == "bayes_scan":
+                from .bayes_scan import scan_candidates
+
+                grid = scan_candidates(record["trackers"]["bayes_powers"]["params"])
+            params = tune_tracker(env, n, episodes, scores, grid)
             record["trackers"][n] = {"params": params, "validation_episodes": episodes,
                                      "first_episode_seed": int(seeds.VALIDATION.start),
                                      "validation_mean_rmse_deg": min(s for _, s in scores),
                                      "candidates": [{"params": p, "mean_rmse_deg": s} for p, s in scores]}
+            if n == "bayes_scan":
+                record["trackers"][n]["filter_params_from"] = "bayes_powers"
             if stored is not None:  # after each tracker: an interrupted tuning keeps what it finished
                 Path(stored).parent.mkdir(parents=True, exist_ok=True)
                 Path(stored).write_text(json.dumps(everything, indent=2))

@@ -16,9 +16,9 @@ from ..env.config import with_step_actions
 from ..errors import UserInputError
 from ..evaluation import seeds
 from ..evaluation.compare import Condition, compare, limits
-from ..evaluation.conditions import PolicyController, classical_conditions
+from ..evaluation.conditions import PolicyController, check_baselines, classical_conditions
 from ..evaluation.controllers import ZeroResidualController
-from ..evaluation.tracker_baselines import TRACKER_PARAMS_FILE, tracker_parameters
+from ..evaluation.tracker_baselines import TRACKER_PARAMS_FILE, TUNE_EPISODES, tracker_parameters
 from .plots import plot_formation, plot_trace
 from .report import write_report
 from .run_folder import load_run_policy, read_run_config, resolve_run
@@ -27,14 +27,17 @@ from .tables import format_rows, markdown_table, write_csv
 
 def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = None, num_envs: int = 100,
                     split: str = "test", baselines=("static", "follow", "kalman"),
-                    physics_from: str | Path | None = None, start: str = "random") -> list[dict]:
+                    physics_from: str | Path | None = None, start: str = "random",
+                    tune_episodes: int = TUNE_EPISODES, learned_filter: str | Path | None = None) -> list[dict]:
     """``physics_from``: a scenario whose beyond-the-paper physics (its ``uav``, ``track`` and ``motion``
     sections, and its name) replaces the trained one's, the rest of the trained scenario kept: e.g. a
     policy trained with the paper's perfect control, evaluated with real UAVs (issue 10).  ``start``:
     where the policy's (and the zero-residual) UAVs start: ``random`` (the paper's) or ``formation`` (in
     the classical controllers' CRB formation around the commanded direction, where they start: every
     condition then starts alike; a real test forms up before the pass, and with speed-limited UAVs on a
-    moving track acquisition from a random start takes much of an episode)."""
+    moving track acquisition from a random start takes much of an episode).  ``tune_episodes``: validation
+    episodes per candidate where a tracker baseline is tuned.  ``learned_filter``: a ``depoint filter train``
+    folder scored as a column (``learned_filter.baseline``: its base's formation, gated on validation)."""
     if start not in ("random", "formation"):
         raise UserInputError(f"start {start!r}: allowed random, formation")
     from ..policies.export import is_policy_folder, load_policy
@@ -71,17 +74,31 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
     base_env = env
     if cfg.action.mode != "step":
         base_env = BatchedDepointEnv(with_step_actions(cfg), num_envs=env.num_envs, seed=seed)
+    # every name and the filter folder checked before anything is tuned or written
+    check_baselines(base_env.cfg, baselines)
+    checked_filter = None
+    if learned_filter is not None:
+        from ..learned_filter.baseline import load_checked_filter
+
+        checked_filter = load_checked_filter(learned_filter, base_env.cfg)
     # tracker baselines: their parameters tuned on validation episodes once and kept beside the run
     # (TRACKER_PARAMS_FILE), so that every test evaluation flies them unchanged
     if is_policy_folder(source):  # no run folder: kept with the outputs
         stored = None if out is None else out / TRACKER_PARAMS_FILE
     else:
         stored = run / TRACKER_PARAMS_FILE
-    params = tracker_parameters(base_env.cfg, baselines, stored)
+    params = tracker_parameters(base_env.cfg, baselines, stored, tune_episodes)
     if out is not None and stored is not None and stored.is_file() and stored.parent != out:
         out.mkdir(parents=True, exist_ok=True)
         (out / TRACKER_PARAMS_FILE).write_text(stored.read_text())  # beside the summary it produced
     conditions += classical_conditions(base_env, baselines, params)
+    gate = None
+    if learned_filter is not None:  # the learned filter beside them, in its base's formation, behind its gate
+        from ..learned_filter.baseline import gate_summary, learned_filter_condition
+
+        condition, gate = learned_filter_condition(base_env, learned_filter, checked_filter)
+        conditions.append(condition)
+        print(gate_summary(gate))
     if cfg.is_residual():
         # the residual policy's own starting point, in its own action space and from the policy's starts: the
         # Kalman controller's formation flown from them (the paired classical controller of a random start)
@@ -96,7 +113,12 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         write_csv(rows, out / "summary.csv")
-        (out / "summary.md").write_text(markdown_table(rows) + "\n")
+        (out / "summary.md").write_text(markdown_table(rows) + "\n" + ("" if gate is None else
+                                                                        f"\n{gate_summary(gate)}\n"))
+        if gate is not None:
+            from ..learned_filter.baseline import GATE_FILE
+
+            (out / GATE_FILE).write_text(json.dumps({**gate, "folder": str(learned_filter)}, indent=2))
         with (out / "rmse_per_episode.csv").open("w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["episode", "episode_seed", *per_episode])

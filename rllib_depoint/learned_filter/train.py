@@ -25,6 +25,9 @@ from .model import LearnedFilter, save_filter
 
 #: bump when the features or the data protocol change (the cache key)
 DATA_VERSION = 1
+#: the seed of the data's batching and base-tracker draws (``data.collect``): the validation episodes a gate
+#: re-flies (``learned_filter.baseline``) are the training's exactly
+DATA_SEED = 17
 
 
 @dataclass
@@ -88,7 +91,7 @@ def datasets(cfg: ScenarioConfig, s: TrainSettings, cache_dir: Path, log=print, 
         path = cache_dir / data_key(cfg, split, n, explore, s.random_start_fraction, base)
         t0 = time.time()
         make = partial(collect, cfg, split, n, explore=explore, random_start_fraction=s.random_start_fraction,
-                       num_envs=s.num_envs, seed=17, progress=partial(_progress, log, split),
+                       num_envs=s.num_envs, seed=DATA_SEED, progress=partial(_progress, log, split),
                        make_controller=None if base is None else base.make_controller)
         data = cached(path, make, len(names))
         times[split] = {"seconds": round(time.time() - t0, 1), "file": str(path),
