@@ -150,3 +150,30 @@ def test_a_bad_filter_folder_exits_2_naming_the_field(policy, tmp_path, capsys, 
     assert "--learned-filter" in err and expected in err, err
     assert not out.exists()  # nothing half-written
     assert not (folder / GATE_FILE).exists()
+
+
+def test_a_filter_on_the_scanning_bayes_base_flies_that_formation(tmp_path, capsys):
+    """A filter on the bayes_scan base (filter.json's base_tracker) flies the Bayes filter's rotating
+    formation; gated off (an untrained filter does not beat its base), its column is that base's estimate on
+    the same test episodes: the bayes_scan column with the filter's base parameters."""
+    from rllib_depoint.env.config import with_step_actions
+    from rllib_depoint.evaluation.tracker_baselines import score_tracker
+    from rllib_depoint.learned_filter.bayes_base import BayesBase
+
+    cfg = scenario("parabolic_2d", n_uavs=2, length=30, start=10)
+    base = BayesBase({"q_scale": 4.0, "level_memory": 1.0, "n_particles": 300}, rotation_deg_per_step=11.459)
+    names = base.feature_names(cfg.geometry.n_uavs, cfg.geometry.dims)
+    meta = {"scenario": filter_scenario(cfg).model_dump(mode="json"), "features": names,
+            "settings": asdict(TrainSettings(val_episodes=2, num_envs=2)), "base_tracker": base.record(),
+            "training": {"val_episodes": 2}}
+    folder = tmp_path / "scan_filter"
+    save_filter(LearnedFilter(len(names), 2, hidden=8), folder, meta)
+    policy = export(tmp_path / "policy", cfg)
+    out = tmp_path / "eval"
+    assert main(["evaluate", str(policy), "--episodes", "2", "--baselines", "static", "--learned-filter", str(folder),
+                 "--out", str(out)]) == 0
+    assert "its base bayes_scan reported" in capsys.readouterr().out
+    scores = per_episode(out)
+    np.testing.assert_allclose(scores["learned_filter_filtered"],
+                               score_tracker(with_step_actions(cfg), "bayes_scan", base.record()["params"], 2, "test"),
+                               atol=2e-6)
