@@ -132,6 +132,7 @@ def _drop_val_episodes(folder: Path) -> None:
     ("corrupt_json", "filter.json: not a learned filter record"),
     ("no_val_episodes", "training.val_episodes"),
     ("other_scenario", "field scenario."),
+    ("corrupt_gate", "gate_validation.json is not a gate record"),
 ])
 def test_a_bad_filter_folder_exits_2_naming_the_field(policy, tmp_path, capsys, case, expected):
     folder = tmp_path / "f"
@@ -144,12 +145,14 @@ def test_a_bad_filter_folder_exits_2_naming_the_field(policy, tmp_path, capsys, 
         _corrupt_json(folder)
     elif case == "no_val_episodes":
         _drop_val_episodes(folder)
+    elif case == "corrupt_gate":
+        (folder / GATE_FILE).write_text("{half")
     out = tmp_path / "eval"
     assert _evaluate(policy, folder, out, episodes=2) == 2
     err = capsys.readouterr().err
     assert "--learned-filter" in err and expected in err, err
     assert not out.exists()  # nothing half-written
-    assert not (folder / GATE_FILE).exists()
+    assert case == "corrupt_gate" or not (folder / GATE_FILE).exists()
 
 
 def test_a_filter_on_the_scanning_bayes_base_flies_that_formation(tmp_path, capsys):

@@ -76,11 +76,17 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
         base_env = BatchedDepointEnv(with_step_actions(cfg), num_envs=env.num_envs, seed=seed)
     # every name and the filter folder checked before anything is tuned or written
     check_baselines(base_env.cfg, baselines)
-    checked_filter = None
-    if learned_filter is not None:
-        from ..learned_filter.baseline import load_checked_filter
+    checked_filter = gate = None
+    if learned_filter is not None:  # checked and gated (on its validation episodes) before anything is tuned
+        from ..learned_filter.baseline import (
+            gate_summary,
+            learned_filter_condition,
+            load_checked_filter,
+            validation_gate,
+        )
 
         checked_filter = load_checked_filter(learned_filter, base_env.cfg)
+        gate = validation_gate(learned_filter, *checked_filter, base_env.cfg)
     # tracker baselines: their parameters tuned on validation episodes once and kept beside the run
     # (TRACKER_PARAMS_FILE), so that every test evaluation flies them unchanged
     if is_policy_folder(source):  # no run folder: kept with the outputs
@@ -92,11 +98,8 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
         out.mkdir(parents=True, exist_ok=True)
         (out / TRACKER_PARAMS_FILE).write_text(stored.read_text())  # beside the summary it produced
     conditions += classical_conditions(base_env, baselines, params)
-    gate = None
     if learned_filter is not None:  # the learned filter beside them, in its base's formation, behind its gate
-        from ..learned_filter.baseline import gate_summary, learned_filter_condition
-
-        condition, gate = learned_filter_condition(base_env, learned_filter, checked_filter)
+        condition, gate = learned_filter_condition(base_env, learned_filter, checked_filter, gate)
         conditions.append(condition)
         print(gate_summary(gate))
     if cfg.is_residual():

@@ -188,12 +188,13 @@ def gate_summary(gate: dict) -> str:
             f"{gate['diff_deg']:+.5f} +- {gate['paired_se_deg']:.5f} deg paired SE, ratio {gate['ratio']:.3f})")
 
 
-def learned_filter_condition(env: BatchedDepointEnv, folder: str | Path, checked=None,
+def learned_filter_condition(env: BatchedDepointEnv, folder: str | Path, checked=None, gate: dict | None = None,
                              cache_dir: str | Path | None = DEFAULT_CACHE) -> tuple[Condition, dict]:
     """The learned filter's condition on ``env`` (step actions, the filter's scenario) and its gate record;
-    ``checked``: ``load_checked_filter``'s result where the caller checked the folder already."""
+    ``checked``, ``gate``: ``load_checked_filter``'s and ``validation_gate``'s results where the caller has
+    them already."""
     model, meta, base = checked or load_checked_filter(folder, env.cfg)
-    gate = validation_gate(folder, model, meta, base, env.cfg, cache_dir)
+    gate = gate or validation_gate(folder, model, meta, base, env.cfg, cache_dir)
     ctl = LearnedFilterController(env, model, base, gate["use_learned"])
     base_name = "kalman" if base is None else base.name
     label = (f"{env.cfg.name} learned filter {Path(folder).name} on the {base_name} base, in its formation "
