@@ -48,7 +48,8 @@ def _check_team_return(result, n_agents: int) -> None:
 
 
 def train_and_compare(structure, margin=0.5, seed=0):
-    cfg = make_algorithm_config(SCENARIO, f"policies/{structure}.yaml", seed=seed, **FAST)
+    # one env per EnvRunner pinned (the margins below were measured so; the shipped YAML's value may change)
+    cfg = make_algorithm_config(SCENARIO, f"policies/{structure}.yaml", seed=seed, num_envs_per_env_runner=1, **FAST)
     algo = cfg.build_algo()
     try:
         for _ in range(ITERATIONS):
@@ -69,14 +70,25 @@ def test_centralized_beats_random_motion(ray_session):
     train_and_compare("centralized")
 
 
+# The GRU tests: what they measure is the GRU (trained every episode on the buffer, warm-up rows included),
+# not the TD3 actor, so a quarter update per env step and 2000 learning steps suffice. Measured (match
+# anchor, GRU / match on the validation episodes, seeds 0/1/2): 0.675 / 0.657 / 0.670 against the bound 0.85
+# (at the former 8 iterations, 2 updates per step: 0.65); the Kalman anchor: gate held, GRU = Kalman.
+GRU_FAST = {**FAST, "td3.updates_per_env_step": 0.25}
+GRU_ITERATIONS = 4  # x 1000 env steps
+
+
 def _train_and_measure(scen):
     from rllib_depoint.evaluation.conditions import PolicyController
     from rllib_depoint.evaluation.rollout import run_episodes
 
-    algo = make_algorithm_config(scen, "policies/centralized.yaml", seed=0, **FAST).build_algo()
+    algo = make_algorithm_config(scen, "policies/centralized.yaml", seed=0, num_envs_per_env_runner=1,
+                                 **GRU_FAST).build_algo()
     try:
-        for _ in range(ITERATIONS):
+        for _ in range(GRU_ITERATIONS):
             result = algo.train()
+        # the gate judged at least one trained candidate on held-out episodes (else nothing was tested)
+        assert "td3/gru_candidate_heldout_rmse_deg" in result, sorted(k for k in result if k.startswith("td3/"))
         policy = load_inference_policy(algo)
     finally:
         algo.stop()
