@@ -15,7 +15,7 @@ import numpy as np
 
 from ..env.batched import BatchedDepointEnv
 from ..env.config import ScenarioConfig
-from .tracker_baselines import TrackerController
+from .tracker_controller import TrackerController
 
 #: the issue's rotation per step: 0.2 rad
 ISSUE_ROTATION_DEG_PER_STEP = float(np.degrees(0.2))

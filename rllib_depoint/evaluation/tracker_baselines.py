@@ -18,10 +18,12 @@ from ..env.batched import BatchedDepointEnv
 from ..env.beyond import vehicle_model
 from ..env.config import ScenarioConfig
 from ..errors import UserInputError
-from ..physics.trackers.registry import LIMITS, NAMES, READS_POWERS, build_tracker, candidates, check_name
+from ..physics.trackers.registry import LIMITS, NAMES, candidates
 from . import seeds
+from .bayes_scan import scan_candidates, scan_controller
 from .controllers import KalmanController
 from .rollout import run_episodes
+from .tracker_controller import TrackerController  # re-exported: the tracker baselines' controller
 
 #: where tuned tracker parameters are kept (beside a run's config.json, or in a baseline's output folder)
 TRACKER_PARAMS_FILE = "tracker_params.json"
@@ -61,28 +63,6 @@ def limit_mismatch(name: str, cfg: ScenarioConfig) -> str | None:
     return None
 
 
-class TrackerController(KalmanController):
-    """The Kalman controller's formation (the CRB formation on the tracker's prediction) with another
-    tracker (``registry.build_tracker``) as its estimator; its own measurement is that tracker's estimate.
-    ``bayes_powers`` reads each step's powers, every other tracker the match with its CRB variance."""
-
-    def __init__(self, env: BatchedDepointEnv, tracker: str, params: dict | None = None, seed: int = 0):
-        sc = env.scenario
-        self.name = check_name(tracker)
-        self.params = dict(params or {})
-        built = build_tracker(tracker, sc.motion, env.num_envs, self.params, sc.noise, sc.matcher.known_offset,
-                              seed)
-        super().__init__(env, tracker=built)
-        self.own_measurement = ("filtered", f"{tracker} tracker (its own)")
-        self._reads_powers = tracker in READS_POWERS
-
-    def _take(self, info: dict, env: BatchedDepointEnv) -> None:
-        if self._reads_powers:
-            self.filter.take_powers(info["powers_db"], info["positions_deg"], env.pattern)
-        else:
-            super()._take(info, env)
-
-
 def _env(scenario: ScenarioConfig | BatchedDepointEnv, episodes: int) -> BatchedDepointEnv:
     if isinstance(scenario, BatchedDepointEnv):
         return scenario
@@ -96,8 +76,6 @@ def score_tracker(scenario, name: str, params: dict | None, episodes: int, split
     env = _env(scenario, episodes)
     first = int(seeds.split(split).seeds(episodes, offset)[0])
     if name == "bayes_scan":
-        from .bayes_scan import scan_controller  # it builds on TrackerController: imported here
-
         ctl = scan_controller(env, params)
     else:
         ctl = KalmanController(env) if name == "kalman" else TrackerController(env, name, params)
@@ -144,8 +122,6 @@ def tracker_parameters(cfg: ScenarioConfig, names, stored: Path | None = None,
             scores: list = []
             grid = None
             if n == "bayes_scan":
-                from .bayes_scan import scan_candidates
-
                 grid = scan_candidates(record["trackers"]["bayes_powers"]["params"])
             params = tune_tracker(env, n, episodes, scores, grid)
             record["trackers"][n] = {"params": params, "validation_episodes": episodes,
