@@ -85,7 +85,8 @@ def test_a_trained_filter_is_a_gated_column_on_the_kalman_episodes(trained, poli
         raise AssertionError("gated again")
 
     monkeypatch.setattr(baseline, "_validation_data", no_regating)
-    assert _evaluate(policy, trained, tmp_path / "again", episodes=2) == 0
+    step_cfg = filter_scenario(_land())
+    assert baseline.validation_gate(trained, *baseline.load_checked_filter(trained, step_cfg), step_cfg) == gate
 
 
 def _fake_filter(folder: Path, cfg, scale: float = 0.0, val_episodes: int = 6) -> Path:
