@@ -52,7 +52,7 @@ def per_episode(out: Path) -> dict[str, np.ndarray]:
 
 
 def test_bayes_scan_is_a_column_on_the_kalman_episodes(tmp_path, capsys):
-    cfg = scenario("parabolic_2d", n_uavs=2)
+    cfg = scenario("parabolic_2d", n_uavs=2, length=20, start=5)
     policy = export(tmp_path / "policy", cfg)
     out = tmp_path / "eval"
     assert main(["evaluate", str(policy), "--episodes", "2", "--baselines", "kalman", "bayes_scan",

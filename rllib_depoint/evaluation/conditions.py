@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from ..env.batched import BatchedDepointEnv
 from ..errors import UserInputError
+from .bayes_scan import ROTATION_KEY, scan_controller, scan_mismatch
 from .compare import Condition
 from .controllers import (
     FollowController,
@@ -49,8 +50,6 @@ def baseline_mismatch(name: str, cfg) -> str | None:
     if name in MODEL_LIMITS:
         return limit_mismatch(name, cfg)
     if name in FORMATION_BASELINES:
-        from .bayes_scan import scan_mismatch
-
         return scan_mismatch(cfg)
     return None
 
@@ -109,8 +108,6 @@ def classical_conditions(env: BatchedDepointEnv, names=("static", "follow", "kal
             check_baselines(env.cfg, (b,))
             if tracker_params is None or b not in tracker_params:
                 raise UserInputError(f"baseline {b!r} has no tuned parameters (tracker_parameters)")
-            from .bayes_scan import ROTATION_KEY, scan_controller
-
             rate = float(tracker_params[b].get(ROTATION_KEY, 0.0))
             label = f"{name} {b}: bayes_powers tracker, formation rotating {rate:g} deg per step ({n} sensors)"
             out.append(Condition(b, label, scan_controller(env, tracker_params[b]), env, kalman=False))
