@@ -20,10 +20,12 @@ import torch
 import yaml
 
 from rllib_depoint.cli import main
+from rllib_depoint.policies.config import load_policy_config
 
 ROOT = Path(__file__).resolve().parents[1]
 POLICY = str(ROOT / "policies" / "centralized.yaml")
 METRIC = "evaluation/validation_rmse_deg"
+SHIPPED_POLICY = load_policy_config(POLICY)  # the defaults trial's values
 
 
 def _short_env(folder: Path) -> str:
@@ -31,6 +33,12 @@ def _short_env(folder: Path) -> str:
     p = folder / "short.yaml"
     p.write_text(text)
     return str(p)
+
+
+def _with(values: list, *more) -> list:
+    """``values`` and ``more``, each once, in order: a choice that holds the shipped default (the defaults
+    trial must be a point of the space, whatever the policy YAML ships)"""
+    return list(dict.fromkeys([*values, *more]))
 
 
 def _sweep_yaml(folder: Path, trials: int = 3, iterations: int = 3, **extra) -> Path:
@@ -41,7 +49,11 @@ def _sweep_yaml(folder: Path, trials: int = 3, iterations: int = 3, **extra) -> 
         "policy": POLICY,
         "setting": "project",
         "n_uavs": 2,
-        "fixed": {"policy": {"td3.warmup_steps": 200, "td3.batch_size": 64}, "scenario": {}},
+        # a quarter TD3 update per env step and 2 GRU epochs: what is tested is the sweep's machinery, not
+        # how well its trials learn (the defaults trial's 256-256 nets made the most of this test's time); a
+        # 4-episode residual gate for the best trial's train command (the gate has its own tests)
+        "fixed": {"policy": {"td3.warmup_steps": 200, "td3.batch_size": 64, "td3.updates_per_env_step": 0.25,
+                             "estimator.epochs": 2, "residual_gate.episodes": 4}, "scenario": {}},
         "budget": {"steps_per_trial": 200 * iterations, "report_every_steps": 200, "grace_period_steps": 400,
                    "reduction_factor": 2},
         "trials": trials,
@@ -53,8 +65,8 @@ def _sweep_yaml(folder: Path, trials: int = 3, iterations: int = 3, **extra) -> 
             "policy": {
                 # conditional: the number of layers, then each width (Optuna define-by-run)
                 "td3.hidden": {"dist": "layers", "layers": {"low": 1, "high": 2},
-                               "width": {"dist": "choice", "values": [16, 32, 256]}},
-                "estimator.hidden": {"dist": "choice", "values": [8, 16, 64]},
+                               "width": {"dist": "choice", "values": _with([16, 32], *SHIPPED_POLICY.td3.hidden)}},
+                "estimator.hidden": {"dist": "choice", "values": _with([8, 16], SHIPPED_POLICY.estimator.hidden)},
                 "td3.actor_lr": {"dist": "loguniform", "low": 1e-4, "high": 1e-3},
             },
             "scenario": {"reward.collision_penalty": {"dist": "uniform", "low": 0.0, "high": 0.5}},
@@ -177,9 +189,11 @@ def test_sweep_runs_trials_and_best_reproduces(tmp_path, ray_session, capsys, mo
         widths = [m.out_features for m in actor.modules() if isinstance(m, torch.nn.Linear)][:-1]
         assert widths == ov["policy"]["td3.hidden"]
         configs[tid] = ov
-    # the shipped defaults ran as one of the trials (Optuna points_to_evaluate)
-    assert any(ov["policy"]["td3.hidden"] == [256, 256] and ov["policy"]["estimator.hidden"] == 64
-               and ov["policy"]["td3.actor_lr"] == pytest.approx(3e-4) for ov in configs.values())
+    # the shipped defaults ran as one of the trials (Optuna points_to_evaluate): the policy YAML's values
+    shipped = SHIPPED_POLICY
+    assert any(ov["policy"]["td3.hidden"] == list(shipped.td3.hidden)
+               and ov["policy"]["estimator.hidden"] == shipped.estimator.hidden
+               and ov["policy"]["td3.actor_lr"] == pytest.approx(shipped.td3.actor_lr) for ov in configs.values())
 
     # the console table: trial, state, the searched parameters, iterations, the metric; no RLlib config keys
     assert "val_gru_deg" in console and "td3.hidden" in console and "env.reward.collision_penalty" in console
