@@ -32,8 +32,10 @@ pytestmark = pytest.mark.system  # a Ray head of its own and a submitted job
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent  # the venv's bin: ray, depoint, python
 ENV = ROOT / "env" / "parabolic_1d.yaml"
+# the gate has its own tests (test_residual_gate.py); a quarter TD3 update per env step and 2 GRU epochs:
+# these trainings test plumbing (resume, faults, sockets, jobs), not learning
 TINY = ["--set", "td3.warmup_steps=200", "--set", "td3.hidden=[32, 32]", "--set", "estimator.hidden=16",
-        "--set", "residual_gate.episodes=4"]  # the gate has its own tests (test_residual_gate.py)
+        "--set", "residual_gate.episodes=4", "--set", "td3.updates_per_env_step=0.25", "--set", "estimator.epochs=2"]
 
 
 def _free_ports(n: int) -> list[int]:
