@@ -161,8 +161,9 @@ def test_nonfinite_episodes_are_dropped_counted_and_training_goes_on(ray_session
     from rllib_depoint.policies.rl_modules import ACTIONS, DEP, DEP_NEXT, NEXT_OBS, OBS, REWARDS
 
     _nan_powers(monkeypatch, lambda k: k % 3 == 1)  # episodes 1 and 4 of 0..4: NaN powers throughout
-    cfg = make_algorithm_config(short_env(tmp_path), POLICY, seed=2,
-                                **{"td3.warmup_steps": 200, "td3.hidden": [32, 32], "estimator.hidden": 16})
+    cfg = make_algorithm_config(short_env(tmp_path), POLICY, seed=2, num_envs_per_env_runner=1,
+                                **{"td3.warmup_steps": 200, "td3.hidden": [32, 32], "estimator.hidden": 16,
+                                   "td3.updates_per_env_step": 1.0})  # pinned: the counts below are asserted
     algo = cfg.build_algo()
     try:
         results = [algo.train() for _ in range(5)]

@@ -8,12 +8,15 @@ import torch
 from rllib_depoint.policies import TD3, load_inference_policy, make_algorithm_config
 
 SCENARIO = "env/parabolic_1d.yaml"
-SMALL = {"td3.hidden": [32, 32], "td3.batch_size": 64, "td3.warmup_steps": 300, "estimator.hidden": 16}
+# one update per env step (and one env per EnvRunner) pinned: the counts below are asserted (the shipped
+# defaults may change)
+SMALL = {"td3.hidden": [32, 32], "td3.batch_size": 64, "td3.warmup_steps": 300, "estimator.hidden": 16,
+         "td3.updates_per_env_step": 1.0}
 
 
 def small_config(structure="centralized", **kw):
     return make_algorithm_config(SCENARIO, f"policies/{structure}.yaml", seed=3, env_steps_per_iteration=300,
-                                 **{**SMALL, **kw})
+                                 num_envs_per_env_runner=1, **{**SMALL, **kw})
 
 
 def _learner(algo):
@@ -61,7 +64,7 @@ def test_centralized_train_local_env_runner(ray_session):
 
 def test_ctde_shared_critic_with_remote_env_runner(ray_session):
     cfg = make_algorithm_config(SCENARIO, "policies/ctde_joint.yaml", seed=4, env_steps_per_iteration=300,
-                                num_env_runners=1, **SMALL)
+                                num_env_runners=1, num_envs_per_env_runner=1, **SMALL)
     algo = cfg.build_algo()
     try:
         assert algo.env_runner_group.num_remote_env_runners() == 1
