@@ -47,9 +47,10 @@ def _check_team_return(result, n_agents: int) -> None:
     assert result_row(result, 1, 0.0)["episode_return_mean"] == er["team_return_mean"]
 
 
-def train_and_compare(structure, margin=0.5, seed=0):
+def train_and_compare(structure, margin=0.5, seed=0, **overrides):
     # one env per EnvRunner pinned (the margins below were measured so; the shipped YAML's value may change)
-    cfg = make_algorithm_config(SCENARIO, f"policies/{structure}.yaml", seed=seed, num_envs_per_env_runner=1, **FAST)
+    cfg = make_algorithm_config(SCENARIO, f"policies/{structure}.yaml", seed=seed, num_envs_per_env_runner=1,
+                                **{**FAST, **overrides})
     algo = cfg.build_algo()
     try:
         for _ in range(ITERATIONS):
@@ -66,8 +67,14 @@ def train_and_compare(structure, margin=0.5, seed=0):
     assert learned < margin * baseline, (learned, baseline)
 
 
+#: one update per env step (half FAST's) is enough for centralized and ctde_local, measured: RMSE / random
+#: after 8 x 1000 env steps, centralized seeds 0/1: 0.224/0.338 (bound 0.5; at 2 updates seed 0: 0.31);
+#: ctde_local seeds 1/2/3: 0.071/0.032/0.446 (at 2 updates seed 1: 0.022). ctde_joint keeps FAST's 2.
+ONE_UPDATE = {"td3.updates_per_env_step": 1.0}
+
+
 def test_centralized_beats_random_motion(ray_session):
-    train_and_compare("centralized")
+    train_and_compare("centralized", **ONE_UPDATE)
 
 
 # The GRU tests: what they measure is the GRU (trained every episode on the buffer, warm-up rows included),
