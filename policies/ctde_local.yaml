@@ -14,7 +14,10 @@ td3:            # Fujimoto et al. 2018 defaults
   target_noise_clip: 0.5
   exploration_noise: 0.1
   warmup_steps: 5000
-  updates_per_env_step: 1.0  # RLlib training_intensity: 0.25 = one update per 4 env steps, faster (docs/benchmarks.md), not yet validated on Table I
+  # RLlib training_intensity. Kept at 1.0: 0.25 with 4 envs per runner (5x the env steps/s, docs/benchmarks.md)
+  # measured worse on Table I's validation episodes at the rows' budgets (2D 2 UAVs +0.094 deg, 1D ULA +0.0005
+  # deg; docs/results/defaults_validation.md, 2026-12-22): a quarter of the gradient steps per env step
+  updates_per_env_step: 1.0
   buffer_capacity: 1000000
 estimator:      # GRU de-pointing estimator (paper III-C, Fig. 3)
   kind: gru
@@ -28,7 +31,7 @@ estimator:      # GRU de-pointing estimator (paper III-C, Fig. 3)
   batch_size: 256
   gate: true              # a trained GRU acts only once it measures a fresh episode better
 env_runners:    # sampling (RLlib's env_runners naming)
-  num_envs_per_env_runner: 1  # envs stepped together per EnvRunner (batched actor call)
+  num_envs_per_env_runner: 1  # envs stepped together per EnvRunner (batched actor call); 4: see updates_per_env_step
 residual_gate:  # after training: the residual formation's scale, chosen on validation episodes (offset actions)
   enabled: true
   episodes: 200           # per candidate scale and start protocol (random, formation)
