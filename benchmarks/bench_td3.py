@@ -1,6 +1,8 @@
 """GRU-TD3 throughput against references measured in the same process (issue 20).
 
-Prints, per net size (256-256 and 64-64; batch 256, the 1D dish with 2 UAVs, centralized, GRU 64):
+Prints, per net size (256-256 and 64-64; batch 256, centralized, GRU 64; the 1D dish with 2 UAVs as its
+YAML is written, or ``--env``/``--n-uavs``/``--setting``: e.g. the 2D 3-UAV dish as Table I trains it,
+``--env parabolic_2d --n-uavs 3 --setting project``):
 
 * ``update vs arithmetic limit: N.Nx`` -- the time of one TD3 update as training runs it
   (``TD3._run_updates``: buffer draw, ``learner_group.update``, the Learner's update) over its FLOPs
@@ -23,6 +25,7 @@ torch runs on **1 thread** (``torch.set_num_threads(1)``, as training does by de
 hold at most 100k rows (up to 9 algorithms live in the process at once).
 
     .venv/bin/python benchmarks/bench_td3.py [--rounds 7] [--updates 40] [--steps 1000] [--quick] [--json F]
+        [--env NAME --n-uavs N --setting project] [--skip-update --settings 2 5]
 """
 
 from __future__ import annotations
@@ -163,12 +166,14 @@ def _fmt(s: dict, d: int = 2) -> str:
 
 
 # ------------------------------------------------------------------------------------------ algorithms
-def build(hidden, steps: int, warmup: int, upe: float = 1.0, envs: int = 1, batched: bool | None = None):
-    cfg = make_algorithm_config(SCENARIO, POLICY, seed=0, env_steps_per_iteration=steps,
-                                num_envs_per_env_runner=envs, **{"td3.hidden": list(hidden),
-                                                                "td3.warmup_steps": warmup,
-                                                                "td3.updates_per_env_step": upe,
-                                                                "td3.buffer_capacity": 100_000})
+def build(hidden, steps: int, warmup: int, upe: float | None = 1.0, envs: int | None = 1,
+          batched: bool | None = None, gru: int | None = None, scenario=SCENARIO):
+    """An algorithm past its warm-up; ``hidden``/``upe``/``envs``/``gru`` None: the policy YAML's own."""
+    pinned = {"td3.hidden": None if hidden is None else list(hidden), "td3.updates_per_env_step": upe,
+              "env_runners.num_envs_per_env_runner": envs, "estimator.hidden": gru}
+    cfg = make_algorithm_config(scenario, POLICY, seed=0, env_steps_per_iteration=steps,
+                                **{k: v for k, v in pinned.items() if v is not None},
+                                **{"td3.warmup_steps": warmup, "td3.buffer_capacity": 100_000})
     cfg.training(batched_critics=batched)
     algo = cfg.build_algo()
     while algo._td3["env_steps"] < warmup + steps:  # warm-up, normalizer fit, GRU pre-training, one round
@@ -194,7 +199,7 @@ def raw_updates(raw: RawTD3, algo, n: int) -> int:
 
 
 def bench_update(hidden, args) -> dict:
-    algo = build(hidden, 200, 1000)
+    algo = build(hidden, 200, 1000, scenario=args.scenario)
     team = algo.learner_group._learner._team
     raw = RawTD3(team, hidden, int(algo.config.train_batch_size_per_learner))
     flops = update_flops(algo)
@@ -228,23 +233,27 @@ def bench_update(hidden, args) -> dict:
     return out
 
 
-SETTINGS = {  # name -> (hidden, updates per env step, envs per EnvRunner, batched critics; None: by width)
-    "previous default (256-256, 1.0, 1 env, separate critics)": ([256, 256], 1.0, 1, False),
-    "256-256, 1.0, 1 env, batched critics": ([256, 256], 1.0, 1, True),
-    "shipped default (256-256, 1.0, 1 env)": ([256, 256], 1.0, 1, None),
-    "64-64, 1.0, 1 env": ([64, 64], 1.0, 1, None),
-    "64-64, 0.25, 1 env": ([64, 64], 0.25, 1, None),
-    "64-64, 0.25, 4 envs": ([64, 64], 0.25, 4, None),
-    "256-256, 0.25, 4 envs": ([256, 256], 0.25, 4, None),
+#: name -> (hidden, updates per env step, envs per EnvRunner, batched critics (None: by width), GRU hidden);
+#: hidden, updates, envs and GRU None: the shipped policy YAML's (policies/centralized.yaml)
+SETTINGS = {
+    "previous default (256-256, 1.0, 1 env, GRU 64, separate critics)": ([256, 256], 1.0, 1, False, 64),
+    "256-256, 1.0, 1 env, GRU 64, batched critics": ([256, 256], 1.0, 1, True, 64),
+    "shipped default (policies/centralized.yaml)": (None, None, None, None, None),
+    "64-64, 1.0, 1 env, GRU 64": ([64, 64], 1.0, 1, None, 64),
+    "64-64, 0.25, 1 env, GRU 64": ([64, 64], 0.25, 1, None, 64),
+    "64-64, 0.25, 4 envs, GRU 64": ([64, 64], 0.25, 4, None, 64),
+    "256-256, 0.25, 4 envs, GRU 64": ([256, 256], 0.25, 4, None, 64),
 }
 
 
 def bench_end_to_end(args) -> dict:
-    algos = {name: build(h, args.steps, 1000, upe, envs, bat) for name, (h, upe, envs, bat) in SETTINGS.items()}
+    names = args.settings or list(SETTINGS)
+    algos = {name: build(h, args.steps, 1000, upe, envs, bat, gru, args.scenario)
+             for name, (h, upe, envs, bat, gru) in SETTINGS.items() if name in names}
     rec = interleaved({n: (lambda a=a: env_steps(a)) for n, a in algos.items()}, args.rounds)
     prev = next(iter(SETTINGS))
     out = {"rounds": rec}
-    for name in SETTINGS:
+    for name in algos:
         out[name] = {"steps_per_s": spread(rate(rec[name])), "steps_per_cpu_s": spread(rate(rec[name], "cpu")),
                      "vs_previous": spread([a / b for a, b in zip(rate(rec[name]), rate(rec[prev]))]),
                      "vs_previous_cpu": spread([a / b for a, b in zip(rate(rec[name], "cpu"),
@@ -262,9 +271,25 @@ def main(argv=None) -> dict:
                    help="env steps per setting and round, a multiple of 200 (default 1000: one episode)")
     p.add_argument("--compile", action="store_true", help="also time the raw update with torch.compile'd nets")
     p.add_argument("--skip-end-to-end", action="store_true", help="only the update figures")
+    p.add_argument("--skip-update", action="store_true", help="only the end-to-end figures")
     p.add_argument("--quick", action="store_true", help="tiny run for smoke tests")
     p.add_argument("--json", help="write the figures (and every round) to this file")
+    p.add_argument("--env", default=SCENARIO, help=f"scenario YAML or shipped name (default {SCENARIO}, as written)")
+    p.add_argument("--n-uavs", type=int, default=None, help="override geometry.n_uavs")
+    p.add_argument("--setting", default="none", help="measurement-system setting over --env (default none: the "
+                                                     "YAML as written; project: as the Table I rows train)")
+    p.add_argument("--settings", type=int, nargs="+", default=None,
+                   help="end to end: only these SETTINGS, by index (0: the previous default, always kept; "
+                        f"default all: {'; '.join(f'{i} {n}' for i, n in enumerate(SETTINGS))})")
     args = p.parse_args(argv)
+    from rllib_depoint.experiments.scenario_input import load_checked_scenario
+    from rllib_depoint.resources import resolve
+
+    env = args.env if os.path.isfile(args.env) else str(resolve(args.env, "scenario"))
+    args.scenario = load_checked_scenario(env, args.setting, args.n_uavs)
+    if args.settings is not None:
+        names = list(SETTINGS)
+        args.settings = [names[0]] + [names[i] for i in args.settings if i != 0]
     if args.quick:
         args.rounds, args.updates, args.steps = 3, 10, 200
     import ray
@@ -275,9 +300,9 @@ def main(argv=None) -> dict:
           f"(torch.set_num_threads(1)), python {platform.python_version()}, {os.cpu_count()} CPUs, load average "
           f"{load0[0]:.1f} / {load0[1]:.1f} / {load0[2]:.1f} (1 / 5 / 15 min)", flush=True)
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
-    res = {"args": vars(args), "load_start": load0}
+    res = {"args": {k: v for k, v in vars(args).items() if k != "scenario"}, "load_start": load0}
     try:
-        for hidden in SIZES:
+        for hidden in () if args.skip_update else SIZES:
             r = bench_update(hidden, args)
             tag = "-".join(map(str, hidden))
             res[f"update_{tag}"] = r
@@ -295,7 +320,7 @@ def main(argv=None) -> dict:
         if not args.skip_end_to_end:
             e = bench_end_to_end(args)
             res["end_to_end"] = e
-            for name in SETTINGS:
+            for name in (n for n in SETTINGS if n in e):
                 m = e[name]
                 print(f"[{name}] env steps/s {_fmt(m['steps_per_s'], 0)}; end-to-end env steps/s vs the previous "
                       f"default: {m['vs_previous']['median']:.1f}x (p10-p90 {m['vs_previous']['p10']:.2f}-"
