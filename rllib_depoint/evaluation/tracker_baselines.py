@@ -114,8 +114,10 @@ def tracker_parameters(cfg: ScenarioConfig, names, stored: Path | None = None,
             raise UserInputError(f"{stored}: not a tracker parameter file ({exc})") from exc
     record = everything.setdefault(cfg.name, {"split": "validation", "trackers": {}})
     missing = [n for n in wanted if n not in record["trackers"]]
-    if "bayes_scan" in missing and "bayes_powers" not in record["trackers"] and "bayes_powers" not in missing:
-        missing.insert(missing.index("bayes_scan"), "bayes_powers")  # the scan flies the tuned Bayes filter
+    if "bayes_scan" in missing and "bayes_powers" not in record["trackers"]:
+        # the scan flies the tuned Bayes filter: bayes_powers is tuned first, whatever order the names came in
+        missing = [n for n in missing if n != "bayes_powers"]
+        missing.insert(missing.index("bayes_scan"), "bayes_powers")
     if missing:
         env = env or BatchedDepointEnv(cfg, num_envs=min(100, episodes))
         for n in missing:
