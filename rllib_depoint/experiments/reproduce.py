@@ -29,6 +29,7 @@ from .reproduce_rows import (
     Row,
     _policy_file,
     _scenario_file,
+    run_name,
 )
 from .run_folder import GATE_FILE
 from .scenario_input import load_checked_scenario
@@ -78,7 +79,7 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
             continue
         row_steps = steps or (row.quick_steps if quick else row.steps)
         for s in range(seeds):
-            run = out_runs / f"{row.key}_s{s}"
+            run = out_runs / run_name(row.key, s)
             done = (run / "checkpoints" / "latest").exists()
             if reevaluate:
                 if done:

@@ -19,6 +19,7 @@ import sys
 from pathlib import Path
 
 from ..errors import UserInputError
+from .reproduce_rows import run_name
 
 #: overrides that differ between a quick and a full reproduction of the same row (not the row's identity)
 _BUDGET_KEYS = ("residual_gate.episodes",)
@@ -70,7 +71,7 @@ def check_runs(out_runs: Path, selected: list, seeds: int, need_runs: bool, scen
     for row in trained:
         want = None
         for s in range(seeds):
-            run = out_runs / f"{row.key}_s{s}"
+            run = out_runs / run_name(row.key, s)
             if not run.exists():
                 continue
             try:

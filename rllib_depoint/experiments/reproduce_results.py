@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .reproduce_rows import FORMATION_EVAL, ROWS, Row, _scenario_file
+from .reproduce_rows import FORMATION_EVAL, ROWS, Row, _scenario_file, run_name
 from .run_folder import GATE_FILE
 
 #: the table's columns (table1.csv); RMSE in degrees; ``*_std`` the sample std across seeds, ``*_ci95`` the
@@ -47,7 +47,7 @@ def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
         return res
     per_seed, floors, scales, formation_seeds, formation_scales = [], [], [], [], []
     for s in range(seeds):
-        f = out_runs / f"{row.key}_s{s}" / "eval" / "summary.json"
+        f = out_runs / run_name(row.key, s) / "eval" / "summary.json"
         if f.is_file():
             per_seed.append({r["controller"]: r for r in json.loads(f.read_text())})
             gate = f.parent.parent / GATE_FILE
@@ -157,7 +157,7 @@ def _write_plots(rows: list[Row], seeds: int, out_runs: Path, results: Path) -> 
     from .train import read_metrics
 
     def runs_of(key: str) -> list[list[dict]]:
-        out = [read_metrics(out_runs / f"{key}_s{s}" / "metrics.csv") for s in range(seeds)]
+        out = [read_metrics(out_runs / run_name(key, s) / "metrics.csv") for s in range(seeds)]
         return [r for r in out if r]
 
     curves = {r.key: runs_of(r.key) for r in rows if r.policy is not None}

@@ -134,3 +134,16 @@ TABLES = {"table1": (ROWS, "table1"), "beyond": (BEYOND_ROWS, "beyond_paper")}
 #: controllers' formation start, with the run's formation-start gate; the Kalman controller starts there
 #: in ``eval/`` already, on the same test episodes
 FORMATION_EVAL = "eval_formation"
+
+
+def run_name(key: str, seed: int) -> str:
+    """A row's run folder name under ``--runs``: ``<row key>_s<seed>`` (``parse_run_name`` reads it back)."""
+    return f"{key}_s{int(seed)}"
+
+
+def parse_run_name(name: str) -> tuple[str, int]:
+    """(row key, seed) of a run folder name made by ``run_name``; ``ValueError`` for any other name."""
+    key, sep, seed = name.rpartition("_s")
+    if not (sep and key and seed.isdigit()):
+        raise ValueError(f"run folder {name!r}: allowed <row key>_s<seed>, e.g. {run_name('2d_2uav_rate', 0)!r}")
+    return key, int(seed)
