@@ -120,3 +120,34 @@ def tiny_run(tmp_path_factory, ray_session) -> Path:
     as_trained = _tree(out)
     yield out
     assert _tree(out) == as_trained, "a test wrote into tiny_run: copy it first (CONTRIBUTING.md)"
+
+
+#: the land-vehicle scenario of the learned-filter fixture: 300-step episodes, steps >= 50 scored
+LAND_FILTER_LENGTH, LAND_FILTER_START = 300, 50
+
+
+def land_filter_scenario():
+    """env/land_1d.yaml in the project setting with the fixture's episode length and start step."""
+    from rllib_depoint.env import load_scenario
+
+    return load_scenario(ROOT / "rllib_depoint" / "configs" / "env" / "land_1d.yaml", setting="project",
+                         **{"episode.length": LAND_FILTER_LENGTH, "reward.start_step": LAND_FILTER_START})
+
+
+@pytest.fixture(scope="session")
+def land_filter(tmp_path_factory) -> Path:
+    """ONE tiny learned filter for the session (depoint filter train's train_filter on the land vehicle,
+    whose motion the Kalman tracker's model does not describe, so a little training beats it on validation):
+    shared by tests/test_evaluate_learned_filter.py and tests/test_measure_learned_filter.py.  The folder
+    may gain its gate_validation.json (and filter.onnx); nothing else may write into it."""
+    import torch
+
+    from rllib_depoint.learned_filter.train import TrainSettings, train_filter
+
+    torch.set_num_threads(1)
+    out = tmp_path_factory.mktemp("filter") / "land_s0"
+    s = TrainSettings(train_episodes=96, val_episodes=16, hidden=32, batch_episodes=16, max_epochs=6, patience=6,
+                      max_minutes=0.6, num_envs=96, seed=0)
+    record = train_filter(land_filter_scenario(), out, s, out.parent / "cache", log=lambda *_: None)
+    assert record["training"]["val_rmse_deg"] < record["training"]["val_tracker_rmse_deg"]
+    return out

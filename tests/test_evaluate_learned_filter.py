@@ -21,7 +21,7 @@ from rllib_depoint.cli import main
 from rllib_depoint.learned_filter.baseline import GATE_FILE
 from rllib_depoint.learned_filter.data import collect, feature_names, filter_scenario
 from rllib_depoint.learned_filter.model import META_FILE, LearnedFilter, load_filter, save_filter
-from rllib_depoint.learned_filter.train import TrainSettings, episode_rmse_deg, scored_rows, train_filter
+from rllib_depoint.learned_filter.train import TrainSettings, episode_rmse_deg, scored_rows
 
 LENGTH, START = 300, 50
 
@@ -31,14 +31,9 @@ def _land():
 
 
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory):
-    torch.set_num_threads(1)
-    out = tmp_path_factory.mktemp("filter") / "land_s0"
-    s = TrainSettings(train_episodes=96, val_episodes=16, hidden=32, batch_episodes=16, max_epochs=6, patience=6,
-                      max_minutes=0.6, num_envs=96, seed=0)
-    record = train_filter(_land(), out, s, out.parent / "cache", log=lambda *_: None)
-    assert record["training"]["val_rmse_deg"] < record["training"]["val_tracker_rmse_deg"]
-    return out
+def trained(land_filter):
+    """The session's tiny land-vehicle filter (conftest.land_filter, trained on ``_land()``)."""
+    return land_filter
 
 
 @pytest.fixture(scope="module")

@@ -140,22 +140,34 @@ def _validation_data(cfg: ScenarioConfig, meta: dict, base, cache_dir) -> dict:
                    make_controller=None if base is None else base.make_controller)
 
 
+def stored_gate(folder: str | Path, flag: str = FLAG) -> dict | None:
+    """The gate record kept in ``folder``/GATE_FILE if it holds these weights (sha256), else None;
+    UserInputError naming ``flag`` and the file where it is not JSON."""
+    folder = Path(folder)
+    stored = folder / GATE_FILE
+    if not stored.is_file():
+        return None
+    try:
+        record = json.loads(stored.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise UserInputError(f"{flag} {folder}: {stored.name} is not a gate record ({exc}); delete it to "
+                             f"choose the gate again") from exc
+    if isinstance(record, dict) and record.get("weights_sha256") == sha256_file(folder / WEIGHTS_FILE) \
+            and "use_learned" in record:
+        return record
+    return None
+
+
 def validation_gate(folder: str | Path, model: LearnedFilter, meta: dict, base, cfg: ScenarioConfig,
                     cache_dir: str | Path | None = DEFAULT_CACHE) -> dict:
     """The gate's record: learned against base, paired, on the filter's validation episodes, and
     ``use_learned`` = the learned filter's mean is below the base's by more than the paired SE.  Read from
     ``folder``/GATE_FILE where it holds this filter's weights, else computed and written there."""
     folder = Path(folder)
-    sha = sha256_file(folder / WEIGHTS_FILE)
-    stored = folder / GATE_FILE
-    if stored.is_file():
-        try:
-            record = json.loads(stored.read_text())
-        except json.JSONDecodeError as exc:
-            raise UserInputError(f"{FLAG} {folder}: {stored.name} is not a gate record ({exc}); delete it to "
-                                 f"choose the gate again") from exc
-        if isinstance(record, dict) and record.get("weights_sha256") == sha and "use_learned" in record:
-            return record
+    record = stored_gate(folder)
+    if record is not None:
+        return record
+    sha, stored = sha256_file(folder / WEIGHTS_FILE), folder / GATE_FILE
     data = _validation_data(cfg, meta, base, cache_dir)
     rows = scored_rows(cfg, data["features"].shape[1])
     learned = episode_rmse_deg(data["tracker_deg"] + model.correct_episodes(data["features"]), data["truth_deg"],

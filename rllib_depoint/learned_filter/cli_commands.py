@@ -1,4 +1,4 @@
-"""``depoint filter train`` and ``depoint filter evaluate`` (``add_parsers`` is called by cli.py)."""
+"""``depoint filter train``, ``depoint filter evaluate`` and ``depoint filter export`` (``add_parsers`` is called by cli.py)."""
 
 from __future__ import annotations
 
@@ -57,6 +57,33 @@ def cmd_filter_evaluate(args) -> int:
     print(format_result(result))
     if args.json:
         print(json.dumps(result, indent=2))
+    return 0
+
+
+def cmd_filter_export(args) -> int:
+    import torch
+
+    from ..env import load_scenario
+    from .baseline import gate_summary, load_checked_filter, validation_gate
+    from .model import load_filter
+    from .onnx_export import ONNX_FILE, export_filter_onnx
+
+    torch.set_num_threads(args.threads)
+    folder = Path(args.folder)
+    _, meta = load_filter(folder)
+    if not isinstance(meta.get("scenario"), dict):
+        raise UserInputError(f"{folder}: filter.json has no field 'scenario' (the scenario it was trained on)")
+    cfg = load_scenario(meta["scenario"])
+    model, meta, base = load_checked_filter(folder, cfg)
+    out = folder / ONNX_FILE if args.out is None else Path(args.out)
+    if out.exists() and not args.overwrite:
+        raise UserInputError(f"--out {out}: exists; pass --overwrite to replace it")
+    # the gate the measurement runtime reads: chosen on the filter's own validation episodes, kept beside it
+    gate = validation_gate(folder, model, meta, base, cfg, args.cache)
+    path = export_filter_onnx(folder, out)
+    print(gate_summary(gate))
+    print(f"wrote {path} (inputs features {model.n_features}, state [{model.layers}, B, {model.hidden}]; outputs "
+          f"correction_deg {model.dims}, new_state) and {folder / 'gate_validation.json'}")
     return 0
 
 
@@ -132,3 +159,12 @@ def add_parsers(sub, scenario_file) -> None:
     e.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
     e.add_argument("--json", action="store_true", help="also print the result JSON")
     e.set_defaults(func=cmd_filter_evaluate)
+    x = fsub.add_parser("export", help="export the filter's GRU step as ONNX (filter.onnx) and choose its validation "
+                                       "gate (gate_validation.json): what depoint measure / serve --learned-filter read")
+    x.add_argument("folder", help="a depoint filter train --out folder")
+    x.add_argument("--out", default=None, help="ONNX file to write (default <folder>/filter.onnx)")
+    x.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    x.add_argument("--cache", default=DEFAULT_CACHE,
+                   help=f"training's data cache, read for the gate's validation episodes (default {DEFAULT_CACHE})")
+    x.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
+    x.set_defaults(func=cmd_filter_export)
