@@ -6,8 +6,9 @@ physics replaced by the recording -- its one measuring hook, ``_measure``, hands
 and puts the UAVs where the session says they were -- so the matcher's window, the tracker's update, the
 observation block and everything the policy reads come from the very code ``depoint evaluate`` runs.  On
 a session simulated with the policy, the estimates are therefore evaluate's (``tests/test_measure.py``).
-Scenarios beyond the paper (a track, real UAVs, vehicle motion) keep per-step physical state that a
-recording does not hold, and are refused.
+Scenarios beyond the paper with a track or real UAVs keep per-step physical state that a recording does
+not hold (the steering, the UAVs' velocities), and are refused; a vehicle's or ship's motion only draws the
+true de-pointing, which a recording replaces by its powers, so those scenarios replay as the paper's.
 """
 
 from __future__ import annotations
@@ -97,9 +98,9 @@ class ReplayEnv(BatchedDepointEnv):
 
     def __init__(self, cfg, num_envs: int = 1):
         super().__init__(cfg, num_envs=num_envs, seed=0)
-        if self.scenario.beyond is not None:
-            raise UserInputError(f"scenario {self.cfg.name!r} goes beyond the paper (track, uav or vehicle motion "
-                                 f"sections): measuring a recording of it is not supported yet")
+        if self.cfg.track is not None or self.cfg.uav is not None:
+            raise UserInputError(f"scenario {self.cfg.name!r} goes beyond the paper (track or uav sections): "
+                                 f"measuring a recording of it is not supported yet")
         self._feed: tuple[np.ndarray, np.ndarray] | None = None
         self.flown_deg: np.ndarray | None = None
 
@@ -252,20 +253,28 @@ def check_session(session: Session, mp: MeasuringPolicy, position_unit: str = "a
                    steering_deg=session.steering_deg, truth_deg=session.truth_deg, path=session.path, notes=notes)
 
 
-def measure_session(session: Session, mp: MeasuringPolicy) -> dict[str, np.ndarray]:
+def measure_session(session: Session, mp: MeasuringPolicy, chain=None) -> dict[str, np.ndarray]:
     """Run the chain over a checked session; arrays per row: ``estimate_deg`` (T, d), ``match_deg`` (T, d),
     ``next_positions_deg`` (T, N, d) (where the policy would send the UAVs after that row) and
     ``flew_suggested`` (T,) (whether the row's positions are the previous row's suggestion, to
-    ``FLEW_TOL_DEG``)."""
-    chain = MeasurementChain(mp.policy, mp.cfg, num_envs=1)
-    est, match, nxt = [], [], []
+    ``FLEW_TOL_DEG``).  ``chain``: another chain to run (default the policy's): a ``learned.LearnedFilterChain``
+    measures with a learned filter, its formation's suggestions, and the result adds ``tracker_deg`` (T, d)
+    (the Kalman posterior) and ``estimator`` (which estimator is delivered, and why)."""
+    learned = getattr(chain, "mf", None)
+    chain = chain or MeasurementChain(mp.policy, mp.cfg, num_envs=1)
+    est, match, nxt, tracker = [], [], [], []
     for k in range(session.time_s.size):
         r = chain.step(session.positions[k][None], session.powers[k][None])
         est.append(r.estimate_deg[0])
         match.append(r.match_deg[0])
         nxt.append(r.next_positions_deg[0])
+        if learned is not None:
+            tracker.append(chain.tracker_deg[0])
     nxt = np.asarray(nxt)
     flew = np.zeros(session.time_s.size, bool)
     flew[1:] = np.abs(session.positions[1:] - nxt[:-1]).max(axis=(1, 2)) <= FLEW_TOL_DEG
-    return {"time_s": session.time_s, "estimate_deg": np.asarray(est), "match_deg": np.asarray(match),
-            "next_positions_deg": nxt, "flew_suggested": flew}
+    out = {"time_s": session.time_s, "estimate_deg": np.asarray(est), "match_deg": np.asarray(match),
+           "next_positions_deg": nxt, "flew_suggested": flew}
+    if learned is not None:
+        out.update(tracker_deg=np.asarray(tracker), estimator=learned.estimator())
+    return out

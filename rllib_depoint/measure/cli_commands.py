@@ -50,11 +50,27 @@ def cmd_measure(args) -> int:
     check_output_target(out, overwrite=args.overwrite)
     raw = read_session(args.session)
     start = args.start or raw.meta.get("start") or "random"
-    mp = load_measuring_policy(args.policy, start, args.tracking_uri)
+    if args.policy is None and args.learned_filter is None:
+        raise UserInputError("measure needs --policy (run folder, checkpoint, export or models:/) or "
+                             "--learned-filter DIR (the filter's scenario and formation)")
+    chain = None
+    if args.learned_filter is not None:
+        from .learned import LearnedFilterChain, MeasuringFilter, filter_measuring_policy, scenario_of_filter
+
+        cfg = (load_measuring_policy(args.policy, start, args.tracking_uri).cfg if args.policy is not None
+               else scenario_of_filter(args.learned_filter))
+        mf = MeasuringFilter(args.learned_filter, cfg)
+        mp, chain = filter_measuring_policy(mf), LearnedFilterChain(mf)
+        print(f"depoint measure: {mf.estimator()['why']}", file=sys.stderr)
+    else:
+        mp = load_measuring_policy(args.policy, start, args.tracking_uri)
     session = check_session(raw, mp, args.position_unit, args.power_unit)
     for note in session.notes:
         print(f"depoint measure: {note}", file=sys.stderr)
-    result = measure_session(session, mp)
+    try:
+        result = measure_session(session, mp, chain)
+    except UserInputError as exc:
+        raise UserInputError(f"{session.path or 'session'}: {exc}") from None
     settle = mp.cfg.reward.start_step + 1 if args.settle_rows is None else args.settle_rows
     with output_dir(out, "measure", overwrite=args.overwrite) as tmp:
         figs = write_report(tmp, session, result, mp, settle, parquet=args.format == "parquet")
@@ -73,9 +89,19 @@ def cmd_serve(args) -> int:
 
     token = read_token(args.token_file)
     check_bind(args.host, token)  # before the policy loads: refused at once
-    mp = load_measuring_policy(args.policy, args.start, args.tracking_uri)
+    if args.policy is None and args.learned_filter is None:
+        raise UserInputError("serve needs a policy or --learned-filter DIR")
+    mp = None if args.policy is None else load_measuring_policy(args.policy, args.start, args.tracking_uri)
+    learned = None
+    if args.learned_filter is not None:
+        from .learned import MeasuringFilter, filter_measuring_policy, scenario_of_filter
+
+        cfg = mp.cfg if mp is not None else scenario_of_filter(args.learned_filter)
+        learned = MeasuringFilter(args.learned_filter, cfg, args.backend)
+        mp = filter_measuring_policy(learned)
+        print(f"depoint serve: {learned.estimator()['why']}", flush=True)
     serve(mp, host=args.host, port=args.port, token=token, max_sessions=args.max_sessions,
-          idle_timeout_s=args.idle_timeout_s, backend=args.backend)
+          idle_timeout_s=args.idle_timeout_s, backend=args.backend, learned=learned)
     return 0
 
 
@@ -105,7 +131,12 @@ def add_parsers(sub, scenario_file) -> None:
 
     m = sub.add_parser("measure", help="measure a recorded session offline: de-pointing series and COTM report")
     m.add_argument("session", help="session file (.csv or .parquet, sidecar .json beside it)")
-    m.add_argument("--policy", required=True, help=_POLICY_HELP)
+    m.add_argument("--policy", default=None, help=_POLICY_HELP + " (required without --learned-filter)")
+    m.add_argument("--learned-filter", default=None, metavar="DIR",
+                   help="a trained learned filter (depoint filter train --out; gate chosen by depoint filter export "
+                        "DIR): the delivered de-pointing is its estimate where its validation gate chose it, else "
+                        "the Kalman tracker's; the session must be flown in the Kalman controller's formation "
+                        "(the suggestions); with --policy the policy's scenario must be the filter's")
     m.add_argument("--out", default=None, help="folder for the series and report (default measure_<session>)")
     m.add_argument("--overwrite", action="store_true", help="replace an earlier measure output in --out")
     m.add_argument("--format", choices=["csv", "parquet"], default="csv",
@@ -122,7 +153,10 @@ def add_parsers(sub, scenario_file) -> None:
     m.set_defaults(func=cmd_measure)
 
     v = sub.add_parser("serve", help="serve the measurement chain over HTTP: sessions keyed by id, one call per step")
-    v.add_argument("policy", help=_POLICY_HELP)
+    v.add_argument("policy", nargs="?", default=None, help=_POLICY_HELP + " (optional with --learned-filter)")
+    v.add_argument("--learned-filter", default=None, metavar="DIR",
+                   help="measure with this trained learned filter (as depoint measure --learned-filter): its gated "
+                        "estimate, the Kalman controller's formation as next positions")
     v.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; any other needs "
                                                        "--token-file)")
     v.add_argument("--port", type=positive_int, default=8765)

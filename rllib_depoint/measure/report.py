@@ -3,7 +3,10 @@
 * ``depointing.csv`` (and ``.parquet`` with ``--format parquet``): per row the time, the delivered
   measurement (the policy's GRU, or the tracker's estimate where its gate chose that), the pattern match,
   the truth and error where the session has it, and the policy's suggested next UAV positions with
-  ``flew_suggested`` (1 where the row's positions are the previous row's suggestion);
+  ``flew_suggested`` (1 where the row's positions are the previous row's suggestion); with a learned filter
+  (``measure.learned``) the delivered measurement is the filter's gated estimate, ``tracker_depointing*``
+  the Kalman posterior beside it, the suggestions the Kalman controller's formation, and
+  ``measurement.json`` / ``report.md`` say which estimator was delivered and why (``estimator``);
 * ``report.md``: RMS / p95 / p99 / peak of the measured de-pointing, the time beyond 0.2 deg and 0.5 deg, and
   against the truth the error figures and the threshold detection of ``experiments/report.py``;
 * ``depointing.png``: the measured (and true) de-pointing over time and the UAVs' recorded and suggested
@@ -33,6 +36,9 @@ def series_columns(result: dict, truth) -> dict[str, np.ndarray]:
         cols[c] = result["estimate_deg"][:, j]
     for j, c in enumerate(angle_columns("match", d)):
         cols[c] = result["match_deg"][:, j]
+    if "tracker_deg" in result:  # a learned filter measured: its base's posterior beside it
+        for j, c in enumerate(angle_columns("tracker_depointing", d)):
+            cols[c] = result["tracker_deg"][:, j]
     if truth is not None:
         for j, c in enumerate(angle_columns("true_depointing", d)):
             cols[c] = truth[:, j]
@@ -131,6 +137,8 @@ def write_report(out: Path, session, result: dict, mp, settle_rows: int, parquet
     write_series(out, result, session.truth_deg, parquet)
     figs = figures(result, session.truth_deg, settle_rows, mp.cfg.motion.step_s)
     figs.update(session=str(session.path), policy=mp.source, label=mp.label, notes=session.notes)
+    if "estimator" in result:
+        figs["estimator"] = result["estimator"]
     (out / "measurement.json").write_text(json.dumps(figs, indent=2))
     title = f"{session.name}: {mp.label}"
     _plot(result, session.positions, session.truth_deg, out / "depointing.png", title, figs["suggestions_followed"])
@@ -140,7 +148,13 @@ def write_report(out: Path, session, result: dict, mp, settle_rows: int, parquet
              f"{session.n_uavs} UAVs, {session.dims}D, {t.size} rows, {t[0]:g}-{t[-1]:g} s); measured by "
              f"`{mp.source}` ({mp.label}), the chain of `depoint evaluate` (matcher, Kalman tracker, GRU, gate). "
              f"Figures over rows >= {settle_rows} ({figs['rows_counted']} rows; earlier rows: the formation "
-             f"settling).", "", "| measured de-pointing | value |", "|---|---|",
+             f"settling).", ""]
+    if "estimator" in result:
+        e = result["estimator"]
+        lines += [f"Estimator: **{e['name']}**, {e['why']}; the UAVs flew {e['formation']} (every row within "
+                  f"{e['formation_tol_deg']:g} deg of the previous row's suggestion; `tracker_depointing*` in "
+                  f"depointing.csv is the Kalman posterior).", ""]
+    lines += ["| measured de-pointing | value |", "|---|---|",
              f"| RMS / p95 / p99 / peak | {figs['rms_deg']:.4f}° / {figs['p95_deg']:.4f}° / {figs['p99_deg']:.4f}° / "
              f"{figs['peak_deg']:.4f}° |"]
     for th in THRESHOLDS_DEG:
@@ -158,7 +172,8 @@ def write_report(out: Path, session, result: dict, mp, settle_rows: int, parquet
             lines.append(f"| true > {th:g}°: share of time / detected / false alarms | {_pct(tr[f'time_over_{key}deg'])} "
                          f"/ {_pct(tr[f'detected_over_{key}deg'])} / {_pct(tr[f'false_alarm_{key}deg'])} |")
     n_sugg = t.size - 1
-    lines += ["", "Suggested next positions (`suggested_next_*` in depointing.csv): where the policy would send the "
+    lines += ["", "Suggested next positions (`suggested_next_*` in depointing.csv): where the "
+              + ("learned filter's formation" if "estimator" in result else "policy") + " would send the "
               "UAVs after each row. " + (f"The session flew them on all {n_sugg} steps." if figs["suggestions_followed"]
                                          else f"Labelled {SUGGESTED}: its positions are the suggestion on "
                                               f"{figs['rows_flown_as_suggested']} of {n_sugg} steps.")]

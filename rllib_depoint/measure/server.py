@@ -10,6 +10,10 @@ the next positions back (``session.MeasurementSession``; JSON, degrees and dB)::
     DELETE /sessions/{id}               -> 204
     GET    /health                      -> the policy's AUT, UAVs, dims, label and the open sessions
 
+With ``learned`` (``depoint serve --learned-filter DIR``) every session measures with that learned filter
+(``learned.LearnedFilterChain``): the filter's gated estimate, the Kalman controller's formation as the
+next positions, and a step off that formation answered 422 naming the row and column.
+
 Binds 127.0.0.1 by default.  Beyond loopback a token is required (the server refuses to start without
 one): clients send ``Authorization: Bearer <token>``; with a token every route but ``/health`` checks it.
 At most ``max_sessions`` are open; a session idle for ``idle_timeout_s`` may be closed to admit a new one.
@@ -64,10 +68,11 @@ def read_token(path: str | None) -> str | None:
 class SessionStore:
     """Open sessions by id, at most ``max_sessions``, the idle ones closed first when full."""
 
-    def __init__(self, mp, max_sessions: int, idle_timeout_s: float, backend: str = "torch"):
+    def __init__(self, mp, max_sessions: int, idle_timeout_s: float, backend: str = "torch", learned=None):
         self.mp, self.max, self.idle_s, self.backend = mp, int(max_sessions), float(idle_timeout_s), backend
         self.acting = None  # one acting policy for every session (stateless; steps are serialised)
-        if backend == "onnx":
+        self.learned = learned  # a learned.MeasuringFilter every session measures with (its model is stateless)
+        if learned is None and backend == "onnx":
             from .onnx_policy import OnnxPolicy
 
             self.acting = OnnxPolicy(mp.policy)
@@ -86,7 +91,7 @@ class SessionStore:
                     return None
                 del self._sessions[idle[0][1]]
             sid = secrets.token_hex(16)
-            self._sessions[sid] = (MeasurementSession(self.mp, self.backend, self.acting), time.monotonic())
+            self._sessions[sid] = (MeasurementSession(self.mp, self.backend, self.acting, self.learned), time.monotonic())
             return sid
 
     def step(self, sid: str, positions, powers):
@@ -104,12 +109,12 @@ class SessionStore:
 
 
 def build_app(mp, token: str | None = None, max_sessions: int = 16, idle_timeout_s: float = 600.0,
-              backend: str = "torch"):
+              backend: str = "torch", learned=None):
     from fastapi import Depends, FastAPI, HTTPException, Request
     from fastapi.responses import JSONResponse, Response
     from pydantic import BaseModel
 
-    store = SessionStore(mp, max_sessions, idle_timeout_s, backend)
+    store = SessionStore(mp, max_sessions, idle_timeout_s, backend, learned)
     app = FastAPI(title="depoint measurement service", docs_url=None, redoc_url=None, openapi_url=None)
     app.state.store = store
 
@@ -136,7 +141,8 @@ def build_app(mp, token: str | None = None, max_sessions: int = 16, idle_timeout
     @app.get("/health")
     def health():
         return {"status": "ok", "aut": mp.cfg.name, "n_uavs": g.n_uavs, "dims": g.dims, "label": mp.label,
-                "sessions": len(store), "max_sessions": store.max, "backend": store.backend}
+                "sessions": len(store), "max_sessions": store.max, "backend": store.backend,
+                "estimator": None if learned is None else learned.estimator()["why"]}
 
     @app.post("/sessions", status_code=201, dependencies=[Depends(_auth)])
     def open_session():
@@ -171,11 +177,11 @@ def check_bind(host: str, token: str | None) -> None:
 
 
 def serve(mp, host: str = "127.0.0.1", port: int = 8765, token: str | None = None, max_sessions: int = 16,
-          idle_timeout_s: float = 600.0, backend: str = "torch") -> None:
+          idle_timeout_s: float = 600.0, backend: str = "torch", learned=None) -> None:
     import uvicorn
 
     check_bind(host, token)
-    app = build_app(mp, token, max_sessions, idle_timeout_s, backend)
+    app = build_app(mp, token, max_sessions, idle_timeout_s, backend, learned)
     print(f"depoint serve: {mp.label} ({backend}) on http://{host}:{port} (max {max_sessions} sessions"
           f"{', token required' if token else ''})", flush=True)
     uvicorn.run(app, host=host, port=port, log_level="warning")

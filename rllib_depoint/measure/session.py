@@ -9,6 +9,13 @@ formation may be given as (N,)) and the probes' powers (N,) dB; it answers the d
 delivers (d,) degrees (its GRU's, or the tracker's estimate where its gate chose that) and where the policy
 sends the UAVs next (N, d) degrees.  ``backend="onnx"`` runs the policy through its ONNX graph.  The chain is ``chain.MeasurementChain``, the one ``depoint measure``
 and ``depoint evaluate`` run, with its state (the tracker, the observation history) kept between calls.
+
+``learned_filter=DIR`` (a trained filter whose gate ``depoint filter export DIR`` chose) measures with the
+filter instead (``learned.LearnedFilterChain``, ``depoint measure --learned-filter``'s): the estimate is the
+filter's where its gate chose it, else the Kalman tracker's (``session.estimator`` says which and why), the
+next positions the Kalman controller's formation, and a step whose positions are not the previous
+suggestion (within ``learned.FORMATION_TOL_DEG``) is refused.  ``policy`` may then be None (the filter's
+scenario); a policy given only names the scenario, which must be the filter's.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ import numpy as np
 
 from ..errors import UserInputError
 from .chain import MeasurementChain, MeasuringPolicy
+from .learned import LearnedFilterChain, MeasuringFilter, filter_measuring_policy, scenario_of_filter
 
 BACKENDS = ("torch", "onnx")
 
@@ -26,12 +34,25 @@ class MeasurementSession:
     exported graph in onnxruntime: ``onnx_policy.OnnxPolicy``, float32-close); ``acting``: an already built
     acting policy to share between sessions (the server's)."""
 
-    def __init__(self, policy: MeasuringPolicy, backend: str = "torch", acting=None):
+    def __init__(self, policy: MeasuringPolicy | None, backend: str = "torch", acting=None, learned_filter=None):
         if backend not in BACKENDS:
             raise UserInputError(f"backend {backend!r}: allowed {', '.join(BACKENDS)}")
+        self.estimator = None
+        if learned_filter is not None:
+            mf = learned_filter
+            if not isinstance(mf, MeasuringFilter):
+                cfg = policy.cfg if policy is not None else scenario_of_filter(learned_filter)
+                mf = MeasuringFilter(learned_filter, cfg, backend)
+            policy = filter_measuring_policy(mf)
+            self.chain, self.estimator = LearnedFilterChain(mf), mf.estimator()
+        elif policy is None:
+            raise UserInputError("MeasurementSession needs a policy or a learned_filter")
         self.mp = policy
         g = policy.cfg.geometry
         self.n_uavs, self.dims, self.area_deg = g.n_uavs, g.dims, g.area_halfwidth_deg
+        self.steps = 0
+        if learned_filter is not None:
+            return
         if acting is None:
             if backend == "onnx":
                 from .onnx_policy import OnnxPolicy
@@ -40,7 +61,6 @@ class MeasurementSession:
             else:
                 acting = policy.policy
         self.chain = MeasurementChain(acting, policy.cfg, num_envs=1)
-        self.steps = 0
 
     def _checked(self, positions_deg, powers_db) -> tuple[np.ndarray, np.ndarray]:
         n, d = self.n_uavs, self.dims
