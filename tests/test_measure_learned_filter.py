@@ -10,12 +10,14 @@ from __future__ import annotations
 import csv
 import json
 import shutil
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import land_filter_scenario
 from test_evaluate_bayes_scan import export, scenario
+from test_measure import _evaluate_estimates
 
 from rllib_depoint.cli import main
 from rllib_depoint.env import BatchedDepointEnv
@@ -24,7 +26,11 @@ from rllib_depoint.evaluation import seeds
 from rllib_depoint.evaluation.rollout import run_episodes
 from rllib_depoint.learned_filter.baseline import GATE_FILE, learned_filter_condition, load_checked_filter
 from rllib_depoint.learned_filter.baseline import validation_gate as choose_gate
+from rllib_depoint.learned_filter.bayes_base import BayesBase
 from rllib_depoint.learned_filter.data import filter_scenario
+from rllib_depoint.learned_filter.model import LearnedFilter, save_filter
+from rllib_depoint.learned_filter.train import TrainSettings
+from rllib_depoint.measure.chain import check_session, load_measuring_policy, measure_session
 from rllib_depoint.measure.format import read_session, write_session
 from rllib_depoint.measure.learned import FORMATION_TOL_DEG, MeasuringFilter, filter_measuring_policy
 from rllib_depoint.measure.server import SessionStore
@@ -194,3 +200,29 @@ def test_the_server_store_measures_with_the_filter(gated, sessions):
         (est, nxt), steps = store.step(sid, raw.positions[k].tolist(), raw.powers[k].tolist())
         want_est, want_nxt = alone.step(raw.positions[k], raw.powers[k])
         assert steps == k + 1 and np.array_equal(est, want_est) and np.array_equal(nxt, want_nxt)
+
+
+@pytest.mark.parametrize("name, n_uavs", [("land_1d", None), ("ship_2d", None)])
+def test_a_vehicle_or_ship_session_replays_as_evaluate_flies_it(name, n_uavs, tmp_path):
+    """The replay takes a vehicle's or ship's motion (it only draws the truth, which the recording's powers
+    replace): a session a policy flew on it measures as evaluate's rollout (an untrained GRU policy)."""
+    cfg = scenario(name, n_uavs=n_uavs, length=40, start=10)
+    policy = export(tmp_path / "policy", cfg)
+    mp = load_measuring_policy(str(policy))
+    ev = _evaluate_estimates(mp, 1)
+    raw = read_session(simulate_sessions(tmp_path, 1, policy=mp)[0])
+    result = measure_session(check_session(raw, mp), mp)
+    assert np.abs(result["estimate_deg"][1:] - ev[0]).max() <= 1e-6
+    assert result["flew_suggested"][1:].all()
+
+
+def test_a_filter_on_a_bayes_base_is_refused(tmp_path, sessions, capsys):
+    cfg, base = land_filter_scenario(), BayesBase()
+    names = base.feature_names(cfg.geometry.n_uavs, cfg.geometry.dims)
+    meta = {"scenario": filter_scenario(cfg).model_dump(mode="json"), "features": names,
+            "settings": asdict(TrainSettings(val_episodes=2, num_envs=2)), "base_tracker": base.record(),
+            "training": {"val_episodes": 2}}
+    save_filter(LearnedFilter(len(names), 1, hidden=8), tmp_path / "f", meta)
+    out = tmp_path / "m"
+    assert main(["measure", str(sessions[0]), "--learned-filter", str(tmp_path / "f"), "--out", str(out)]) == 2
+    assert "field 'base_tracker' is 'bayes_powers'" in capsys.readouterr().err and not out.exists()
