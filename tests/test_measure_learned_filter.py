@@ -27,7 +27,7 @@ from rllib_depoint.evaluation.rollout import run_episodes
 from rllib_depoint.learned_filter.baseline import GATE_FILE, learned_filter_condition, load_checked_filter
 from rllib_depoint.learned_filter.baseline import validation_gate as choose_gate
 from rllib_depoint.learned_filter.bayes_base import BayesBase
-from rllib_depoint.learned_filter.data import filter_scenario
+from rllib_depoint.learned_filter.data import PHASE_STEPS, filter_scenario
 from rllib_depoint.learned_filter.model import LearnedFilter, save_filter
 from rllib_depoint.learned_filter.train import TrainSettings
 from rllib_depoint.measure.chain import check_session, load_measuring_policy, measure_session
@@ -132,13 +132,14 @@ def test_the_session_api_steps_the_same_and_refuses_a_row_off_the_formation(gate
     s = _series(offline)
     session = MeasurementSession(None, learned_filter=gated)
     assert session.estimator["name"] == "learned_filter"
-    for k in range(40):
+    for k in range(160):
         if k == 20:  # a row off the suggestion is refused and changes nothing
             with pytest.raises(UserInputError, match="row 20, column 'uav1_deg'.*Kalman controller's formation"):
                 session.step(raw.positions[k] + np.array([[0.0], [2 * FORMATION_TOL_DEG]]), raw.powers[k])
         est, nxt = session.step(raw.positions[k], raw.powers[k])
         assert est[0] == s["depointing_deg"][k]
         assert nxt[:, 0].tolist() == [s["suggested_next_uav0_deg"][k], s["suggested_next_uav1_deg"][k]]
+    assert len(session.chain.ctl.base.rows) < 2 * PHASE_STEPS  # what the filter consumed is dropped: bounded memory
 
 
 def _other_scenario_policy(tmp_path):

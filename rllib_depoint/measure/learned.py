@@ -37,7 +37,7 @@ from ..learned_filter.baseline import (
     load_checked_filter,
     stored_gate,
 )
-from ..learned_filter.data import EXPLORATION_RESIDUAL_DEG, filter_scenario
+from ..learned_filter.data import EXPLORATION_RESIDUAL_DEG, PHASE_STEPS, filter_scenario
 from ..learned_filter.onnx_export import ONNX_FILE, OnnxFilter
 from .chain import MeasuringPolicy, ReplayEnv, StepResult
 from .format import position_columns
@@ -162,7 +162,18 @@ class LearnedFilterChain:
         self._action = self.ctl.act(None, self.env)
         self._plan = self.env.planned_positions(self._action)
         self.rows += 1
+        self._forget()
         return StepResult(np.array(est, float), self.env.estimate.copy(), self._plan.copy())
+
+    def _forget(self) -> None:
+        """Drop the recorded rows the filter has consumed, keeping ``PHASE_STEPS`` (the phase feature counts
+        the rows up to that many): a session's memory stays bounded however long it flies."""
+        base, ctl = self.ctl.base, self.ctl
+        drop = len(base.rows) - PHASE_STEPS
+        if drop >= PHASE_STEPS and ctl._fed == len(base.rows):
+            for rows in (base.rows, base.truth, base.tracker_deg):
+                del rows[:drop]
+            ctl._fed -= drop
 
     @property
     def tracker_deg(self) -> np.ndarray:
