@@ -68,6 +68,14 @@ class TD3Training(Algorithm):
         scen = config.scenario_config()
         self._episode_rows = scen.episode.length * max(1, config.num_envs_per_env_runner) * max(
             1, config.num_env_runners)
+        # The GRU's cadence: one training round (or, per-update, one gate) per episode's worth of rows
+        # collected, whatever the number of envs stepped together -- K envs per runner bring K episodes in
+        # the time 1 env brings one, and counting one round per K episodes (as before) gave the GRU 1/K of
+        # the rounds and gates per env step (issue 20: 4 envs lost 2D 2 UAVs accuracy).  Per episode of
+        # rows, not per whole episode: with fragments of rollout_fragment_length steps the K episodes
+        # arrive interleaved, and a round every episode.length rows keeps the acting GRU refreshed as
+        # often per env step as with 1 env (rounds bunched at the end of K episodes would not).
+        self._gru_rows = scen.episode.length
         self._td3 = {"env_steps": 0, "since_gru": 0, "update_credit": 0.0, "fitted": False, "gru_trainings": 0}
         self._holdout = EpisodeHoldout()  # which episodes the GRU never trains on (the gate's pool)
         # chunks with NaN/inf are dropped; two episodes' worth of nothing else stops the run (finite.py)
@@ -108,14 +116,18 @@ class TD3Training(Algorithm):
                 continue
             synced_needed = False
             est = cfg.estimator_settings
-            if est.kind == "gru" and est.train_every == "episode" \
-                    and st["since_gru"] >= self._episode_rows:
-                self._train_estimator(self._episode_rows)
-                synced_needed = True
-            elif est.kind == "gru" and st["since_gru"] >= self._episode_rows:
-                # per-update GRU training: the gate still decides once per fresh episode
+            rounds = st["since_gru"] // self._gru_rows if est.kind == "gru" else 0
+            if rounds and est.train_every == "episode":
+                # one round per episode of rows that arrived, oldest first (several only when one sample
+                # brings more than an episode of rows: many envs x runners x fragment); the remainder counts on
+                for r in range(rounds):
+                    self._train_estimator(self._gru_rows, skip=(rounds - 1 - r) * self._gru_rows)
+            elif rounds:
+                # per-update GRU training: the gate still decides once per fresh episode of rows (gating
+                # again with no update in between would change nothing)
                 self._gate_estimator()
-                st["since_gru"] = 0
+            if rounds:
+                st["since_gru"] -= rounds * self._gru_rows
                 synced_needed = True
             st["update_credit"] += n * float(cfg.updates_per_env_step)
             n_updates = int(st["update_credit"])
@@ -168,6 +180,7 @@ class TD3Training(Algorithm):
             # pre-trained GRU acts (otherwise the untrained GRU, i.e. exactly that measurement, does);
             # without one there is nothing better to keep, and the pre-trained GRU acts.
             self._train_estimator(len(self._buffer), gate=False)
+            self._td3["since_gru"] = 0  # the warm-up data is trained on: the per-episode cadence starts here
             if self._layout.anchor_at is not None:
                 self._gate_estimator()
             else:
@@ -196,11 +209,11 @@ class TD3Training(Algorithm):
                 self.metrics.log_value(f"td3/{name}", res[key], window=1)
         self.metrics.log_value("td3/gru_accepted_lifetime", self._td3["gru_accepted"], window=1)
 
-    def _train_estimator(self, n_rows: int, gate: bool = True) -> None:
-        """One GRU training round: ``epochs`` passes over ``n_rows`` rows -- the latest rows (paper:
-        the episode just collected) or, with ``data: buffer``, as many rows drawn from the whole
-        replay buffer (more independent de-pointing trajectories: far less overfitting).  Rows of
-        held-out episodes never train the GRU.
+    def _train_estimator(self, n_rows: int, gate: bool = True, skip: int = 0) -> None:
+        """One GRU training round: ``epochs`` passes over ``n_rows`` rows -- the latest rows but the newest
+        ``skip`` ones (paper: the episode just collected) or, with ``data: buffer``, as many rows drawn
+        from the whole replay buffer (more independent de-pointing trajectories: far less overfitting).
+        Rows of held-out episodes never train the GRU.
 
         With ``gate`` the held-out pool first decides whether the previous round's candidate replaces the
         acting GRU (``_gate_estimator``)."""
@@ -208,9 +221,9 @@ class TD3Training(Algorithm):
         if gate:
             self._gate_estimator()
         if ec.data == "episode":
-            rows = self._buffer.latest(n_rows)
-            train = rows[HOLDOUT] == 0.0
-            rows = {k: v[train] for k, v in rows.items()}
+            rows = self._buffer.latest(n_rows + skip)
+            train = rows[HOLDOUT][:n_rows] == 0.0
+            rows = {k: v[:n_rows][train] for k, v in rows.items()}
             epochs = ec.epochs
         else:
             rows = self._buffer.gather(self._buffer.sample_indices_where(
@@ -221,7 +234,6 @@ class TD3Training(Algorithm):
         self.learner_group.foreach_learner(
             lambda learner: learner.train_estimator(rows, epochs, ec.batch_size, seed)
         )
-        self._td3["since_gru"] = 0
         self._td3["gru_trainings"] += 1
 
     # --------------------------------------------------------------------------------- checkpointing
