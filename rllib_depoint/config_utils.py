@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 from pathlib import Path
 from typing import Annotated, Any, TypeVar, get_args
@@ -18,6 +19,13 @@ M = TypeVar("M", bound=BaseModel)
 #: field itself, whatever the model's config), ranged by the field's ``Field(ge=/gt=, le=/lt=)``
 #: (tests/test_reliability_r2_config.py checks that every float field has both bounds).
 Finite = Annotated[float, AllowInfNan(False)]
+
+#: libyaml's parser where PyYAML has it (the same safe constructor, ~10x faster than the pure-Python one)
+_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+#: parsed YAML texts, keyed by the text itself (a file rewritten in place is parsed again); a sweep's corner
+#: check loads the same policy YAML hundreds of times (tune/corners.py)
+_PARSED: dict[str, Any] = {}
+_PARSED_MAX = 256
 
 
 class StrictModel(BaseModel):
@@ -120,12 +128,17 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
             f"config file {str(path)!r} is not UTF-8 text: byte {exc.start} (line {line}) is "
             f"0x{raw[exc.start]:02x}, {exc.reason}; save the file as UTF-8 (allowed: UTF-8 text, as the "
             f"shipped YAMLs are)") from None
+    if text in _PARSED:
+        return copy.deepcopy(_PARSED[text])  # callers may change what they get
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_YAML_LOADER)
     except yaml.YAMLError as exc:
         raise ConfigError(f"config file {str(path)!r} is not valid YAML: {exc}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"config file {str(path)!r} must hold a mapping of fields, got {type(data).__name__}")
+    if len(_PARSED) >= _PARSED_MAX:
+        _PARSED.clear()
+    _PARSED[text] = copy.deepcopy(data)
     return data
 
 
