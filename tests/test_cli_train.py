@@ -8,6 +8,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+from mlflow_store import sqlite_store
 
 from rllib_depoint.cli import main
 
@@ -32,7 +33,7 @@ def test_train_evaluate_resume(tmp_path, ray_session, monkeypatch):
     env = _short_env(tmp_path)
     monkeypatch.chdir(tmp_path)
     run = Path("run")  # relative, as a user types it (RLlib's save_to_path needs it made absolute)
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    uri = sqlite_store(tmp_path / "mlflow.db")
     assert main(["train", "--env", env, "--policy", POLICY, "--steps", "400", "--seed", "3", "--out", str(run),
                  "--no-progress", "--checkpoint-every-s", "0", "--tracking-uri", uri, *TINY]) == 0
     rows = list(csv.DictReader((run / "metrics.csv").open()))
@@ -72,7 +73,7 @@ def test_train_refuses_to_overwrite_and_resume_needs_a_run(tmp_path, ray_session
 @pytest.mark.system  # two trainings as Ray tasks on a Ray of its own
 def test_reproduce_tiny_runs_two_seeds_as_concurrent_ray_tasks_and_writes_table(tmp_path):
     runs, results = tmp_path / "runs", tmp_path / "results"
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    uri = sqlite_store(tmp_path / "mlflow.db")
     assert main(["reproduce", "--rows", "1d_uav_parabolic", "1d_static_parabolic", "--seeds", "2", "--steps", "500",
                  "--episodes", "2", "--runs", str(runs), "--results", str(results), "--quick", "--parallel", "2",
                  "--tracking-uri", uri]) == 0

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mlflow_store import sqlite_store
 from ray_procs import POLICY, ROOT, TINY, Training, checkpoint_iteration, role, short_env
 
 from rllib_depoint.cli import main
@@ -44,7 +45,7 @@ def test_sigkill_of_the_driver_alone_loses_at_most_one_interval_and_resumes(tmp_
     written and logged and before its checkpoint (the hook ``DEPOINT_FAULT_AT=metrics-3``): no process of
     its Ray survives it; `runs tidy` marks its MLflow run KILLED; `--resume` continues from checkpoint 2,
     replays iteration 3 without logging it twice, and ends FINISHED."""
-    run, uri = tmp_path / "run", f"sqlite:///{tmp_path / 'mlflow.db'}"
+    run, uri = tmp_path / "run", sqlite_store(tmp_path / "mlflow.db")
     train = Training(tmp_path, ["--env", short_env(tmp_path), "--policy", POLICY, "--steps", "20000", "--seed", "5",
                                 "--out", str(run), "--no-progress", "--checkpoint-every-s", "0",
                                 "--tracking-uri", uri, *TINY], extra_env={checkpoints.FAULT_ENV: "metrics-3"})

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import psutil
 import pytest
+from mlflow_store import sqlite_store
 
 pytestmark = pytest.mark.system  # a Ray head of its own and a submitted job
 
@@ -176,7 +177,7 @@ def test_train_submitted_as_a_ray_job(tmp_path, ray_head):
 
     env = _short_env(tmp_path)
     run = tmp_path / "run"
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    uri = sqlite_store(tmp_path / "mlflow.db")
     # README's command: `ray job submit --address ... --working-dir . -- depoint train ...`, from the
     # repository root; the relative --policy resolves in the uploaded copy of it (the job's working dir)
     job_id = f"depoint-train-{secrets.token_hex(4)}"

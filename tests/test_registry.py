@@ -21,6 +21,7 @@ import numpy as np
 import onnxruntime as ort
 import pytest
 import torch
+from mlflow_store import sqlite_store
 
 from rllib_depoint.cli import main
 from rllib_depoint.env import BatchedDepointEnv, load_scenario
@@ -45,7 +46,7 @@ def run(tiny_run):
 def store(tmp_path, monkeypatch):
     (tmp_path / "store").mkdir()
     (tmp_path / "cwd").mkdir()
-    uri = f"sqlite:///{tmp_path / 'store' / 'mlflow.db'}"
+    uri = sqlite_store(tmp_path / "store" / "mlflow.db")
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
     monkeypatch.chdir(tmp_path / "cwd")
     return uri

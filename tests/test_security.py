@@ -11,6 +11,7 @@ import csv
 import signal
 
 import grpc
+from mlflow_store import sqlite_store
 from ray.core.generated import gcs_service_pb2, gcs_service_pb2_grpc, node_manager_pb2, node_manager_pb2_grpc
 from ray_procs import POLICY, TINY, Training, is_loopback, metrics_rows, short_env
 
@@ -26,7 +27,7 @@ def _call(fn, request, token: str | None):
 
 
 def test_a_training_listens_on_loopback_only_with_token_auth_and_stops_cleanly_on_sigterm_to_its_group(tmp_path):
-    run, uri = tmp_path / "run", f"sqlite:///{tmp_path / 'mlflow.db'}"
+    run, uri = tmp_path / "run", sqlite_store(tmp_path / "mlflow.db")
     train = Training(tmp_path, ["--env", short_env(tmp_path), "--policy", POLICY, "--steps", "20000",
                                 "--num-env-runners", "2", "--out", str(run), "--no-progress",
                                 "--checkpoint-every-s", "1000", "--tracking-uri", uri, *TINY])

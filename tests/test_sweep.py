@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 import torch
 import yaml
+from mlflow_store import sqlite_store
 
 from rllib_depoint.cli import main
 from rllib_depoint.policies.config import load_policy_config
@@ -146,7 +147,7 @@ def test_sweep_runs_trials_and_best_reproduces(tmp_path, ray_session, capsys, mo
     # trial the searcher creates after others ended is test_sweep_resume_after_driver_killed's 4th)
     sweep = _sweep_yaml(tmp_path, trials=2, iterations=3)
     out = tmp_path / "sweeps" / "tiny"
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    uri = sqlite_store(tmp_path / "mlflow.db")
     t0 = time.time()
     assert main(["sweep", str(sweep), "--out", str(out), "--tracking-uri", uri]) == 0
     wall = time.time() - t0
@@ -280,7 +281,7 @@ def test_sweep_resume_after_driver_killed(tmp_path):
     # searcher creates it (Tune must resolve the config's placeholders from the restored param_space)
     sweep = _sweep_yaml(tmp_path, trials=4, iterations=4)
     out = tmp_path / "sweeps" / "tiny"
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    uri = sqlite_store(tmp_path / "mlflow.db")
     cmd = [sys.executable, "-m", "rllib_depoint.cli", "sweep"]
     log = (tmp_path / "first.log").open("w")
     proc = subprocess.Popen(cmd + [str(sweep), "--out", str(out), "--tracking-uri", uri], cwd=tmp_path,
@@ -453,7 +454,7 @@ def test_trial_runs_end_with_their_trials(tmp_path):
 
     from rllib_depoint.tune.tracking import RUN_ID_KEY, TrialRunsCallback, experiment_id
 
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    uri = sqlite_store(tmp_path / "mlflow.db")
     client = MlflowClient(uri)
     exp = experiment_id(uri, "depoint-sweep/unit")
     ids = [client.create_run(exp).info.run_id for _ in range(4)]
