@@ -20,13 +20,8 @@ import numpy as np
 from ..env.batched import BatchedDepointEnv
 from ..errors import UserInputError
 from ..experiments.registered_policy import downloaded_policy
-from .format import Session
+from .format import POSITION_UNITS, POWER_UNITS, Session
 
-#: ``--power-unit``: ``auto`` (the file's units, with the linear-power heuristic), ``db``, ``w`` (linear watts,
-#: converted to dB as 10 log10 P)
-POWER_UNITS = ("auto", "db", "w")
-#: ``--position-unit``: ``auto`` (the file's units, with the radians heuristic), ``deg``, ``rad``
-POSITION_UNITS = ("auto", "deg", "rad")
 #: a probe's powers all in (0, LINEAR_MAX] are linear (W), not dB: a received level in dB does not stay
 #: above 0 and within 1.5 dB over a whole flight (the formation spans several dB of the beam)
 LINEAR_MAX = 1.5

@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from ..errors import UserInputError
-from .chain import POSITION_UNITS, POWER_UNITS
+from .format import POSITION_UNITS, POWER_UNITS
 
 _URI_HELP = "MLflow tracking/registry URI for a models:/ policy (default $MLFLOW_TRACKING_URI or sqlite:///mlflow.db)"
 _POLICY_HELP = "run folder, checkpoint, exported policy folder or models:/<name>@<alias>"

@@ -32,6 +32,13 @@ import numpy as np
 from ..config_utils import read_format_json
 from ..errors import UserInputError
 
+# (here, not in chain.py: the CLI's parser reads them without importing the policies and RLlib)
+#: ``--power-unit``: ``auto`` (the file's units, with the linear-power heuristic), ``db``, ``w`` (linear watts,
+#: converted to dB as 10 log10 P)
+POWER_UNITS = ("auto", "db", "w")
+#: ``--position-unit``: ``auto`` (the file's units, with the radians heuristic), ``deg``, ``rad``
+POSITION_UNITS = ("auto", "deg", "rad")
+
 FORMAT = "depoint-session"
 FORMAT_VERSION = 1
 SUFFIXES = (".csv", ".parquet")

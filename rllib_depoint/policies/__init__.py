@@ -8,10 +8,23 @@ Public API::
     policy = load_inference_policy(checkpoint_dir); actions = policy.act(obs_blocks)  # (E,H,F) -> (E,N,d)
 """
 
-from .algorithm import TD3, TD3Config
+import importlib
+
 from .config import PolicyConfig, load_policy_config
-from .factory import make_algorithm_config
-from .inference import InferencePolicy, load_inference_policy
+
+#: the names imported when first used (PEP 562): RLlib and torch are heavy optional dependencies of the package
+#: (~10 s of CPU on the 2-core box), which a command that only reads a policy YAML (``depoint config``, a
+#: ``train`` refused before Ray starts, ``baseline``) must not pay for
+_LAZY = {"TD3": ".algorithm", "TD3Config": ".algorithm", "make_algorithm_config": ".factory",
+         "InferencePolicy": ".inference", "load_inference_policy": ".inference"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = [
     "InferencePolicy", "PolicyConfig", "TD3", "TD3Config", "load_inference_policy", "load_policy_config",
