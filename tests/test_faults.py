@@ -108,8 +108,11 @@ def test_a_killed_remote_env_runner_is_restarted_and_training_goes_on(ray_sessio
     reaches its target with the usual results."""
     from rllib_depoint.policies import make_algorithm_config
 
+    # a quarter TD3 update per env step and 2 GRU epochs (TINY's): the fault and the restart are tested, not
+    # learning; the loop below ends once the restarted runner is back, after fewer seconds per iteration
     cfg = make_algorithm_config(short_env(tmp_path), POLICY, seed=7, num_env_runners=2,
-                                **{"td3.warmup_steps": 200, "td3.hidden": [32, 32], "estimator.hidden": 16})
+                                **{"td3.warmup_steps": 200, "td3.hidden": [32, 32], "estimator.hidden": 16,
+                                   "td3.updates_per_env_step": 0.25, "estimator.epochs": 2})
     assert cfg.restart_failed_env_runners and cfg.max_num_env_runner_restarts >= 100
     algo = cfg.build_algo()
     try:
