@@ -47,13 +47,13 @@ def _check_team_return(result, n_agents: int) -> None:
     assert result_row(result, 1, 0.0)["episode_return_mean"] == er["team_return_mean"]
 
 
-def train_and_compare(structure, margin=0.5, seed=0, **overrides):
+def train_and_compare(structure, margin=0.5, seed=0, iterations=ITERATIONS, **overrides):
     # one env per EnvRunner pinned (the margins below were measured so; the shipped YAML's value may change)
     cfg = make_algorithm_config(SCENARIO, f"policies/{structure}.yaml", seed=seed, num_envs_per_env_runner=1,
                                 **{**FAST, **overrides})
     algo = cfg.build_algo()
     try:
-        for _ in range(ITERATIONS):
+        for _ in range(iterations):
             result = algo.train()
         assert np.isfinite(result["env_runners"]["depointing_rmse_deg"])
         if structure != "centralized":  # the CTDE structures: one agent per UAV
@@ -73,8 +73,14 @@ def train_and_compare(structure, margin=0.5, seed=0, **overrides):
 ONE_UPDATE = {"td3.updates_per_env_step": 1.0}
 
 
+#: centralized learns within 3000 learning steps: RMSE / random after 5 x 1000 env steps (at one update per
+#: env step, 2026-12-25, with the GRU's per-episode cadence of 907d3a2), seeds 0/1/2: 0.202/0.130/0.297
+#: (after 8 x 1000: 0.224/0.360/0.300), bound 0.5. ctde_local keeps 8 (seed 3 after 5: 0.62, after 8: 0.45).
+CENTRALIZED_ITERATIONS = 5
+
+
 def test_centralized_beats_random_motion(ray_session):
-    train_and_compare("centralized", **ONE_UPDATE)
+    train_and_compare("centralized", iterations=CENTRALIZED_ITERATIONS, **ONE_UPDATE)
 
 
 # The GRU tests: what they measure is the GRU (trained every episode on the buffer, warm-up rows included),
