@@ -5,6 +5,7 @@ steps without NaN or inf, with rewards <= 0 and the estimate inside the test are
 from __future__ import annotations
 
 import math
+from unittest import mock
 
 import numpy as np
 from hypothesis import HealthCheck, assume, given, settings
@@ -12,7 +13,9 @@ from hypothesis import strategies as st
 
 from rllib_depoint.env import BatchedDepointEnv, load_scenario
 from rllib_depoint.env.config import MotionConfig, max_collision_distance_deg
+from rllib_depoint.env.scenario import _formation_cached
 from rllib_depoint.errors import ConfigError
+from rllib_depoint.physics import crb
 
 frac = st.floats(0.0, 1.0, allow_nan=False)
 pos_frac = st.floats(0.01, 1.0, allow_nan=False)
@@ -58,6 +61,17 @@ def scenarios(draw):
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(scenarios())
 def test_any_accepted_scenario_steps_finite(case):
+    # the property is the env's, not the CRB formation optimiser's convergence: a crowded formation that
+    # does not converge would run Nelder-Mead to its cap for minutes (any iterate is a valid, clipped
+    # formation); the cap is lowered here and the formations it gave are not kept for other tests
+    try:
+        with mock.patch.object(crb, "NM_MAXITER_PER_COORD", 25):
+            _check_steps_finite(case)
+    finally:
+        _formation_cached.cache_clear()
+
+
+def _check_steps_finite(case):
     overrides, setting, seed = case
     base = {"aut": {"kind": overrides.pop("aut.kind", "parabolic")}, "name": "prop"}
     try:

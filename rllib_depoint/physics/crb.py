@@ -75,6 +75,13 @@ def crb_axis_variance_deg2(pattern: Pattern, noise: ProbeNoise, positions_deg, d
     return var if max_var_deg2 is None else np.minimum(var, max_var_deg2)
 
 
+#: Nelder-Mead's iteration cap per coordinate (N x d of them) for each start of ``optimal_static_formation``.
+#: The shipped scenarios converge in at most ~300 iterations at 6 coordinates, far below it; a crowded
+#: formation (e.g. 8 UAVs within 2 deg at a 0.4 deg collision distance) may not converge and then runs to
+#: the cap, minutes of CPU (tests/test_config_properties.py lowers it: it checks the env, not the optimiser)
+NM_MAXITER_PER_COORD = 4000
+
+
 def optimal_static_formation(pattern: Pattern, noise: ProbeNoise, n_sensors: int, prior_rms_deg: float = 0.0,
                              n_prior_samples: int = 64, seed: int = 0, area_halfwidth_deg: float = 5.0,
                              min_separation_deg: float = 0.1, known_offset: bool = False) -> np.ndarray:
@@ -108,7 +115,7 @@ def optimal_static_formation(pattern: Pattern, noise: ProbeNoise, n_sensors: int
         starts += [_regular_formation(n_sensors + 1, d, r)[:n_sensors] for r in hpbw * np.array([0.25, 0.4, 0.55])]
     for start in starts:
         res = minimize(objective, start.ravel(), method="Nelder-Mead",
-                       options={"xatol": 1e-4, "fatol": 1e-12, "maxiter": 4000 * n_sensors * d})
+                       options={"xatol": 1e-4, "fatol": 1e-12, "maxiter": NM_MAXITER_PER_COORD * n_sensors * d})
         if res.fun < best_val:
             best_val, best = res.fun, res.x
     return np.clip(best.reshape(n_sensors, d), -area_halfwidth_deg, area_halfwidth_deg)
