@@ -20,7 +20,6 @@ another library, equal to torch's to float32 rounding (tests/test_learned_filter
 from __future__ import annotations
 
 import json
-import os
 import warnings
 from pathlib import Path
 
@@ -30,6 +29,7 @@ from torch import nn
 
 from ..errors import UserInputError
 from ..outputs import sha256_file
+from ..policies.onnx_export import save_tagged_onnx
 from .model import WEIGHTS_FILE, LearnedFilter, load_filter
 
 METADATA_KEY = "depoint.learned_filter"
@@ -61,7 +61,6 @@ def export_filter_onnx(folder: str | Path, path: str | Path | None = None, opset
     beside it first, then renamed into place.  Returns the path."""
     import logging
 
-    import onnx
 
     logging.getLogger("torch.onnx._internal.exporter._registration").setLevel(logging.ERROR)
     folder = Path(folder)
@@ -70,7 +69,6 @@ def export_filter_onnx(folder: str | Path, path: str | Path | None = None, opset
     graph = FilterStep(model).eval()
     example = (torch.zeros(3, model.n_features), torch.zeros(model.layers, 3, model.hidden))
     batch = torch.export.Dim("batch", min=1)
-    tmp = path.with_name(f".{path.name}.tmp")
     kwargs = {} if opset is None else {"opset_version": int(opset)}
     with torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # nn.GRU re-assigns its flat weights while tracing
@@ -79,17 +77,7 @@ def export_filter_onnx(folder: str | Path, path: str | Path | None = None, opset
                                     output_names=["correction_deg", "new_state"],
                                     dynamic_shapes={"features": {0: batch}, "state": {1: batch}},
                                     external_data=False, verbose=False, **kwargs)
-    proto = program.model_proto
-    entry = proto.metadata_props.add()
-    entry.key, entry.value = METADATA_KEY, json.dumps(onnx_metadata(folder, meta))
-    onnx.checker.check_model(proto)
-    try:
-        onnx.save(proto, str(tmp))
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    return save_tagged_onnx(program.model_proto, path, METADATA_KEY, onnx_metadata(folder, meta))
 
 
 class OnnxFilter:

@@ -55,7 +55,6 @@ def export_onnx(policy, path: str | Path, opset: int | None = None) -> Path:
     (written next to it first, then renamed into place).  Returns the path."""
     import logging
 
-    import onnx
 
     # the exporter logs one warning per torchvision op it cannot register (torchvision is not a dependency)
     logging.getLogger("torch.onnx._internal.exporter._registration").setLevel(logging.ERROR)
@@ -65,7 +64,6 @@ def export_onnx(policy, path: str | Path, opset: int | None = None) -> Path:
     lay = policy.modules[0].layout
     example = torch.zeros(3, lay.horizon, lay.n_features)
     outputs = ["actions"] + (["estimate_deg"] if graph.has_estimator else [])
-    tmp = path.with_name(f".{path.name}.tmp")
     kwargs = {} if opset is None else {"opset_version": int(opset)}
     with torch.no_grad(), warnings.catch_warnings():
         # torch.export notes that nn.GRU re-assigns its flat weights while tracing: harmless here
@@ -79,11 +77,20 @@ def export_onnx(policy, path: str | Path, opset: int | None = None) -> Path:
     meta.pop("scenario", None)
     if not meta:
         meta = {"structure": getattr(policy, "structure", None), "n_uavs": policy.n_uavs, "dims": policy.dims}
-    entry = model.metadata_props.add()
-    entry.key, entry.value = METADATA_KEY, json.dumps(meta)
-    onnx.checker.check_model(model)
+    return save_tagged_onnx(model, path, METADATA_KEY, meta)
+
+
+def save_tagged_onnx(proto, path: Path, key: str, metadata: dict) -> Path:
+    """Tag the ONNX ``proto`` with ``metadata`` (JSON under ``key``), check it and write it to ``path``
+    beside it first, then renamed into place: a failed write never leaves a half-written model."""
+    import onnx
+
+    entry = proto.metadata_props.add()
+    entry.key, entry.value = key, json.dumps(metadata)
+    onnx.checker.check_model(proto)
+    tmp = path.with_name(f".{path.name}.tmp")
     try:
-        onnx.save(model, str(tmp))
+        onnx.save(proto, str(tmp))
         os.replace(tmp, path)
     finally:
         if tmp.exists():
