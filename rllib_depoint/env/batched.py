@@ -27,9 +27,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..physics.kalman import DepointingKalmanFilter
+from ..physics.trackers import MatchTracker
+from .beyond import BeyondRuntime
 from .config import ScenarioConfig, load_scenario
 from .layout import ObsLayout, obs_layout
-from .scenario import Scenario, build_scenario
+from .scenario import Scenario, build_scenario, crb_formation_deg
 from .seeds import TRAINING
 
 __all__ = ["BatchedDepointEnv", "EpisodeStreams", "ObsLayout", "obs_layout", "pair_collisions"]
@@ -122,13 +125,9 @@ class BatchedDepointEnv:
         # level makes off-centre ones optimal, e.g. 2 probes at right angles around the beam in 2D)
         # (with step actions and a calibrated level, the classical controllers fly that formation: the
         # window is centred on the beam it is built around as well)
-        from .scenario import crb_formation_deg
 
         self._kalman = None
         if self.cfg.observation.include_kalman:
-            from ..physics.kalman import DepointingKalmanFilter
-            from ..physics.trackers import MatchTracker
-
             self._kalman = MatchTracker(DepointingKalmanFilter(self.scenario.motion, self.num_envs),
                                         self.scenario.noise, self.scenario.matcher)
         self._base_offsets = np.zeros((self.n_uavs, self.dims))
@@ -145,8 +144,6 @@ class BatchedDepointEnv:
         #: the AUT pattern of the current step (a steered array's current steering; else the scenario's)
         self.pattern = self.scenario.pattern
         if self.scenario.beyond is not None:
-            from .beyond import BeyondRuntime
-
             self._beyond = BeyondRuntime(self)
             self._collision_deg = self._beyond.collision_distance_deg
             self._position_error_deg = self._beyond.position_error_deg

@@ -24,11 +24,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ConfigError
+from ..physics.estimator import PatternMatcher
 from ..physics.orbit import (
     CircularOrbit,
     MovingFrame,
     TLEOrbit,
     aut_azel_deg,
+    azel_deg,
     enu_to_aut,
     find_culmination_s,
     pass_vectors_enu,
@@ -44,6 +47,7 @@ from ..physics.vehicle import (
     draws_needed,
     moment_matched_motion,
 )
+from .config import SCAN_LIMIT_DEG
 
 
 # ------------------------------------------------------------------------------------------ physics
@@ -67,7 +71,6 @@ def track_vectors(cfg) -> tuple[np.ndarray, np.ndarray | None]:
         ellipsoid = True
     start = -0.5 * (n - 1) * dt if tr.start_s is None else tr.start_s
     enu = pass_vectors_enu(orbit, lat, lon, t0 + start + np.arange(n) * dt, ellipsoid=ellipsoid)
-    from ..physics.orbit import azel_deg
 
     site_azel = azel_deg(enu)
     if cfg.aut.kind == "ura":
@@ -132,6 +135,7 @@ def build_beyond(cfg) -> BeyondPhysics | None:
         c, out.site_azel_deg = track_vectors(cfg)
         out.frame = MovingFrame(c, dt)
         if cfg.aut.kind == "ura":
+            # lazy: physics.esa_scan (~4 ms), only for a steered array: baseline and validate skip it
             from ..physics.esa_scan import SteeredPlanarArray
 
             a = cfg.aut
@@ -156,9 +160,6 @@ def build_beyond(cfg) -> BeyondPhysics | None:
 
 def _check_feasible(cfg, phys: BeyondPhysics) -> None:
     """A track the UAVs cannot follow, or a steering outside the array's scan range, is a ``ConfigError``."""
-    from ..errors import ConfigError
-    from .config import SCAN_LIMIT_DEG
-
     if phys.frame is None:
         return
     where = f"invalid configuration of scenario {cfg.name!r}:\n  "
@@ -214,8 +215,6 @@ class BeyondRuntime:
                                    else env.cfg.noise.position_error_deg)
         self._matchers: dict[int, object] = {}
         if self.phys.views is not None:
-            from ..physics.estimator import PatternMatcher
-
             m = env.scenario.matcher  # a plain grid matcher: the fast one's bounds are for fixed patterns
             self._base_matcher = PatternMatcher(m.pattern, search_halfwidth_deg=m.search_halfwidth_deg,
                                                 search_range_deg=m.search_range_deg, refine=m.refine,

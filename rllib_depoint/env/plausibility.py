@@ -21,8 +21,18 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..physics.orbit import EARTH_RADIUS_M
+from ..physics.orbit import (
+    EARTH_RADIUS_M,
+    CircularOrbit,
+    TLEOrbit,
+    azel_deg,
+    find_culmination_s,
+    pass_vectors_enu,
+    site_ecef_m,
+)
 from ..physics.uav import deg_to_metres, metres_to_deg
+from .beyond_config import OrbitTrackConfig, TLETrackConfig
+from .limits import SPEED_OF_LIGHT_M_S, max_collision_distance_deg
 
 #: how far (seconds) around the culmination the visible part of a pass is looked for
 _PASS_SEARCH_S = 7200.0
@@ -39,8 +49,6 @@ def check_beyond_plausible(cfg) -> None:
 
 def far_field_m(diameter_m: float, frequency_hz: float) -> float:
     """Where the far field of an aperture of ``diameter_m`` starts at ``frequency_hz``: 2 D^2 / lambda, metres."""
-    from .limits import SPEED_OF_LIGHT_M_S
-
     return 2.0 * diameter_m**2 / (SPEED_OF_LIGHT_M_S / frequency_hz)
 
 
@@ -48,7 +56,6 @@ def _check_far_field(cfg) -> None:
     aut, u = cfg.aut, cfg.uav
     if aut.kind != "parabolic":  # an array's or a measured file's size in metres is not in the YAML
         return
-    from .limits import SPEED_OF_LIGHT_M_S
 
     ff = far_field_m(aut.diameter_m, aut.frequency_hz)
     if u.range_m < ff:
@@ -61,8 +68,6 @@ def _check_far_field(cfg) -> None:
 
 
 def _check_separation_fits(cfg) -> None:
-    from .limits import max_collision_distance_deg
-
     g, u = cfg.geometry, cfg.uav
     if u.separation_m is None:
         return  # geometry.collision_distance_deg counts, and the schema checks that one
@@ -84,8 +89,6 @@ def _check_separation_fits(cfg) -> None:
 def _pass_geometry(tr):
     """(orbit, site latitude, longitude, culmination time s, WGS84 site?) of an orbit or TLE track, as
     ``env.beyond.track_vectors`` sets them up."""
-    from ..physics.orbit import CircularOrbit, TLEOrbit, find_culmination_s, site_ecef_m
-
     if tr.kind == "orbit":
         orbit = CircularOrbit(tr.altitude_km * 1e3, tr.inclination_deg, tr.raan_deg, tr.arg_latitude_deg,
                               tr.earth_rotation)
@@ -100,8 +103,6 @@ def _pass_geometry(tr):
 
 def _elevations_deg(geometry, times_s: np.ndarray) -> np.ndarray:
     """Site elevation (degrees) of the satellite at ``times_s`` seconds from the culmination."""
-    from ..physics.orbit import azel_deg, pass_vectors_enu
-
     orbit, lat, lon, t0, ellipsoid = geometry
     return azel_deg(pass_vectors_enu(orbit, lat, lon, t0 + np.asarray(times_s, float), ellipsoid=ellipsoid))[:, 1]
 
@@ -115,8 +116,6 @@ def _check_above_horizon(cfg) -> None:
 
 @lru_cache(maxsize=64)
 def _horizon_problem(track_json: str, length: int, dt: float) -> str | None:
-    from .beyond_config import OrbitTrackConfig, TLETrackConfig
-
     data = json.loads(track_json)
     tr = (OrbitTrackConfig if data["kind"] == "orbit" else TLETrackConfig).model_validate(data)
     try:

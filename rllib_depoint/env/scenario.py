@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError, UserInputError
+from ..physics.crb import crb_rmse_deg, optimal_static_formation
 from ..physics.estimator import PatternMatcher
 from ..physics.fast_matcher import FastPatternMatcher
 from ..physics.measurement import ProbeNoise
@@ -65,8 +66,6 @@ class Scenario:
     def crb_rmse_deg(self, positions_deg, depointing_deg, pattern: Pattern | None = None) -> np.ndarray:
         """Cramer-Rao bound (degrees RMS) of one step's measurement with this scenario's estimator (with
         ``pattern``: the pattern of the current step, e.g. an ESA's current steering)."""
-        from ..physics.crb import crb_rmse_deg
-
         return crb_rmse_deg(self.pattern if pattern is None else pattern, self.noise, positions_deg,
                             depointing_deg, self.matcher.known_offset)
 
@@ -156,8 +155,6 @@ def _build_cached(cfg_json: str) -> Scenario:
 
 @lru_cache(maxsize=32)
 def _formation_cached(cfg_json: str, prior_rms_deg: float | None) -> np.ndarray:
-    from ..physics.crb import optimal_static_formation
-
     cfg = ScenarioConfig.model_validate_json(cfg_json)
     sc = build_scenario(cfg)
     prior = sc.motion.rms_deg if prior_rms_deg is None else prior_rms_deg

@@ -9,7 +9,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..env.batched import BatchedDepointEnv
+from ..env.beyond import collision_distance_deg
 from ..env.scenario import Scenario, crb_formation_deg
+from ..physics.crb import optimal_static_formation
 from ..physics.kalman import GATE_PROBABILITY, DepointingKalmanFilter, match_variance_deg2
 from ..physics.trackers import MatchTracker
 
@@ -217,8 +219,6 @@ class ScheduledKalmanController(KalmanController):
         self._views = None if beyond is None else beyond.views
         if self._views is None:
             return
-        from ..env.beyond import collision_distance_deg
-        from ..physics.crb import optimal_static_formation
 
         cfg, sc = env.cfg, env.scenario
         self._at = np.unique(np.rint(np.linspace(0, len(self._views) - 1, n_schedule)).astype(int))

@@ -78,6 +78,7 @@ class DishLattice(LatticeModel):
         # one compiled pass (``dish_kernels.dish_context``): sin((a2 - a1) / 2) by the difference formula,
         # so the sines and cosines run per probe and per window index only. Its error, ~1e-17 (absolute),
         # moves an angle by ~1e-15 deg: far inside the 1e-9 margins
+        # lazy: numba (+llvmlite, ~1 s) compiles on first use; physics/env imports stay numba-free
         from . import dish_kernels
 
         pos = np.ascontiguousarray(positions_deg, dtype=float)
@@ -121,6 +122,7 @@ class DishLattice(LatticeModel):
 
     # the matcher's two questions, fused into one compiled pass each (``dish_kernels``; same bounds)
     def point_cost_ranges(self, ctx, meas_t, at, i, j, known_offset):
+        # lazy: numba, as in prepare
         from . import dish_kernels
 
         env, (i,), (j,) = _as_pairs(at, (np.asarray(i),), (np.asarray(j),))
@@ -129,6 +131,7 @@ class DishLattice(LatticeModel):
                                               bool(known_offset))
 
     def block_lower_bounds(self, ctx, meas_t, at, i_lo, i_hi, j_lo, j_hi, known_offset, tight=True):
+        # lazy: numba, as in prepare
         from . import dish_kernels
 
         env, (i_lo, i_hi), (j_lo, j_hi) = _as_pairs(at, (np.asarray(i_lo), np.asarray(i_hi)),

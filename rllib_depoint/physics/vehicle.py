@@ -47,6 +47,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.signal import cont2discrete, lfilter
 
+from .motion import DepointingMotion
+
 #: sea state -> (roll amplitude, pitch amplitude), degrees (single amplitude): an illustrative mid-size
 #: vessel, see the module docstring
 SEA_STATES = {1: (0.5, 0.2), 2: (2.0, 0.8), 3: (4.0, 1.5), 4: (8.0, 3.0), 5: (12.0, 4.0), 6: (18.0, 6.0)}
@@ -283,8 +285,6 @@ def moment_matched_motion(model, length: int, damping: float = 0.5):
     angle and rate RMS: for that damped oscillator Var(rate) = w_n^2 Var(angle) at any damping, so w_n is
     rate RMS / angle RMS.  What the Kalman tracker, the CRB formation's prior and the Riccati floor use
     for a vehicle-driven scenario (the tracker keeps its linear model; it is not told the vehicle's)."""
-    from .motion import DepointingMotion
-
     rms, rate = trajectory_moments(model, length)
     f_n = rate / max(rms, 1e-9) / (2.0 * math.pi)
     # keep the semi-implicit Euler step stable (omega dt < 2 with margin)

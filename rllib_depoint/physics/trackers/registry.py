@@ -27,8 +27,10 @@ from __future__ import annotations
 import itertools
 import math
 
+from ..kalman import DepointingKalmanFilter
 from ..measurement import ProbeNoise
 from ..motion import DepointingMotion
+from ..vehicle import LandVehicleMotion, ShipMotion
 from .imm import IMMTracker, switching_matrix
 from .kalman import LinearKalmanTracker
 from .models import constant_velocity, random_acceleration, singer
@@ -76,8 +78,6 @@ def build_tracker(name: str, motion: DepointingMotion, num_envs: int, params: di
     p, d = dict(params or {}), motion.dims
     check_name(name)
     if name == "kalman":
-        from ..kalman import DepointingKalmanFilter
-
         return DepointingKalmanFilter(motion, num_envs)
     if name == "kalman_scaled":
         return LinearKalmanTracker(random_acceleration(motion, p["q_scale"]), d, num_envs)
@@ -89,14 +89,14 @@ def build_tracker(name: str, motion: DepointingMotion, num_envs: int, params: di
         sigma = p["sigma_scale"] * motion.accel_sigma_deg_s2 / math.sqrt(2.0 * tau)
         return LinearKalmanTracker(singer(motion, tau, sigma), d, num_envs)
     if name == "vehicle_imm":
-        from ..vehicle import LandVehicleMotion
+        # lazy: the vehicle IMM tracker (~6 ms), only for land-vehicle motion
         from .vehicle_imm import VehicleIMMTracker
 
         if not isinstance(p.get("vehicle"), LandVehicleMotion):
             raise ValueError("vehicle_imm needs the scenario's land vehicle model: params evaluation.tracker_baselines.limit_params(cfg)")
         return VehicleIMMTracker(p["vehicle"], num_envs)
     if name == "ship_oscillators":
-        from ..vehicle import ShipMotion
+        # lazy: the ship tracker (~3 ms), only for ship motion
         from .ship_oscillators import ShipOscillatorTracker
 
         if not isinstance(p.get("vehicle"), ShipMotion):
