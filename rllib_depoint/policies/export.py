@@ -54,6 +54,7 @@ class ActingModule(nn.Module):
 
     def __init__(self, model_config: dict[str, Any]):
         super().__init__()
+        # lazy: pulls RLlib (rl_modules); loading an exported policy needs torch only
         from .rl_modules import layout_from  # the one reading of a module config's layout
 
         self.model_config = model_config
@@ -74,6 +75,7 @@ class ActingModule(nn.Module):
 
 def _acting_modules(source) -> tuple[list, str]:
     """(acting modules in UAV order, structure) of a live TD3 algorithm or an ``InferencePolicy``."""
+    # lazy: pulls RLlib; only exporting a live algorithm or checkpoint needs it
     from .inference import InferencePolicy, _acting, learner_modules
     from .rl_modules import TD3TorchRLModule
 
@@ -189,6 +191,7 @@ def load_policy(folder: str | Path, num_threads: int | None = 1):
     from safetensors import SafetensorError
     from safetensors.torch import load_file
 
+    # lazy: pulls RLlib (inference); read_policy_meta and is_policy_folder need torch only
     from .inference import InferencePolicy, checked_residual_scale
 
     folder = Path(folder)

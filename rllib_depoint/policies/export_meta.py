@@ -16,7 +16,8 @@ from typing import Annotated, Any, Literal
 from pydantic import Field
 
 from ..config_utils import Finite, StrictModel, validate
-from ..env.config import ActionConfig
+from ..env.config import ActionConfig, ScenarioConfig
+from ..errors import ConfigError
 from .config import MAX_LAYERS, MAX_WIDTH, EstimatorSettings, Structure
 
 _Width = Annotated[int, Field(ge=1, le=MAX_WIDTH)]
@@ -111,8 +112,6 @@ def scenario_summary(scenario: dict[str, Any]) -> dict[str, Any]:
 def check_policy_meta(meta: dict[str, Any], path: str | Path) -> None:
     """``ConfigError`` (exit 2) naming the field of ``policy.json`` at ``path`` that the schema refuses, or
     an ``action`` / ``scenario_summary`` that contradicts the ``scenario`` it was exported with."""
-    from ..env.config import ScenarioConfig
-
     where = str(path)
     typed = validate(PolicyMeta, meta, where)
     if typed.policy is not None and typed.policy.structure != typed.structure:
@@ -133,7 +132,5 @@ def check_policy_meta(meta: dict[str, Any], path: str | Path) -> None:
 
 
 def _refuse(where: str, field: str, got: Any, allowed: str) -> None:
-    from ..errors import ConfigError
-
     raise ConfigError(f"invalid configuration in {where}:\n  {field}: {got!r} contradicts the export's scenario "
                       f"section; allowed: {allowed} (export the policy again from its checkpoint)")

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from ..env import MULTI_AGENT_ENV, TEAM_ENV, load_scenario, register_envs
 from .algorithm import TD3Config
 from .config import PolicyConfig, load_policy_config
 from .overrides import apply_depoint_overrides, policy_training_fields
@@ -35,8 +36,6 @@ def make_algorithm_config(
     ``env_steps_per_iteration`` defaults to one episode per env.  The scenario travels as a dict in
     ``env_config`` so remote EnvRunners need no access to the YAML file.
     """
-    from ..env import MULTI_AGENT_ENV, TEAM_ENV, load_scenario, register_envs
-
     scen = load_scenario(scenario_cfg_or_path, n_uavs=n_uavs)
     pol = load_policy_config(policy_cfg_or_path, **policy_overrides)
     register_envs()

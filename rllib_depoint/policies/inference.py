@@ -15,13 +15,12 @@ import numpy as np
 import torch
 
 from ..env.agent_ids import uav_index
+from ..errors import UserInputError
 from .rl_modules import TD3ActorRLModule, TD3TorchRLModule
 
 
 def checked_residual_scale(value, file, field: str) -> float:
     """An actor-gate scale read from ``file``: a number in [0, 1] (``UserInputError`` naming file and field)."""
-    from ..errors import UserInputError
-
     if not isinstance(value, (int, float)) or isinstance(value, bool) or not 0.0 <= value <= 1.0:
         raise UserInputError(f"{file}: {field} {value!r}: allowed a number in [0, 1]")
     return float(value)
@@ -101,6 +100,7 @@ def learner_modules(algo) -> dict:
     weights (all learners hold the same ones)."""
     from ray.rllib.core import COMPONENT_LEARNER, COMPONENT_RL_MODULE
 
+    # lazy: RLlib's learner stack (~115 more modules), only for a live algorithm
     from .learner import _unwrapped
 
     group = algo.learner_group
@@ -123,14 +123,10 @@ def load_inference_policy(source, num_threads: int | None = 1) -> InferencePolic
 
         path = Path(source).resolve() / "learner_group" / "learner" / "rl_module"  # pyarrow wants absolute
         if not path.is_dir():
-            from ..errors import UserInputError
-
             raise UserInputError(f"{source!s} is not a TD3 checkpoint (no {path})")
         try:
             mrm = MultiRLModule.from_checkpoint(path)
         except (RuntimeError, KeyError, ValueError) as exc:  # e.g. weights of another network layout
-            from ..errors import UserInputError
-
             raise UserInputError(f"{source!s}: the checkpoint does not load into this version's TD3 modules "
                                  f"({str(exc).splitlines()[0]}); retrain it with this version") from exc
         modules = {k: mrm[k] for k in mrm.keys()}

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from ..env import MULTI_AGENT_ENV, TEAM_ENV, load_scenario, register_envs
 from .config import PolicyConfig, load_policy_config, td3_training_fields
 
 
@@ -28,8 +29,6 @@ def apply_depoint_overrides(cfg) -> None:
     included), and the env config and the policy's training fields are set from them.  Idempotent: it
     always starts from the bases, so validating a copy of the config again gives the same result.
     """
-    from ..env import MULTI_AGENT_ENV, TEAM_ENV, load_scenario, register_envs
-
     ov = cfg.depoint_overrides
     scen = load_scenario(ov["scenario_base"], n_uavs=ov.get("n_uavs"), **dict(ov.get("scenario") or {}))
     pol = load_policy_config(ov["policy_base"], **dict(ov.get("policy") or {}))

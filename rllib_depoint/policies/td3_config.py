@@ -18,6 +18,7 @@ from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 from ray.rllib.utils.annotations import override
 
+from ..env import load_scenario, obs_layout
 from ..env.agent_ids import agent_id
 from ..errors import UserInputError
 from .callbacks import DepointMetricsCallback
@@ -26,6 +27,7 @@ from .critics import use_batched_critics
 from .env_runners import TD3MultiAgentEnvRunner, TD3SingleAgentEnvRunner
 from .learner import TEAM_CRITIC_ID, TD3TorchLearner
 from .nets import ObsLayout, StateFeaturizer
+from .overrides import apply_depoint_overrides
 from .rl_modules import TD3ActorRLModule, TD3TorchRLModule, TeamCriticRLModule
 from .td3_training import TD3Training
 
@@ -124,16 +126,12 @@ class TD3Config(AlgorithmConfig):
 
     # ------------------------------------------------------------------------------ derived settings
     def scenario_config(self):
-        from ..env import load_scenario
-
         ec = dict(self.env_config or {})
         if "scenario" not in ec:
             raise ValueError("TD3Config needs env_config['scenario'] (a scenario YAML path or dict)")
         return load_scenario(ec["scenario"], n_uavs=ec.get("n_uavs"))
 
     def obs_layout(self) -> ObsLayout:
-        from ..env import obs_layout
-
         return obs_layout(self.scenario_config())
 
     @property
@@ -223,8 +221,6 @@ class TD3Config(AlgorithmConfig):
     @override(AlgorithmConfig)
     def validate(self) -> None:
         if self.depoint_overrides and not self._is_frozen:  # sweeps: sampled YAML fields -> this config
-            from .overrides import apply_depoint_overrides
-
             apply_depoint_overrides(self)
         self._finalize_structure()
         super().validate()
