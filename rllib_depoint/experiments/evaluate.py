@@ -18,8 +18,9 @@ from ..evaluation import seeds
 from ..evaluation.compare import Condition, compare, limits
 from ..evaluation.conditions import PolicyController, check_baselines, classical_conditions
 from ..evaluation.controllers import ZeroResidualController
+from ..evaluation.limits import centred_formation_deg
 from ..evaluation.tracker_baselines import TRACKER_PARAMS_FILE, TUNE_EPISODES, tracker_parameters
-from .plots import plot_formation, plot_trace
+from .plots import plot_formation, plot_formation_on_track, plot_trace
 from .report import write_report
 from .run_folder import load_run_policy, read_run_config, resolve_run
 from .tables import format_rows, markdown_table, write_csv
@@ -40,6 +41,7 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
     folder scored as a column (``learned_filter.baseline``: its base's formation, gated on validation)."""
     if start not in ("random", "formation"):
         raise UserInputError(f"start {start!r}: allowed random, formation")
+    # lazy: pulls torch (~3 s); a call refused on its arguments exits before paying it
     from ..policies.export import is_policy_folder, load_policy
 
     seed = int(seeds.split(split).seeds(episodes)[0])
@@ -65,8 +67,6 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
         label += ", tracker's estimate" if policy.estimate_scale == 0 else f", GRU correction x{policy.estimate_scale:g}"
     starts = None
     if start == "formation":
-        from ..evaluation.limits import centred_formation_deg
-
         starts = centred_formation_deg(env)
     conditions = [Condition("policy", label, PolicyController(policy, starts), env)]
     # The classical controllers command displacements, so they run on the same physics and episodes
@@ -78,6 +78,7 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
     check_baselines(base_env.cfg, baselines)
     checked_filter = gate = None
     if learned_filter is not None:  # checked and gated (on its validation episodes) before anything is tuned
+        # lazy: pulls torch (learned filter); only an evaluate with --learned-filter pays for it
         from ..learned_filter.baseline import (
             gate_summary,
             learned_filter_condition,
@@ -119,6 +120,7 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
         (out / "summary.md").write_text(markdown_table(rows) + "\n" + ("" if gate is None else
                                                                         f"\n{gate_summary(gate)}\n"))
         if gate is not None:
+            # lazy: pulls torch, as above (only with a learned filter)
             from ..learned_filter.baseline import GATE_FILE
 
             (out / GATE_FILE).write_text(json.dumps({**gate, "folder": str(learned_filter)}, indent=2))
@@ -132,8 +134,6 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
         if cfg.geometry.dims == 2:
             plot_formation(traces["policy"], out / "formation.png", title=label)
         if cfg.track is not None:  # the formation against the moving beam (issue 10)
-            from .plots import plot_formation_on_track
-
             plot_formation_on_track(traces["policy"], env.scenario, out / "formation_moving.png", title=label)
         (out / "summary.json").write_text(json.dumps(rows, indent=2, default=float))
         (out / "limits.json").write_text(json.dumps({**bounds, "split": split, "first_episode_seed": seed,

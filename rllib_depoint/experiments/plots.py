@@ -7,6 +7,8 @@ from pathlib import Path
 
 import matplotlib
 
+from ..physics.orbit import aut_azel_deg, azel_deg
+
 matplotlib.use("Agg")  # headless: runs on CI and clusters
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
@@ -142,8 +144,6 @@ def plot_formation_on_track(trace: dict, scenario, path: str | Path, episode: in
     the array frame's (az, el)) with the commanded track, the true beam and the UAVs every ``every`` steps;
     right, the same episode in the moving measuring frame (axis 0 along-track): each UAV's offset and the
     true and measured de-pointing."""
-    from ..physics.orbit import aut_azel_deg, azel_deg
-
     path = Path(path)
     frame = scenario.beyond.frame
     sky_is_site = scenario.beyond.site_azel_deg is not None

@@ -16,9 +16,11 @@ from __future__ import annotations
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from ..env.config import DEFAULT_SETTING
+from ..env.config import DEFAULT_SETTING, setting_name
 from ..errors import UserInputError
 from ..mlflow_tracking import absolute_uri, check_tracking_uri, prepare_store
+from ..outputs import output_dir
+from ..policies import load_policy_config
 from .reproduce_guard import check_results, check_runs, filled_rows
 from .reproduce_results import _archive_summaries, _row_result, _write_beyond, _write_plots, _write_results
 from .reproduce_rows import (
@@ -31,8 +33,10 @@ from .reproduce_rows import (
     _scenario_file,
     run_name,
 )
-from .run_folder import GATE_FILE
+from .residual_gate import ensure_gate
+from .run_folder import GATE_FILE, resolve_run
 from .scenario_input import load_checked_scenario
+from .train import train_run
 
 
 def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, results: Path, parallel: int,
@@ -48,8 +52,6 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
     ``overwrite_results``: write the table even where it has fewer filled rows than the results file it
     replaces (reproduce_guard.py; otherwise refused, nothing written).  ``policy_overrides``: dotted policy
     YAML fields (``--set``) applied to every policy row over the row's own overrides."""
-    from ..env.config import setting_name
-
     if table not in TABLES:
         raise UserInputError(f"--table {table!r}: allowed {', '.join(TABLES)}")
     all_rows, stem = TABLES[table]
@@ -134,7 +136,7 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
         return table
 
     if not report_only and jobs:
-        from ..policies import load_policy_config
+        # lazy: looked up when called, so tests that stub ray_runtime.ray_session reach this call
         from ..ray_runtime import ray_session
 
         uri = absolute_uri(check_tracking_uri(tracking_uri))  # Ray workers may run in another folder
@@ -158,7 +160,6 @@ def _train_and_evaluate(row: dict, seed: int, run: str, steps: int, resume: bool
     gate chosen again only where it predates the per-start gates).  Returns the run folder."""
     import contextlib
 
-    from .train import train_run
 
     run_path = Path(run)
     run_path.parent.mkdir(parents=True, exist_ok=True)
@@ -166,9 +167,6 @@ def _train_and_evaluate(row: dict, seed: int, run: str, steps: int, resume: bool
             contextlib.redirect_stderr(log):
         r = Row(**row)
         if resume == "evaluate":
-            from .residual_gate import ensure_gate
-            from .run_folder import resolve_run
-
             ensure_gate(run_path, resolve_run(run_path)[0])
         else:
             train_run(_scenario_file(r.env), _policy_file(r.policy), run_path, steps, seed, n_uavs=r.n_uavs,
@@ -182,7 +180,7 @@ def evaluate_row_run(r: Row, run_path: Path, episodes: int, with_baselines: bool
     """A row's test evaluations of one trained run: ``eval/`` from the row's start (seed 0 with the
     classical baselines, which do not depend on the training seed), and for a gated random-start row also
     ``eval_formation/`` (every condition paired, starts included, in both protocols)."""
-    from ..outputs import output_dir
+    # lazy: pulls matplotlib (evaluate's plots), only once a row's run is evaluated
     from .evaluate import evaluate_policy
 
     physics = _scenario_file(r.eval_env) if r.eval_env else None

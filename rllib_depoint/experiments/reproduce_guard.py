@@ -18,7 +18,9 @@ import math
 import sys
 from pathlib import Path
 
+from ..env import load_scenario
 from ..errors import UserInputError
+from ..policies import load_policy_config
 from .reproduce_rows import run_name
 
 #: overrides that differ between a quick and a full reproduction of the same row (not the row's identity)
@@ -39,9 +41,6 @@ _MISSING = object()
 
 def _expected(row, scenario_file, policy_file) -> dict[str, object]:
     """The fields a run of ``row`` must have in its config.json (dotted path -> value)."""
-    from ..env import load_scenario
-    from ..policies import load_policy_config
-
     scen = load_scenario(scenario_file(row.env), setting=row.setting, n_uavs=row.n_uavs,
                          **row.env_overrides).model_dump(mode="json")
     pol = load_policy_config(policy_file(row.policy), **row.overrides).model_dump(mode="json")

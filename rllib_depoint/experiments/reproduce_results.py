@@ -9,8 +9,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..env import BatchedDepointEnv, load_scenario
+from ..env.config import with_step_actions
+from ..evaluation import seeds as seed_ranges
+from ..evaluation.compare import compare, limits
+from ..evaluation.conditions import classical_conditions
 from .reproduce_rows import FORMATION_EVAL, ROWS, Row, _scenario_file, run_name
 from .run_folder import GATE_FILE
+from .train import read_metrics
 
 #: the table's columns (table1.csv); RMSE in degrees; ``*_std`` the sample std across seeds, ``*_ci95`` the
 #: half-width of the 95% interval of the mean over seeds
@@ -29,12 +35,6 @@ def _row_result(row: Row, seeds: int, out_runs: Path, episodes: int) -> dict:
     res.update(row=row.key, condition=row.condition, paper_mean=row.paper_mean,
                paper_min_max=f"{row.paper_min} / {row.paper_max}", seeds=0)
     if row.policy is None:
-        from ..env import BatchedDepointEnv, load_scenario
-        from ..env.config import with_step_actions
-        from ..evaluation import seeds as seed_ranges
-        from ..evaluation.compare import compare, limits
-        from ..evaluation.conditions import classical_conditions
-
         cfg = with_step_actions(load_scenario(_scenario_file(row.env), setting=row.setting, n_uavs=row.n_uavs,
                                               **row.env_overrides))
         env = BatchedDepointEnv(cfg, num_envs=min(100, episodes))
@@ -153,8 +153,8 @@ def _write_plots(rows: list[Row], seeds: int, out_runs: Path, results: Path) -> 
     the 2D formations (Fig. 5) of seed 0's evaluation."""
     import shutil
 
+    # lazy: pulls matplotlib; only the plots pay for it
     from .plots import plot_learning_curves
-    from .train import read_metrics
 
     def runs_of(key: str) -> list[list[dict]]:
         out = [read_metrics(out_runs / run_name(key, s) / "metrics.csv") for s in range(seeds)]

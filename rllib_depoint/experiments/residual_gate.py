@@ -29,8 +29,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..argtypes import finite_float, positive_int
+from ..config_utils import validate
+from ..env import BatchedDepointEnv, load_scenario
 from ..errors import UserInputError
 from ..evaluation import seeds
+from ..evaluation.conditions import PolicyController
+from ..evaluation.limits import centred_formation_deg
+from ..evaluation.rollout import run_episodes
 from .run_folder import (
     GATE_FILE,
     check_not_folder,
@@ -89,11 +95,6 @@ def score_scales(policy, scenario, scales, episodes: int, num_envs: int = 100, s
     score both measurements of each (``MEASUREMENTS``; the no-GRU ablation has only the tracker's).
     Returns (candidates (scale, measurement) in order of simplicity, their per-episode RMSE (n, episodes),
     the per-episode RMSE of each candidate's match, the first episode seed)."""
-    from ..env import BatchedDepointEnv
-    from ..evaluation.conditions import PolicyController
-    from ..evaluation.limits import centred_formation_deg
-    from ..evaluation.rollout import run_episodes
-
     if start not in STARTS:
         raise UserInputError(f"start {start!r}: allowed {', '.join(STARTS)}")
     first = int(seeds.VALIDATION.seeds(episodes, offset)[0])
@@ -187,7 +188,7 @@ def rechoose_from_scores(run: Path, checkpoint: Path, rule: str, quiet: bool = F
 def choose_gate(run: Path, checkpoint: Path, settings=None, quiet: bool = False) -> dict | None:
     """Choose and write ``<run>/residual_gate.json`` for ``checkpoint``, one gate per start protocol
     (``STARTS``); None where no gate applies.  The per-episode scores go to ``residual_gate_episodes.csv``."""
-    from ..env import load_scenario
+    # lazy: policies.config (pydantic models, ~15 ms): the CLI's parser imports this module
     from ..policies import load_policy_config
 
     run, checkpoint = Path(run), Path(checkpoint)
@@ -235,7 +236,7 @@ def ensure_gate(run: Path, checkpoint: Path) -> dict | None:
 
 def cmd_gate(args) -> int:
     """``depoint gate RUN``: choose (again) the residual scale of a trained run on validation episodes."""
-    from ..config_utils import validate
+    # lazy: policies.config (pydantic models, ~15 ms): the CLI's parser imports this module
     from ..policies import load_policy_config
     from ..policies.config import ResidualGateSettings
 
@@ -255,8 +256,6 @@ def cmd_gate(args) -> int:
 
 
 def add_gate_parser(sub) -> None:
-    from ..argtypes import finite_float, positive_int
-
     g = sub.add_parser("gate", help="choose a trained run's residual-formation scale on validation episodes "
                                     "(train does it at the end; this redoes it, e.g. with other candidates)")
     g.add_argument("run", help="run folder (runs/<name>) or a checkpoint inside one")

@@ -123,6 +123,7 @@ def read_gate_choice(run: Path, checkpoint: Path, start: str = "random") -> tupl
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         raise UserInputError(f"{path}: unreadable residual gate ({exc}); delete it and choose it again with "
                              f"depoint gate {run}") from None
+    # lazy: pulls torch and RLlib; the CLI imports this module and its parser must build fast
     from ..policies.inference import checked_residual_scale  # torch: lazy, so the CLI's parser builds fast
 
     scale = checked_residual_scale(scale, path, "scale")
@@ -136,6 +137,7 @@ def load_checkpoint_policy(checkpoint: Path):
     policy is loaded.  The RLlib checkpoint beside it is a pickle, which runs whatever code the file holds,
     and its hash manifest does not stop whoever can rewrite the folder, so it is never opened here; a
     checkpoint without the export is refused with the command that writes it, for a checkpoint one trusts."""
+    # lazy: pulls torch, as above
     from ..policies.export import is_policy_folder, load_policy  # torch: lazy, as above
 
     checkpoint = Path(checkpoint)

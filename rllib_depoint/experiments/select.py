@@ -21,14 +21,13 @@ from ..env.settings import DEFAULT_SETTING, merged_overrides, scenario_layers
 from ..errors import UserInputError
 from ..evaluation import seeds
 from ..evaluation.compare import Condition, compare
+from ..evaluation.conditions import CLASSICAL
 from ..evaluation.controllers import ZeroResidualController
 
 
 def select_value(scenario, field: str, values: list, episodes: int = 200, controller: str = "formation",
                  n_uavs: int | None = None, overrides: dict | None = None) -> list[dict]:
     """Rows {value, match_rmse_deg, kalman_rmse_deg, best} of each candidate value on validation episodes."""
-    from ..evaluation.conditions import CLASSICAL
-
     if not values:
         raise UserInputError("select: give at least one --values entry")
     first = int(seeds.VALIDATION.seeds(episodes)[0])

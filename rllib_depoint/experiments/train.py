@@ -21,11 +21,15 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ..env import load_scenario
+from ..env.config import setting_name
 from ..env.settings import DEFAULT_SETTING
 from ..errors import UserInputError
 from ..mlflow_tracking import RunTracker, check_tracking_uri
+from ..outputs import fresh_run_folder
 from . import checkpoints, manifest_checks
 from .references import REFERENCES_FILE, run_references
+from .residual_gate import choose_gate
 from .run_folder import GATE_FILE, gate_chosen_for, read_run_config, write_json_atomic
 
 METRIC_COLUMNS = ("iteration", "env_steps", "episodes", "wall_s", "episode_return_mean", "depointing_rmse_deg",
@@ -157,9 +161,7 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
             or checkpoint_every_s < 0:  # NaN compares false: no periodic checkpoint would ever be written
         raise UserInputError(f"--checkpoint-every-s {checkpoint_every_s!r}: expected a finite number >= 0 (seconds; "
                              f"0: after every iteration)")
-    from ..env import load_scenario
-    from ..env.config import setting_name
-    from ..outputs import fresh_run_folder
+    # lazy: make_algorithm_config pulls RLlib and torch; a train refused before Ray must not pay ~7 s
     from ..policies import load_policy_config, make_algorithm_config
 
     out = Path(out).resolve()  # RLlib's save_to_path reads a relative path as a URI without a scheme
@@ -231,7 +233,6 @@ def train_run(env_path: str | None, policy_path: str | None, out: Path, steps: i
                 final = _loop(algo, out, ckpt_root, rows, steps, checkpoint_every_s, progress, pol.name,
                               tracker, stop, references=lambda: run_references(out, scen))
             # the actor gate (residual_gate.py): on validation episodes, once per final checkpoint
-            from .residual_gate import choose_gate
 
             final = Path(final).resolve()
             if not gate_chosen_for(out, final):
@@ -253,6 +254,7 @@ def _loop(algo, out: Path, ckpt_root: Path, rows: list[dict], steps: int, checkp
           progress: bool, label: str, tracker, stop: _StopRequest, references=None) -> Path:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
+    # lazy: torch (export) and matplotlib (plots), once the training loop runs
     from ..policies.export import export_policy
     from .plots import plot_learning_curves
 

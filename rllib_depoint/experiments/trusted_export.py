@@ -15,14 +15,15 @@ import shutil
 from pathlib import Path
 
 from ..errors import UserInputError
+from . import checkpoints
+from .run_folder import read_run_config, resolve_run
 
 
 def export_from_trusted_checkpoint(source: str | Path, trust_pickle: bool = False) -> Path:
     """Write ``<checkpoint>/policy`` of the run or checkpoint ``source`` from its RLlib checkpoint; returns
     the export folder.  ``UserInputError`` without ``trust_pickle`` (nothing is opened then)."""
+    # lazy: pulls torch; the CLI imports this module for its parser (export-policy)
     from ..policies.export import export_policy, is_policy_folder
-    from . import checkpoints
-    from .run_folder import read_run_config, resolve_run
 
     ckpt, run = resolve_run(source)  # the manifest verifies (hashes, config hash) before anything is opened
     folder = ckpt / "policy"
@@ -35,6 +36,7 @@ def export_from_trusted_checkpoint(source: str | Path, trust_pickle: bool = Fals
                              f"only for a checkpoint you trained yourself or otherwise trust")
     if folder.exists() or folder.is_symlink():
         raise UserInputError(f"{str(folder)!r} exists but is not a complete policy export; move it aside first")
+    # lazy: pulls RLlib and torch, only once the checkpoint is trusted and unpickled
     from ..policies.inference import load_inference_policy
 
     saved = read_run_config(run / "config.json")
