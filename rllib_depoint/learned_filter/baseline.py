@@ -26,6 +26,7 @@ from ..env.config import ScenarioConfig
 from ..errors import UserInputError
 from ..evaluation.compare import Condition
 from ..outputs import sha256_file
+from .bayes_base import base_of
 from .data import RecordingKalmanController, collect, feature_names, filter_scenario, load_npz
 from .evaluate import paired
 from .model import META_FILE, WEIGHTS_FILE, LearnedFilter, load_filter
@@ -95,8 +96,6 @@ def _differences(a, b, prefix: str = "") -> list[tuple[str, object, object]]:
 def load_checked_filter(folder: str | Path, cfg: ScenarioConfig):
     """(model, filter.json, base) of the filter in ``folder``, checked against the scenario ``cfg`` it is to
     fly (step actions); UserInputError naming the flag, the file and the field otherwise."""
-    from .bayes_base import base_of
-
     folder = Path(folder)
     try:
         model, meta = load_filter(folder)

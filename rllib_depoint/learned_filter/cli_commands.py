@@ -5,15 +5,17 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from ..argtypes import finite_float, non_negative_int, positive_finite_float, positive_int
 from ..errors import UserInputError
+from ..outputs import output_dir
 
 #: where generated data sets are cached (gitignored: /runs/)
 DEFAULT_CACHE = "runs/learned_filter_cache"
 
 
 def cmd_filter_train(args) -> int:
+    # lazy: the env stack and torch: the CLI imports this module for its parser (must build fast)
     from ..config_cli import load_checked_scenario
-    from ..outputs import output_dir
     from .train import TrainSettings, train_filter
 
     cfg = load_checked_scenario(args.env, args.setting, n_uavs=args.n_uavs, env_set=dict(args.env_set))
@@ -21,6 +23,7 @@ def cmd_filter_train(args) -> int:
                       max_minutes=args.max_minutes, max_epochs=args.max_epochs, seed=args.seed, threads=args.threads,
                       random_start_fraction=args.random_start_fraction, lr=args.lr, patience=args.patience,
                       lr_schedule=args.lr_schedule)
+    # lazy: the env stack; the CLI imports this module for its parser
     from .bayes_base import base_tracker
 
     base = base_tracker(args.base_tracker, args.base_params, cfg.name)  # None: the Kalman tracker
@@ -36,16 +39,19 @@ def cmd_filter_train(args) -> int:
 def cmd_filter_evaluate(args) -> int:
     import torch
 
+    # lazy: the env stack and torch: only `depoint filter evaluate` pays them
     from ..evaluation.tracker_baselines import TRACKER_BASELINES
     from .evaluate import evaluate_filter, format_result
 
     torch.set_num_threads(args.threads)
+    # lazy: the env stack and torch, as above
     from .bayes_base import base_of
     from .model import load_filter
 
     model, meta = load_filter(args.folder)
     base = base_of(meta)
     if base is not None:  # a filter on the Bayes base flies that filter's formation (bayes_evaluate)
+        # lazy: the env stack and torch, only for a filter on the Bayes base
         from .bayes_evaluate import evaluate_bayes_filter, format_bayes_result
 
         result = evaluate_bayes_filter(args.folder, model, meta, base, args.episodes, args.split, args.scores)
@@ -63,6 +69,7 @@ def cmd_filter_evaluate(args) -> int:
 def cmd_filter_export(args) -> int:
     import torch
 
+    # lazy: the env stack and torch: only `depoint filter export` pays them
     from ..env import load_scenario
     from .baseline import gate_summary, load_checked_filter, validation_gate
     from .model import load_filter
@@ -100,7 +107,7 @@ def _assignment(text: str) -> tuple[str, object]:
 
 
 def add_parsers(sub, scenario_file) -> None:
-    from ..argtypes import finite_float, non_negative_int, positive_finite_float, positive_int
+    # lazy: the env stack (numpy, scipy, gymnasium, pettingzoo); the CLI's parser imports this module
     from ..config_cli import add_setting_option
     from ..evaluation.tracker_baselines import TRACKER_BASELINES
 

@@ -17,10 +17,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..env import load_scenario
 from ..env.batched import BatchedDepointEnv
 from ..errors import UserInputError
 from ..experiments.registered_policy import downloaded_policy
-from .format import POSITION_UNITS, POWER_UNITS, Session
+from ..experiments.run_folder import load_run_policy, read_run_config, resolve_run
+from ..policies.export import is_policy_folder, load_policy
+from .format import POSITION_UNITS, POWER_UNITS, Session, position_columns, power_columns
 
 #: a probe's powers all in (0, LINEAR_MAX] are linear (W), not dB: a received level in dB does not stay
 #: above 0 and within 1.5 dB over a whole flight (the formation spans several dB of the beam)
@@ -46,9 +49,6 @@ class MeasuringPolicy:
 def load_measuring_policy(source: str, start: str = "random", tracking_uri: str | None = None) -> MeasuringPolicy:
     """A run folder, a checkpoint, an exported policy folder or ``models:/<name>@<alias>``, loaded as
     ``depoint evaluate`` loads it (a run's gate for ``start``: ``run_folder.load_run_policy``)."""
-    from ..env import load_scenario
-    from ..policies.export import is_policy_folder, load_policy
-
     if start not in ("random", "formation"):
         raise UserInputError(f"start {start!r}: allowed random, formation")
     if str(source).startswith("models:"):
@@ -59,8 +59,6 @@ def load_measuring_policy(source: str, start: str = "random", tracking_uri: str 
         policy = load_policy(source)
         scenario = policy.meta.get("scenario")
     else:
-        from ..experiments.run_folder import load_run_policy, read_run_config, resolve_run
-
         ckpt, run = resolve_run(source)
         scenario = read_run_config(run / "config.json")["scenario"]
         policy = load_run_policy(ckpt, run, start)
@@ -196,7 +194,6 @@ def check_session(session: Session, mp: MeasuringPolicy, position_unit: str = "a
                              f"flies {n} UAVs in {d}D")
     units = session.meta.get("units", {})
     pos, pw = session.positions.copy(), session.powers.copy()
-    from .format import position_columns, power_columns
 
     area = cfg.geometry.area_halfwidth_deg
     punit = position_unit if position_unit != "auto" else units.get("position", "deg")

@@ -5,8 +5,10 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from ..argtypes import finite_float, non_negative_int, positive_int
 from ..errors import UserInputError
-from .format import POSITION_UNITS, POWER_UNITS
+from ..outputs import check_output_target, output_dir
+from .format import POSITION_UNITS, POWER_UNITS, read_session
 
 _URI_HELP = "MLflow tracking/registry URI for a models:/ policy (default $MLFLOW_TRACKING_URI or sqlite:///mlflow.db)"
 _POLICY_HELP = "run folder, checkpoint, exported policy folder or models:/<name>@<alias>"
@@ -15,8 +17,8 @@ _START_HELP = ("which of a run's gates to use: random (the paper's start protoco
 
 
 def cmd_simulate(args) -> int:
+    # lazy: the env stack and torch: the CLI's parser imports this module and must build fast
     from ..config_cli import load_checked_scenario
-    from ..outputs import output_dir
     from .chain import load_measuring_policy
     from .simulate import simulate_sessions
 
@@ -41,9 +43,8 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_measure(args) -> int:
-    from ..outputs import check_output_target, output_dir
+    # lazy: torch (chain) and matplotlib (report): only `depoint measure` pays them
     from .chain import check_session, load_measuring_policy, measure_session
-    from .format import read_session
     from .report import write_report
 
     out = Path(args.out) if args.out else Path(f"measure_{Path(args.session).stem}")
@@ -55,6 +56,7 @@ def cmd_measure(args) -> int:
                              "--learned-filter DIR (the filter's scenario and formation)")
     chain = None
     if args.learned_filter is not None:
+        # lazy: the env stack and torch (learned filter), only with --learned-filter
         from .learned import LearnedFilterChain, MeasuringFilter, filter_measuring_policy, scenario_of_filter
 
         cfg = (load_measuring_policy(args.policy, start, args.tracking_uri).cfg if args.policy is not None
@@ -84,6 +86,7 @@ def cmd_measure(args) -> int:
 
 
 def cmd_serve(args) -> int:
+    # lazy: the env stack and torch: only `depoint serve` pays them
     from .chain import load_measuring_policy
     from .server import check_bind, read_token, serve
 
@@ -94,6 +97,7 @@ def cmd_serve(args) -> int:
     mp = None if args.policy is None else load_measuring_policy(args.policy, args.start, args.tracking_uri)
     learned = None
     if args.learned_filter is not None:
+        # lazy: the env stack and torch (learned filter), only with --learned-filter
         from .learned import MeasuringFilter, filter_measuring_policy, scenario_of_filter
 
         cfg = mp.cfg if mp is not None else scenario_of_filter(args.learned_filter)
@@ -106,7 +110,7 @@ def cmd_serve(args) -> int:
 
 
 def add_parsers(sub, scenario_file) -> None:
-    from ..argtypes import finite_float, non_negative_int, positive_int
+    # lazy: the env stack (scipy, gymnasium, pettingzoo); the CLI's parser imports this module
     from ..config_cli import add_setting_option
 
     s = sub.add_parser("simulate", help="write recorded-session files from the simulator, with the true "

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..env import load_scenario
 from ..errors import UserInputError
 from ..learned_filter.baseline import (
     FLAG,
@@ -38,6 +39,7 @@ from ..learned_filter.baseline import (
     stored_gate,
 )
 from ..learned_filter.data import EXPLORATION_RESIDUAL_DEG, PHASE_STEPS, filter_scenario
+from ..learned_filter.model import load_filter
 from ..learned_filter.onnx_export import ONNX_FILE, OnnxFilter
 from .chain import MeasuringPolicy, ReplayEnv, StepResult
 from .format import position_columns
@@ -104,9 +106,6 @@ def filter_measuring_policy(mf: MeasuringFilter) -> MeasuringPolicy:
 
 def scenario_of_filter(folder: str | Path):
     """The scenario a filter folder was trained on (filter.json's ``scenario``), validated."""
-    from ..env import load_scenario
-    from ..learned_filter.model import load_filter
-
     try:
         _, meta = load_filter(folder)
     except UserInputError as exc:

@@ -17,6 +17,7 @@ class OnnxPolicy:
     def __init__(self, policy, path: str | Path | None = None):
         import onnxruntime as ort
 
+        # lazy: pulls torch (ONNX export), only when no ONNX file is given
         from ..policies.onnx_export import export_onnx
 
         self.has_estimator = policy.has_estimator

@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 from ..errors import UserInputError
+from .onnx_policy import OnnxPolicy
 from .session import MeasurementSession
 
 TOKEN_ENV = "DEPOINT_SERVE_TOKEN"
@@ -73,8 +74,6 @@ class SessionStore:
         self.acting = None  # one acting policy for every session (stateless; steps are serialised)
         self.learned = learned  # a learned.MeasuringFilter every session measures with (its model is stateless)
         if learned is None and backend == "onnx":
-            from .onnx_policy import OnnxPolicy
-
             self.acting = OnnxPolicy(mp.policy)
         self._sessions: dict[str, tuple[MeasurementSession, float]] = {}
         self.lock = threading.Lock()

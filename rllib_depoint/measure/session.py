@@ -25,6 +25,7 @@ import numpy as np
 from ..errors import UserInputError
 from .chain import MeasurementChain, MeasuringPolicy
 from .learned import LearnedFilterChain, MeasuringFilter, filter_measuring_policy, scenario_of_filter
+from .onnx_policy import OnnxPolicy
 
 BACKENDS = ("torch", "onnx")
 
@@ -55,8 +56,6 @@ class MeasurementSession:
             return
         if acting is None:
             if backend == "onnx":
-                from .onnx_policy import OnnxPolicy
-
                 acting = OnnxPolicy(policy.policy)
             else:
                 acting = policy.policy

@@ -13,8 +13,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..env import BatchedDepointEnv
+from ..env.config import with_step_actions
 from ..errors import UserInputError
 from ..evaluation import seeds
+from ..evaluation.conditions import PolicyController
+from ..evaluation.controllers import KalmanController
+from ..evaluation.limits import centred_formation_deg
+from ..evaluation.rollout import run_episodes
 from .format import Session, write_session
 
 
@@ -57,18 +63,10 @@ def simulate_sessions(out: Path, episodes: int, cfg=None, policy=None, split: st
     """Write ``episodes`` sessions into the existing folder ``out``: flown by ``policy`` (a
     ``chain.MeasuringPolicy``) on its scenario, or by the Kalman controller's formation on ``cfg``.  Episode
     i has seed ``split`` start + ``offset`` + i.  Returns the session files."""
-    from ..env import BatchedDepointEnv
-    from ..env.config import with_step_actions
-    from ..evaluation.controllers import KalmanController
-    from ..evaluation.limits import centred_formation_deg
-    from ..evaluation.rollout import run_episodes
-
     if suffix not in (".csv", ".parquet"):
         raise UserInputError(f"session format {suffix!r}: allowed .csv, .parquet")
     first = int(seeds.split(split).seeds(episodes, offset)[0])
     if policy is not None:
-        from ..evaluation.conditions import PolicyController
-
         cfg = policy.cfg
         env = BatchedDepointEnv(cfg, num_envs=min(num_envs, episodes), seed=first)
         starts = centred_formation_deg(env) if start == "formation" else None
