@@ -7,6 +7,8 @@ import os
 from pathlib import Path
 
 from ..errors import UserInputError
+from ..experiments.run_folder import load_run_policy, resolve_run
+from ..outputs import check_output_target, output_dir
 
 _URI_HELP = "MLflow tracking/registry URI (default $MLFLOW_TRACKING_URI or sqlite:///mlflow.db)"
 
@@ -16,6 +18,7 @@ def is_model_uri(source: str) -> bool:
 
 
 def cmd_register(args) -> int:
+    # lazy: torch and the env stack (registry): the CLI imports this module for its parser
     from .registry import register_run
 
     reg = register_run(args.run, name=args.name, tracking_uri=args.tracking_uri)
@@ -26,8 +29,8 @@ def cmd_register(args) -> int:
 
 def cmd_evaluate_model(args) -> int:
     """``depoint evaluate models:/<name>@<alias>``: the registered policy on test episodes, like a run."""
+    # lazy: torch, the env stack and matplotlib: only `evaluate models:/...` pays them
     from ..experiments.evaluate import evaluate_policy
-    from ..outputs import check_output_target, output_dir
     from .registry import downloaded_policy, parse_model_uri
 
     name, alias, version = parse_model_uri(args.source)
@@ -44,17 +47,17 @@ def cmd_evaluate_model(args) -> int:
 
 def _load_source(source: str, tracking_uri: str | None, stack):
     """An InferencePolicy from a run folder, a checkpoint, an exported policy folder or a model URI."""
-    from ..experiments.run_folder import resolve_run
+    # lazy: pulls torch and the env stack, once a policy is loaded
     from ..policies.export import is_policy_folder, load_policy
 
     if is_model_uri(source):
+        # lazy: torch and the env stack (registry), only for a models:/ URI
         from .registry import downloaded_policy
 
         folder, _ = stack.enter_context(downloaded_policy(source, tracking_uri))
         return load_policy(folder)
     if is_policy_folder(source):
         return load_policy(source)
-    from ..experiments.run_folder import load_run_policy
 
     ckpt, run = resolve_run(source)
     # the checkpoint's safe export (or, before it existed, the manifest-verified RLlib checkpoint), gated
@@ -64,6 +67,7 @@ def _load_source(source: str, tracking_uri: str | None, stack):
 def cmd_export(args) -> int:
     import contextlib
 
+    # lazy: pulls torch (ONNX export): only `depoint export` pays for it
     from ..policies.onnx_export import export_onnx, is_depoint_onnx
 
     target = Path(args.onnx)

@@ -20,6 +20,7 @@ from mlflow.pyfunc import PythonModel
 
 class DepointPolicyModel(PythonModel):
     def load_context(self, context):
+        # lazy: torch and the env stack, when MLflow loads the model, not when it reads the class
         from rllib_depoint.policies.export import load_policy
 
         self.policy = load_policy(context.artifacts["policy"])

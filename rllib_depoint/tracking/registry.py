@@ -38,7 +38,10 @@ from typing import Any
 
 import numpy as np
 
+from ..env import BatchedDepointEnv, load_scenario
 from ..errors import UserInputError
+from ..evaluation.conditions import PolicyController
+from ..evaluation.rollout import run_episodes
 from ..evaluation.seeds import VALIDATION
 from ..experiments.registered_policy import (  # noqa: F401 (downloaded_policy, parse_model_uri: read from here)
     download_policy,
@@ -48,6 +51,8 @@ from ..experiments.registered_policy import (  # noqa: F401 (downloaded_policy, 
     registry_client,
     resolve_model_version,
 )
+from ..experiments.run_folder import load_run_policy, read_gate_choice, read_run_config, resolve_run
+from ..policies.export import export_policy, is_policy_folder, load_policy, read_policy_meta, scenario_summary
 from .champion import CHAMPION, decide, format_scores, parse_scores
 
 STANDARD_EPISODES = 100
@@ -104,11 +109,6 @@ def standard_evaluation(policy_folder: Path, episodes: int = STANDARD_EPISODES,
 
     ``physics_of``: take the physics sections from this scenario instead of the policy's own (to score a
     champion on a new version's episodes); the policy keeps its own action and observation settings."""
-    from ..env import BatchedDepointEnv, load_scenario
-    from ..evaluation.conditions import PolicyController
-    from ..evaluation.rollout import run_episodes
-    from ..policies.export import load_policy
-
     policy = load_policy(policy_folder)
     scen = dict(policy.meta["scenario"])
     if physics_of is not None:
@@ -152,9 +152,6 @@ def pip_requirements() -> list[str]:
 def _run_policy_folder(run: str | Path, work: Path) -> tuple[Path, Path, Path, dict]:
     """(policy export folder, checkpoint, run folder, run config) of a run; a checkpoint written before the
     safe export existed is exported from its (manifest-verified) RLlib checkpoint once, into ``work``."""
-    from ..experiments.run_folder import load_run_policy, read_gate_choice, read_run_config, resolve_run
-    from ..policies.export import export_policy, is_policy_folder
-
     ckpt, run_dir = resolve_run(run)
     saved = read_run_config(run_dir / "config.json")
     folder = ckpt / "policy"
@@ -180,7 +177,6 @@ def _signature_and_example(meta: dict[str, Any]):
     from mlflow.models import ModelSignature
     from mlflow.types.schema import Schema, TensorSpec
 
-    from ..env import BatchedDepointEnv, load_scenario
 
     lay = meta["layout"]
     h, f, n = int(lay["horizon"]), int(lay["n_features"]), int(lay["n_uavs"]) * int(lay["dims"])
@@ -208,7 +204,6 @@ def register_run(run: str | Path, name: str | None = None, tracking_uri: str | N
     import mlflow
     from mlflow.exceptions import MlflowException
 
-    from ..policies.export import read_policy_meta, scenario_summary
 
     client, store = registry_client(tracking_uri)
     with tempfile.TemporaryDirectory(prefix="depoint-register-") as tmp:

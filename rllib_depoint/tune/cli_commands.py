@@ -7,6 +7,7 @@ from pathlib import Path
 
 from ..argtypes import positive_int
 from ..errors import UserInputError
+from ..resources import resolve
 
 
 def add_sweep_parser(sub) -> argparse.ArgumentParser:
@@ -38,6 +39,7 @@ def add_sweep_parser(sub) -> argparse.ArgumentParser:
 
 
 def cmd_sweep(args) -> int:
+    # lazy: Ray Tune, RLlib and torch (~3100 modules): the CLI imports this module for its parser
     from . import sweep as sw
 
     modes = [m for m in ("sweep", "resume", "best") if getattr(args, m)]
@@ -55,6 +57,7 @@ def cmd_sweep(args) -> int:
                                      f"safetensors + JSON only)")
             sw.export_best(Path(args.best), Path(args.export))
         if args.plots:
+            # lazy: Ray and matplotlib (report), only with --plots
             from .report import write_plots
 
             for p in write_plots(Path(args.best), Path(args.plots)):
@@ -65,7 +68,6 @@ def cmd_sweep(args) -> int:
             raise UserInputError("--resume continues the sweep as it was started: no --trials/--concurrent/--out")
         sw.resume_sweep(Path(args.resume))
         return 0
-    from ..resources import resolve
 
     args.sweep = str(resolve(args.sweep, "sweep"))  # a path, or a shipped sweep by name (tune/network.yaml)
     sw.run_sweep(args.sweep, Path(args.out) if args.out else None, args.trials, args.concurrent, args.tracking_uri)

@@ -45,7 +45,7 @@ from pydantic import Field, model_validator
 
 from ..config_utils import Finite, StrictModel, read_yaml, validate
 from ..errors import ConfigError
-from ..resources import DEFAULT_SETTING
+from ..resources import DEFAULT_SETTING, shipped_path
 from .corners import check_corners
 from .distributions import Choice, Distribution, IntRange, Layers, LogUniform, Uniform
 
@@ -139,16 +139,19 @@ class SweepConfig(StrictModel):
     def scenario_overrides(self) -> dict[str, Any]:
         """The fixed scenario fields in ``depoint train`` order (env/settings.py's ``scenario_layers``): the
         setting's, then ``fixed.scenario``."""
+        # lazy: the env stack; the CLI's parser and config validate import this module (pydantic only)
         from ..env.settings import merged_overrides, scenario_layers
 
         return merged_overrides(scenario_layers(self.setting, env_set=self.fixed.scenario))
 
     def base_scenario(self, **sampled: Any):
+        # lazy: the env stack, as above
         from ..env import load_scenario
 
         return load_scenario(self.scenario, n_uavs=self.n_uavs, **{**self.scenario_overrides(), **sampled})
 
     def base_policy(self, **sampled: Any):
+        # lazy: policies.config (pydantic models, ~15 ms): the CLI's parser imports this module
         from ..policies import load_policy_config
 
         return load_policy_config(self.policy, **{**self.fixed.policy, **sampled})
@@ -160,8 +163,6 @@ def _resolve(path: str, folder: Path, field: str, where: str) -> str:
         p = folder / p
     p = p.resolve()
     if not p.is_file():
-        from ..resources import shipped_path
-
         shipped = shipped_path(field, path) if "/" not in path else None
         if shipped is not None:  # a shipped scenario or policy by name (parabolic_1d, centralized)
             return str(shipped.resolve())
@@ -203,6 +204,7 @@ def load_sweep(source: str | Path | dict, **overrides: Any) -> SweepConfig:
     data.update({k: v for k, v in overrides.items() if v is not None})
     cfg = validate(SweepConfig, data, where)
     if cfg.setting is not None:
+        # lazy: the env stack, as above (only for a sweep with a setting)
         from ..env.config import load_setting
 
         try:

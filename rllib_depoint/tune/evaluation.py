@@ -20,6 +20,9 @@ import math
 import numpy as np
 from ray.rllib.utils.metrics import EVALUATION_RESULTS
 
+from ..env import BatchedDepointEnv
+from ..evaluation.conditions import PolicyController
+from ..evaluation.rollout import run_episodes
 from ..evaluation.seeds import VALIDATION
 
 #: Tune's (flattened) path of the figures in a training result
@@ -38,9 +41,7 @@ def validation_figures(algorithm, episodes: int, score_from_step: int | None = N
     steps >= ``score_from_step``, default the scenario's reward.start_step: a sweep over the reward's start
     scores every trial from the same step).  Without a GRU (``estimator.kind: none``) the policy's
     measurement is the match, so both figures are the match's."""
-    from ..env import BatchedDepointEnv
-    from ..evaluation.conditions import PolicyController
-    from ..evaluation.rollout import run_episodes
+    # lazy: RLlib's inference stack, in the trial that validates
     from ..policies import load_inference_policy
 
     seed = int(VALIDATION.seeds(episodes)[0])

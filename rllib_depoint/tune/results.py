@@ -12,8 +12,13 @@ import shlex
 from pathlib import Path
 from typing import Any
 
+from ..env.settings import setting_name
 from ..errors import UserInputError
-from .config import SweepConfig
+from ..experiments import checkpoints
+from ..experiments.run_folder import write_run_config
+from ..outputs import fresh_run_folder
+from ..policies.export import export_policy
+from .config import SweepConfig, base_values
 from .evaluation import METRIC_PREFIX, METRICS
 
 SWEEP_FILE = "sweep.json"
@@ -96,8 +101,6 @@ def trial_rows(out: Path) -> list[dict[str, Any]]:
 
 
 def _base_list(sweep: SweepConfig) -> list[Any]:
-    from .config import base_values
-
     base = base_values(sweep)
     return [base[k][f] for k, f in searched_fields(sweep)]
 
@@ -187,11 +190,8 @@ def export_best(out: Path, dest: Path) -> Path:
     scores it like any run."""
     import shutil
 
-    from ..experiments import checkpoints
-    from ..experiments.run_folder import write_run_config
-    from ..outputs import fresh_run_folder
+    # lazy: RLlib's inference stack: `sweep --best` without --export does not pay it
     from ..policies import load_inference_policy
-    from ..policies.export import export_policy
 
     out = Path(out).resolve()
     sweep = SweepConfig.model_validate(read_state(out)["sweep"])
@@ -204,7 +204,6 @@ def export_best(out: Path, dest: Path) -> Path:
     dest = Path(dest).resolve()
     fresh_run_folder(dest)
     dest.mkdir(parents=True, exist_ok=True)
-    from ..env.settings import setting_name
 
     write_run_config(dest, {"scenario": scen.model_dump(), "policy": pol.model_dump(),
                                        "setting": setting_name(sweep.setting), "seed": sweep.seed, "steps": best["env_steps"],

@@ -24,10 +24,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ..env import load_scenario
 from ..errors import UserInputError
 from ..mlflow_tracking import absolute_uri, check_tracking_uri
+from ..outputs import check_output_target
 from .config import SweepConfig, load_sweep
-from .evaluation import METRIC_PREFIX, METRICS
+from .evaluation import METRIC_PREFIX, METRICS, ValidationEvaluation
 from .results import (  # noqa: F401  (the results' names, importable from here as before the split)
     ENV_STEPS,
     SWEEP_FILE,
@@ -50,10 +52,9 @@ from .space import DefineByRun, defaults_point, param_key
 def build_param_space(sweep: SweepConfig, tracking: dict[str, Any] | None = None):
     """The trials' ``TD3Config``: the base scenario/policy with the fixed fields, the dotted-field bases in
     ``depoint_overrides`` (the sampled fields are merged in by Tune), validation as RLlib evaluation."""
-    from ..env import load_scenario
+    # lazy: RLlib's algorithm and callback stack (~170 modules over Ray Tune): `sweep --best` needs none
     from ..policies import load_policy_config, make_algorithm_config
     from ..policies.callbacks import DepointMetricsCallback
-    from .evaluation import ValidationEvaluation
     from .tracking import TrialTracking
 
     cfg = make_algorithm_config(sweep.base_scenario(), sweep.base_policy(), seed=sweep.seed,
@@ -95,6 +96,7 @@ def make_tuner(sweep: SweepConfig, out: Path, tracking: dict[str, Any] | None, u
     from ray.tune.search import ConcurrencyLimiter
     from ray.tune.search.optuna import OptunaSearch
 
+    # lazy: RLlib's algorithm stack, as in build_param_space
     from ..policies import TD3
     from .tracking import TrialRunsCallback
 
@@ -137,6 +139,7 @@ def _common_params(sweep: SweepConfig) -> dict[str, Any]:
 def _tracking(sweep: SweepConfig, out: Path, uri: str, parent_run_id: str | None) -> tuple[dict, str | None]:
     if uri.lower() == "none":
         return {}, None
+    # lazy: RLlib's callback stack (tune.tracking), only with a tracking URI
     from .tracking import open_parent_run
 
     params = {**_common_params(sweep), "metric": sweep.metric, "trials": sweep.trials,
@@ -158,6 +161,7 @@ def _finish(sweep: SweepConfig, out: Path, state: dict, grid_ok: bool) -> None:
         print(f"sweep stopped with {len(unfinished)} unfinished trial(s); continue it with "
               f"depoint sweep --resume {out}", flush=True)
     if parent:
+        # lazy: RLlib's callback stack (tune.tracking), only with a parent run
         from .tracking import close_run, tidy_sweep_runs
 
         tidy_sweep_runs(uri, parent)  # the stopped trials' runs: KILLED (a resume continues them)
@@ -189,10 +193,10 @@ def run_sweep(sweep_path: str, out: Path | None = None, trials: int | None = Non
     if out.exists() and any(out.iterdir()):
         raise UserInputError(f"--out {str(out)!r} already holds files (a sweep?): continue it with "
                              f"depoint sweep --resume {out}, or choose another --out")
-    from ..outputs import check_output_target
 
     check_output_target(out)  # a file above it, a folder one cannot write, a full disk: before Ray starts
     uri = absolute_uri(check_tracking_uri(tracking_uri))  # absolute: trials run in other working directories
+    # lazy: looked up when called, so tests that stub ray_runtime.ray_session reach this call
     from ..ray_runtime import ray_session
 
     out.mkdir(parents=True, exist_ok=True)
@@ -216,6 +220,7 @@ def resume_sweep(out: Path) -> Path:
     """Continue a sweep whose driver was stopped or killed (``Tuner.restore``)."""
     from ray import tune
 
+    # lazy: RLlib's algorithm stack; ray_session looked up when called (tests stub it)
     from ..policies import TD3
     from ..ray_runtime import ray_session
 
@@ -228,6 +233,7 @@ def resume_sweep(out: Path) -> Path:
     uri = state["tracking_uri"]
     tracking: dict[str, Any] = {}
     if state.get("parent_run_id"):
+        # lazy: RLlib's callback stack (tune.tracking), only with a parent run
         from .tracking import tidy_sweep_runs
 
         tidy_sweep_runs(uri, state["parent_run_id"])  # runs of the killed trial processes: KILLED until resumed
