@@ -11,18 +11,20 @@ import sys
 from pathlib import Path
 
 from .errors import UserInputError
-from .outputs import check_output_target, output_dir
+from .outputs import check_output_target, check_writable, fresh_run_folder, output_dir
 
 EXIT_BAD_INPUT = 2
 
 
 def _scenario(args):
+    # lazy: the env stack (numpy, scipy, gymnasium, pettingzoo, ~2 s): kept off `import rllib_depoint.cli`
     from .config_cli import load_checked_scenario
 
     return load_checked_scenario(args.env, args.setting, getattr(args, "n_uavs", None))
 
 
 def cmd_baseline(args) -> int:
+    # lazy: the env stack and matplotlib (experiments.baseline): only `depoint baseline` pays them
     from .config_cli import setting_label
     from .experiments.baseline import evaluate_controllers
 
@@ -46,6 +48,7 @@ from .argtypes import non_negative_finite_float, non_negative_int, positive_int 
 def cmd_demo(args) -> int:
     """The main job on embedded defaults (local Ray, MLflow on ./mlflow.db): train GRU-TD3 (centralized)
     on the default scenario, then evaluate it beside the static and follow baselines and the CRB."""
+    # lazy: the env stack, matplotlib and tracking: only `depoint demo` pays them
     from .config_cli import load_checked_scenario, setting_label
     from .experiments.evaluate import evaluate_policy
     from .experiments.train import train_run
@@ -69,10 +72,12 @@ def cmd_demo(args) -> int:
 
 
 def cmd_train(args) -> int:
+    # lazy: the env stack (experiments.train); RLlib and torch wait until a valid train starts Ray
     from .experiments.train import train_run
 
     # validate every input before Ray starts or any folder is created
     if not args.resume:
+        # lazy: the env stack, kept off `import rllib_depoint.cli`; a command pays it when it runs
         from .config_cli import load_checked_scenario, setting_label
         from .policies import load_policy_config
 
@@ -82,6 +87,7 @@ def cmd_train(args) -> int:
         pol = load_policy_config(args.policy, **dict(args.set))
     out = Path(args.out or f"runs/{Path(args.env or 'run').stem}_{Path(args.policy or 'policy').stem}_s{args.seed}")
     if args.resume:
+        # lazy: run_folder + checkpoints (~60 ms), kept off `import rllib_depoint.cli`
         from .experiments.run_folder import read_run_config
 
         recorded = read_run_config(out / "config.json").get("setting", "unrecorded") \
@@ -91,13 +97,10 @@ def cmd_train(args) -> int:
         print(f"train: {pol.name} ({pol.structure}) on {scen.name}, setting {setting_label(args.setting)}, "
               f"{args.steps or 'default'} env steps -> {out}/", flush=True)
     if not args.resume:
-        from .outputs import fresh_run_folder
-
         fresh_run_folder(out)
     elif out.is_dir():  # a resumed run writes its checkpoints there: a full disk is found now, not then
-        from .outputs import check_writable
-
         check_writable(out)
+    # lazy: tracking (mlflow_tracking, ~13 ms) kept off `import rllib_depoint.cli` (~70 ms without it)
     from .tracking import check_tracking_uri
 
     check_tracking_uri("none" if args.no_track else args.tracking_uri)
@@ -115,6 +118,7 @@ def cmd_train(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
+    # lazy: the env stack and matplotlib (experiments.evaluate): only `depoint evaluate` pays them
     from .experiments.evaluate import evaluate_policy
     from .experiments.run_folder import resolve_run
     from .tracking.cli_commands import cmd_evaluate_model, is_model_uri
@@ -124,6 +128,7 @@ def cmd_evaluate(args) -> int:
             raise UserInputError("--learned-filter and --tune-episodes take a run folder or an exported policy "
                                  "as the source, not a models:/ URI (evaluate the run folder it was registered from)")
         return cmd_evaluate_model(args)
+    # lazy: torch (policies.export), run_folder (~60 ms): only an evaluate of a run folder pays them
     from .experiments.run_folder import read_run_config
     from .policies.export import is_policy_folder, read_policy_meta
 
@@ -145,6 +150,7 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
+    # lazy: the env stack and the reproduce rows: only `depoint reproduce` pays them
     from .experiments.reproduce import reproduce
 
     seeds = args.seeds or (1 if args.quick else 3)
@@ -175,6 +181,7 @@ def _existing_file(text: str) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    # lazy: the env stack (config_cli, ~2 s): paid by build_parser, not by `import rllib_depoint.cli`
     from .config_cli import add_config_parser, add_setting_option
     from .resources import arg_type
 
@@ -239,6 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", default=None, help="output folder (default <run>/eval)")
     e.add_argument("--overwrite", action="store_true", help="replace an earlier evaluation in --out")
     # one list of names and its help, from the registries
+    # lazy: the env stack (evaluation registries), kept off `import rllib_depoint.cli`
     from .evaluation.conditions import EVALUATE_BASELINES, EVALUATE_BASELINES_HELP
     from .evaluation.tracker_baselines import TUNE_EPISODES
 
@@ -257,13 +265,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "classical controllers' CRB formation on the nominal direction, where they start); "
                         "a run's actor gate is chosen for each")
     e.set_defaults(func=cmd_evaluate)
+    # lazy: tracking (mlflow_tracking, ~13 ms) kept off `import rllib_depoint.cli` (~70 ms without it)
     from .tracking import cli_commands  # register, export, evaluate models:/...
 
     cli_commands.add_evaluate_options(e)
     cli_commands.add_parsers(sub)
+    # lazy: numpy, pydantic, yaml (measure), kept off `import rllib_depoint.cli`
     from .measure import cli_commands as measure_commands  # simulate, measure, serve (recorded sessions)
 
     measure_commands.add_parsers(sub, scenario_file)
+    # lazy: the filter commands and argtypes (~5 ms), kept off `import rllib_depoint.cli`
     from .learned_filter import cli_commands as filter_commands  # filter train, filter evaluate
 
     filter_commands.add_parsers(sub, scenario_file)
@@ -313,16 +324,19 @@ def build_parser() -> argparse.ArgumentParser:
     d.set_defaults(func=cmd_demo)
     add_config_parser(sub, _override, positive_int)  # depoint config show|validate (config_cli.py)
 
+    # lazy: pydantic and yaml (tune.config), kept off `import rllib_depoint.cli`
     from .tune.cli_commands import add_sweep_parser  # depoint sweep: Ray Tune + Optuna (tune/*.yaml)
 
     add_sweep_parser(sub)
 
     # depoint select: a scenario setting chosen on validation episodes
+    # lazy: the env stack (experiments), kept off `import rllib_depoint.cli`
     from .experiments.residual_gate import add_gate_parser
     from .experiments.select import add_select_parser
 
     add_select_parser(sub)
     add_gate_parser(sub)  # depoint gate: the actor's residual scale chosen on validation episodes
+    # lazy: run_folder + checkpoints (~60 ms), kept off `import rllib_depoint.cli`
     from .experiments.trusted_export import add_export_policy_parser
 
     add_export_policy_parser(sub)  # depoint export-policy --trust-pickle: the one flagged unpickle of a policy
@@ -336,6 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_runs_tidy(args) -> int:
+    # lazy: tracking (mlflow_tracking, ~13 ms) kept off `import rllib_depoint.cli` (~70 ms without it)
     from .tracking import tidy_runs
 
     done = tidy_runs(args.tracking_uri)
@@ -346,6 +361,7 @@ def cmd_runs_tidy(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # lazy: the env stack (experiments.train), kept off `import rllib_depoint.cli`
     from .experiments.train import TrainingStopped
 
     parser = build_parser()

@@ -22,8 +22,20 @@ import json
 from pathlib import Path
 from typing import Any
 
+from .config_utils import field_descriptions, flatten, read_yaml, resolve_with_sources
+from .env.config import (
+    DEFAULT_SETTING,
+    EstimatorConfig,
+    ScenarioConfig,
+    load_setting,
+    setting_name,
+    setting_names,
+)
+from .env.settings import scenario_layers
 from .errors import ConfigError, UserInputError
 from .experiments.scenario_input import load_checked_scenario  # noqa: F401 (the commands import it from here)
+from .resources import arg_type, default_policy, default_scenario, resolve, shipped_path
+from .tune.config import load_sweep
 
 KINDS = ("scenario", "policy", "setting", "sweep")
 
@@ -31,8 +43,6 @@ KINDS = ("scenario", "policy", "setting", "sweep")
 # ------------------------------------------------------------------------------- the setting option
 def setting_arg(text: str) -> str:
     """argparse ``type=`` of ``--setting``: a shipped setting name, ``none``, or a setting YAML path."""
-    from .env.config import load_setting, setting_names
-
     try:
         load_setting(text)
     except UserInputError as exc:
@@ -45,8 +55,6 @@ def setting_arg(text: str) -> str:
 
 def add_setting_option(parser: argparse.ArgumentParser, what: str = "the scenario") -> None:
     """``--setting NAME`` with the shared default (the project's)."""
-    from .env.config import DEFAULT_SETTING
-
     parser.add_argument(
         "--setting", type=setting_arg, default=DEFAULT_SETTING, metavar="NAME",
         help=f"measurement-system setting applied over {what} before --env-set (env/settings/*.yaml, "
@@ -55,16 +63,11 @@ def add_setting_option(parser: argparse.ArgumentParser, what: str = "the scenari
 
 def setting_label(setting: str | None) -> str:
     """``project`` / ``paper`` / ``none`` / a custom setting's name, for first lines and config.json."""
-    from .env.config import setting_name
-
     return setting_name(setting)
 
 
 # ------------------------------------------------------------------------------------ config show
 def _scenario_layers(env: str, setting: str | None, n_uavs: int | None, env_set: dict[str, Any]):
-    from .config_utils import read_yaml
-    from .env.settings import scenario_layers
-
     return [("yaml", read_yaml(env)), *scenario_layers(setting, n_uavs, env_set=env_set)]
 
 
@@ -73,13 +76,11 @@ def resolved_sources(env: str, policy: str | None, setting: str | None, n_uavs: 
                      ) -> dict[str, Any]:
     """``{"setting": name, "scenario": {field: (value, source)}, "policy": {...} | None}`` -- what
     ``config show`` prints.  Raises ``ConfigError`` like the commands themselves would."""
-    from .config_utils import read_yaml, resolve_with_sources
-    from .env.config import ScenarioConfig
+    # lazy: policies.config (pydantic models, ~15 ms): `depoint baseline` imports config_cli, not it
     from .policies.config import PolicyConfig
 
     cfg = load_checked_scenario(env, setting, n_uavs, env_set)  # the real thing: paths, physics, errors
     _, scen = resolve_with_sources(ScenarioConfig, _scenario_layers(env, setting, n_uavs, env_set or {}), env)
-    from .config_utils import flatten
 
     for key, value in flatten(cfg.model_dump(mode="json")).items():  # e.g. a measured file's absolute path
         scen[key] = (value, scen.get(key, (None, "default"))[1])
@@ -99,8 +100,7 @@ def _format_value(value: Any) -> str:
 
 
 def format_sources(resolved: dict[str, Any], describe: bool = False) -> str:
-    from .config_utils import field_descriptions
-    from .env.config import ScenarioConfig
+    # lazy: policies.config (pydantic models, ~15 ms): `depoint baseline` imports config_cli, not it
     from .policies.config import PolicyConfig
 
     lines = [f"setting: {resolved['setting']}"]
@@ -121,8 +121,6 @@ def format_sources(resolved: dict[str, Any], describe: bool = False) -> str:
 
 
 def cmd_config_show(args) -> int:
-    from .resources import default_policy, default_scenario
-
     resolved = resolved_sources(args.env or default_scenario(), args.policy or default_policy(), args.setting,
                                 args.n_uavs, dict(args.env_set), dict(args.set))
     if args.json:
@@ -155,7 +153,7 @@ def detect_kind(data: dict[str, Any], path: Path) -> str:
         return "scenario"
     est = data.get("estimator")
     if isinstance(est, dict) and est:
-        from .env.config import EstimatorConfig
+        # lazy: policies.config (pydantic models, ~15 ms): `depoint baseline` imports config_cli, not it
         from .policies.config import EstimatorSettings
 
         if set(est) <= set(EstimatorSettings.model_fields) and not set(est) <= set(EstimatorConfig.model_fields):
@@ -173,14 +171,10 @@ def detect_kind(data: dict[str, Any], path: Path) -> str:
 def validate_file(path: str | Path, kind: str | None = None, setting: str | None = None) -> tuple[str, str]:
     """Check a config YAML without running anything; returns (kind, a one-line summary), raises
     ``ConfigError`` naming the bad field."""
-    from .config_utils import read_yaml
-
     path = Path(path)
     data = read_yaml(path)
     kind = kind or detect_kind(data, path)
     if kind == "scenario":
-        from .env.config import DEFAULT_SETTING
-
         cfg = load_checked_scenario(path, None)
         checked = ["as written"]
         setting = DEFAULT_SETTING if setting is None else setting
@@ -191,19 +185,16 @@ def validate_file(path: str | Path, kind: str | None = None, setting: str | None
         return kind, (f"scenario {cfg.name!r} ({aut} AUT, {cfg.geometry.dims}D, {cfg.geometry.n_uavs} UAVs): "
                       f"valid {' and '.join(checked)}")
     if kind == "policy":
+        # lazy: policies.config (pydantic models, ~15 ms): `depoint baseline` imports config_cli, not it
         from .policies import load_policy_config
 
         pol = load_policy_config(path)
         return kind, (f"policy {pol.name!r} ({pol.structure}, estimator {pol.estimator.kind}, hidden "
                       f"{pol.td3.hidden}): valid")
     if kind == "setting":
-        from .env.config import load_setting
-
         st = load_setting(str(path.resolve()))  # a path (with a "/"): never taken for a shipped name
         return kind, f"setting {st.name!r} ({len(st.overrides)} scenario fields): valid on the default scenario"
     if kind == "sweep":
-        from .tune.config import load_sweep
-
         sw = load_sweep(path)
         n = len(sw.space.policy) + len(sw.space.scenario)
         return kind, (f"sweep {sw.name!r} ({n} searched fields, {sw.trials} trials, base setting "
@@ -214,8 +205,6 @@ def validate_file(path: str | Path, kind: str | None = None, setting: str | None
 
 def _config_file(text: str) -> str:
     """A path, or a shipped name of any kind (``parabolic_1d``, ``centralized``, ``network``)."""
-    from .resources import resolve, shipped_path
-
     if Path(text).expanduser().is_file():
         return text
     for kind in KINDS:
@@ -237,8 +226,6 @@ def cmd_config_validate(args) -> int:
 # ------------------------------------------------------------------------------------------ parser
 def add_config_parser(sub, override_type, n_uavs_type) -> None:
     """``depoint config show|validate`` (``override_type`` parses KEY=VALUE, as train's --set does)."""
-    from .resources import arg_type
-
     c = sub.add_parser("config", help="show the resolved configuration with each field's source, or validate a YAML")
     csub = c.add_subparsers(dest="config_command", required=True, metavar="ACTION")
     s = csub.add_parser("show", help="the fully resolved scenario and policy, each field with its source "

@@ -205,3 +205,83 @@ def test_the_checker_finds_what_it_is_for():
     assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == {("a", "b", "c")}
     assert cycles(package_graph({"tune.x": {"tracking.y"}, "tracking.y": {"tune.z"}, "tune.z": set()})) == {
         ("tracking", "tune")}
+
+
+# ------------------------------------------------------------------ imports at module top (issue 23, item 1)
+# An import of a project module sits at the top of its module unless it must wait for its first use: it
+# would pull a heavy optional dependency (torch, RLlib/Ray, MLflow, matplotlib, numba, ...) into a module or
+# command that must not pay for it, or a test stubs the name where it is defined. Such an import says why in
+# a ``# lazy: <reason>`` comment on its own lines or in the 3 lines above it; one comment above a block of
+# consecutive imports covers the block.
+LAZY_MARK = "# lazy:"
+
+
+def _is_project_import(node: ast.AST) -> bool:
+    if isinstance(node, ast.ImportFrom):
+        return node.level > 0 or (node.module or "").split(".")[0] == "rllib_depoint"
+    return isinstance(node, ast.Import) and any(a.name.split(".")[0] == "rllib_depoint" for a in node.names)
+
+
+def unmarked_lazy_imports(source: str) -> list[int]:
+    """The lines of the function-level (not module top-level) project imports in ``source`` that have no
+    ``# lazy: <reason>`` comment on their own lines, in the 3 lines above, or above their block."""
+    tree = ast.parse(source)
+    lines = source.splitlines()
+    top = set(map(id, tree.body))
+    block_start: dict[int, int] = {}  # id(import) -> first line of its run of consecutive imports
+    for node in ast.walk(tree):
+        for field in ("body", "orelse", "finalbody", "handlers"):
+            body = getattr(node, field, None)
+            if not isinstance(body, list):
+                continue
+            start = None
+            prev_end = None
+            for stmt in body:
+                if isinstance(stmt, (ast.Import, ast.ImportFrom)):
+                    start = start if start is not None and stmt.lineno == prev_end + 1 else stmt.lineno
+                    block_start[id(stmt)] = start
+                    prev_end = stmt.end_lineno
+                else:
+                    start = prev_end = None
+
+    def has_reason(line: str) -> bool:
+        at = line.find(LAZY_MARK)
+        return at >= 0 and len(line[at + len(LAZY_MARK):].strip()) >= 10
+
+    missing = []
+    for node in ast.walk(tree):
+        if not _is_project_import(node) or id(node) in top:
+            continue
+        first = block_start.get(id(node), node.lineno)
+        window = lines[max(0, first - 4):first - 1] + lines[node.lineno - 1:node.end_lineno]
+        if not any(has_reason(line) for line in window):
+            missing.append(node.lineno)
+    return sorted(missing)
+
+
+def test_function_level_project_imports_say_why_they_are_lazy():
+    missing = [f"  rllib_depoint/{path.relative_to(PKG)}:{line}" for path in sorted(PKG.rglob("*.py"))
+               for line in unmarked_lazy_imports(path.read_text())]
+    assert not missing, ("imports of project modules inside a function without a '# lazy: <reason>' comment "
+                         "(move them to the module top, or say which heavy dependency they defer):\n"
+                         + "\n".join(missing))
+
+
+def test_the_lazy_import_checker_finds_what_it_is_for():
+    source = '''
+from .a import top
+
+
+def f():
+    from .b import unmarked
+    import os
+    # lazy: pulls torch; config validate must not pay for it
+    from .c import marked
+    from .d import covered_by_the_block
+    from rllib_depoint.e import also_covered
+    x = 1
+    from .f import after_code  # lazy: the same, said on its own line
+    from .g import bare  # lazy:
+    import rllib_depoint.h
+'''
+    assert unmarked_lazy_imports(source) == [6, 14, 15]
