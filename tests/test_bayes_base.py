@@ -88,7 +88,10 @@ def test_scan_base_records_the_scanning_bayes_filter(cfg):
 
     base = BayesBase(PARAMS, rotation_deg_per_step=11.0)
     assert base.name == "bayes_scan" and base.record()["params"]["rotation_deg_per_step"] == 11.0
+    assert "radius_scale" not in base.record()["params"]  # the CRB pair's: records as before the radius
     assert base_of({"base_tracker": base.record()}) == base
+    wide = BayesBase(PARAMS, rotation_deg_per_step=11.0, radius_scale=3.0)
+    assert wide.record()["params"]["radius_scale"] == 3.0 and base_of({"base_tracker": wide.record()}) == wide
     data = collect(cfg, "test", 2, make_controller=base.make_controller)
     recorded = episode_rmse_deg(data["tracker_deg"], data["truth_deg"], scored_rows(cfg, 41))
     env = BatchedDepointEnv(cfg, num_envs=2)

@@ -6,7 +6,18 @@ import pytest
 
 from rllib_depoint.env import BatchedDepointEnv, load_scenario
 from rllib_depoint.env.config import with_step_actions
-from rllib_depoint.evaluation.bayes_scan import ScanningBayesController, rotated
+from rllib_depoint.evaluation.bayes_scan import (
+    RADIUS_KEY,
+    ROTATION_KEY,
+    SCAN_RADIUS_SCALES,
+    SCAN_RATES_DEG,
+    ScanningBayesController,
+    rotated,
+    scan_candidates,
+    scan_controller,
+    scan_label,
+    split_scan_params,
+)
 from rllib_depoint.evaluation.rollout import run_episodes
 from rllib_depoint.evaluation.tracker_baselines import TrackerController
 
@@ -63,3 +74,31 @@ def test_a_1d_scenario_is_refused():
                                           n_uavs=2, **{"episode.length": 20, "reward.start_step": 5}))
     with pytest.raises(ValueError, match="2D"):
         ScanningBayesController(BatchedDepointEnv(cfg, num_envs=1), PARAMS)
+
+
+def test_the_radius_scales_the_pair_about_the_prediction(env):
+    crb = ScanningBayesController(env, PARAMS, rotation_deg_per_step=3.0)
+    wide = scan_controller(env, {**PARAMS, ROTATION_KEY: 3.0, RADIUS_KEY: 2.5})
+    assert wide.radius_scale == 2.5 and wide.rotation_deg_per_step == 3.0
+    for k in (0, 1, 7):
+        np.testing.assert_allclose(wide.formation_at(k), 2.5 * crb.formation_at(k), atol=1e-12)
+    np.testing.assert_allclose(wide.initial_positions_deg(env), 2.5 * crb.initial_positions_deg(env), atol=1e-12)
+    # the pair stays centred on the prediction: only its distance from it changes
+    np.testing.assert_allclose(wide.formation_at(3).mean(axis=0), crb.formation_at(3).mean(axis=0) * 2.5,
+                               atol=1e-12)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="radius_scale"):
+            ScanningBayesController(env, PARAMS, 3.0, radius_scale=bad)
+
+
+def test_the_candidates_and_records_of_a_scan():
+    grid = scan_candidates(PARAMS)
+    pairs = [(c[ROTATION_KEY], c[RADIUS_KEY]) for c in grid]
+    # no rotation: the Kalman controller's pair only; every rotation at every radius
+    assert pairs == [(0.0, 1.0)] + [(r, k) for r in SCAN_RATES_DEG if r for k in SCAN_RADIUS_SCALES]
+    assert all({k: v for k, v in c.items() if k not in (ROTATION_KEY, RADIUS_KEY)} == PARAMS for c in grid)
+    assert split_scan_params({**PARAMS, ROTATION_KEY: 11.459, RADIUS_KEY: 3.0}) == (PARAMS, 11.459, 3.0)
+    # a record written before the radius was tuned flies the CRB pair's
+    assert split_scan_params({**PARAMS, ROTATION_KEY: 11.459}) == (PARAMS, 11.459, 1.0)
+    assert scan_label({ROTATION_KEY: 11.459}) == "rotating 11.459 deg per step"
+    assert scan_label({ROTATION_KEY: 11.459, RADIUS_KEY: 3.0}) == "rotating 11.459 deg per step, 3x the CRB pair's radius"

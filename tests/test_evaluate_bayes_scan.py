@@ -17,7 +17,13 @@ import pytest
 from rllib_depoint.cli import main
 from rllib_depoint.env import load_scenario
 from rllib_depoint.env.config import with_step_actions
-from rllib_depoint.evaluation.bayes_scan import ROTATION_KEY, SCAN_RATES_DEG, scan_mismatch
+from rllib_depoint.evaluation.bayes_scan import (
+    RADIUS_KEY,
+    ROTATION_KEY,
+    scan_candidates,
+    scan_label,
+    scan_mismatch,
+)
 from rllib_depoint.evaluation.conditions import EVALUATE_BASELINES
 from rllib_depoint.evaluation.tracker_baselines import TRACKER_PARAMS_FILE, score_tracker
 
@@ -68,15 +74,16 @@ def test_bayes_scan_is_a_column_on_the_kalman_episodes(tmp_path, capsys):
     scan = record["bayes_scan"]
     np.testing.assert_allclose(scores["bayes_scan_filtered"],
                                score_tracker(step_cfg, "bayes_scan", scan["params"], 2, "test"), atol=2e-6)
-    # tuned on validation episodes: the Bayes filter's own grid first, then every rotation with its parameters
+    # tuned on validation episodes: the Bayes filter's own grid first, then every rotation and radius with its
+    # parameters
     assert scan["filter_params_from"] == "bayes_powers" and scan["validation_episodes"] == 2
-    filt = {k: v for k, v in scan["params"].items() if k != ROTATION_KEY}
+    filt = {k: v for k, v in scan["params"].items() if k not in (ROTATION_KEY, RADIUS_KEY)}
     assert filt == record["bayes_powers"]["params"]
-    assert [c["params"][ROTATION_KEY] for c in scan["candidates"]] == list(SCAN_RATES_DEG)
+    assert [c["params"] for c in scan["candidates"]] == scan_candidates(filt)
     assert scan["validation_mean_rmse_deg"] == min(c["mean_rmse_deg"] for c in scan["candidates"])
     val = score_tracker(step_cfg, "bayes_scan", scan["params"], 2, "validation")
     assert val.mean() == pytest.approx(scan["validation_mean_rmse_deg"], abs=2e-6)
-    assert f"rotating {scan['params'][ROTATION_KEY]:g} deg per step" in rows["bayes_scan"]["condition"]
+    assert f"formation {scan_label(scan['params'])} (" in rows["bayes_scan"]["condition"]
 
 
 def test_a_scenario_the_scan_cannot_fly_exits_2_naming_the_allowed_ones(tmp_path, capsys):

@@ -6,7 +6,12 @@ axis only (for a near-Gaussian main lobe the log-ratio is linear in the along-ax
 cross-axis one); a pair fixed in orientation leaves the cross-axis direction to the motion model's
 restoring term.  Rotating the pair turns the blind direction round, so over a few steps every direction is
 measured, as a conical scan does with one feed.  The Kalman controller's formation is the special case
-``rotation_deg_per_step = 0``.
+``rotation_deg_per_step = 0``, ``radius_scale = 1``.
+
+Why a radius: the CRB pair's spacing is optimal for one step of a fixed pair; a turning pair measures every
+direction over a few steps, and on the 2-UAV 2D unknown-level row a pair 2-3x as far from the prediction
+measured better on validation episodes (docs/results/trackers.md, 2026-12-25), so the radius is tuned with
+the rotation.
 """
 
 from __future__ import annotations
@@ -23,8 +28,11 @@ ISSUE_ROTATION_DEG_PER_STEP = float(np.degrees(0.2))
 #: step: none (the Kalman controller's formation: a row where the scan does not pay keeps the fixed pair),
 #: the issue's 0.2 rad, half and twice that (benchmarks/bayes_powers_2d.py's SCAN_RATES)
 SCAN_RATES_DEG = (0.0, *(round(float(np.degrees(r)), 3) for r in (0.1, 0.2, 0.4)))
-#: the key of the rotation in a bayes_scan parameter record (the rest are bayes_powers's)
+#: the formation's distances from the prediction over the CRB pair's, tuned with each non-zero rotation
+SCAN_RADIUS_SCALES = (1.0, 2.0, 3.0)
+#: the keys of the rotation and the radius in a bayes_scan parameter record (the rest are bayes_powers's)
 ROTATION_KEY = "rotation_deg_per_step"
+RADIUS_KEY = "radius_scale"
 
 
 def scan_mismatch(cfg: ScenarioConfig) -> str | None:
@@ -39,14 +47,29 @@ def scan_mismatch(cfg: ScenarioConfig) -> str | None:
 
 
 def scan_candidates(filter_params: dict) -> list[dict]:
-    """The bayes_scan candidates: the tuned ``bayes_powers`` parameters at every rotation of ``SCAN_RATES_DEG``."""
-    return [{**filter_params, ROTATION_KEY: rate} for rate in SCAN_RATES_DEG]
+    """The bayes_scan candidates: the tuned ``bayes_powers`` parameters at every rotation of ``SCAN_RATES_DEG``,
+    each non-zero one at every radius of ``SCAN_RADIUS_SCALES`` (no rotation: the Kalman controller's pair)."""
+    return [{**filter_params, ROTATION_KEY: rate, RADIUS_KEY: radius}
+            for rate in SCAN_RATES_DEG for radius in (SCAN_RADIUS_SCALES if rate else (1.0,))]
+
+
+def split_scan_params(params: dict) -> tuple[dict, float, float]:
+    """A bayes_scan parameter record -> (the bayes_powers parameters, rotation in degrees per step, radius
+    scale); a record without a radius (written before it was tuned) has the CRB pair's, 1."""
+    p = dict(params)
+    return p, float(p.pop(ROTATION_KEY, 0.0)), float(p.pop(RADIUS_KEY, 1.0))
+
+
+def scan_label(params: dict) -> str:
+    """How a bayes_scan record flies, in words (for tables and evaluate's condition column)."""
+    _, rate, radius = split_scan_params(params)
+    return f"rotating {rate:g} deg per step" + (f", {radius:g}x the CRB pair's radius" if radius != 1.0 else "")
 
 
 def scan_controller(env: BatchedDepointEnv, params: dict) -> ScanningBayesController:
     """The scanning controller of a bayes_scan parameter record (``scan_candidates``)."""
-    p = dict(params)
-    return ScanningBayesController(env, p, rotation_deg_per_step=float(p.pop(ROTATION_KEY, 0.0)))
+    p, rate, radius = split_scan_params(params)
+    return ScanningBayesController(env, p, rotation_deg_per_step=rate, radius_scale=radius)
 
 
 def rotated(offsets_deg: np.ndarray, angle_deg: float) -> np.ndarray:
@@ -56,25 +79,30 @@ def rotated(offsets_deg: np.ndarray, angle_deg: float) -> np.ndarray:
 
 
 class ScanningBayesController(TrackerController):
-    """The Kalman controller's formation on the ``bayes_powers`` filter's prediction, rotated by
-    ``rotation_deg_per_step`` (degrees per step) about it; the filter's estimate is its own measurement."""
+    """The Kalman controller's formation on the ``bayes_powers`` filter's prediction, its offsets scaled by
+    ``radius_scale`` and rotated by ``rotation_deg_per_step`` (degrees per step) about it; the filter's
+    estimate is its own measurement."""
 
     name = "bayes_scan"
 
     def __init__(self, env: BatchedDepointEnv, params: dict | None = None,
-                 rotation_deg_per_step: float = ISSUE_ROTATION_DEG_PER_STEP, seed: int = 0):
+                 rotation_deg_per_step: float = ISSUE_ROTATION_DEG_PER_STEP, seed: int = 0,
+                 radius_scale: float = 1.0):
         if env.dims != 2 and rotation_deg_per_step != 0:
             raise ValueError(f"a conical scan needs a 2D pattern (the scenario has {env.dims} axis)")
         if not np.isfinite(rotation_deg_per_step):
             raise ValueError(f"rotation_deg_per_step {rotation_deg_per_step}: allowed a finite angle in degrees")
+        if not (np.isfinite(radius_scale) and radius_scale > 0):
+            raise ValueError(f"radius_scale {radius_scale}: allowed a finite number > 0 (1: the CRB pair's)")
         super().__init__(env, "bayes_powers", params, seed)
-        self.rotation_deg_per_step = float(rotation_deg_per_step)
+        self.rotation_deg_per_step, self.radius_scale = float(rotation_deg_per_step), float(radius_scale)
         self.own_measurement = ("filtered", "bayes_powers tracker, scanning formation (its own)")
+        self.offsets = self.offsets * self.radius_scale
         self._base = self.offsets.copy()
 
     def formation_at(self, k: int) -> np.ndarray:
         """The formation's offsets (N, d), degrees, from the prediction at step boundary ``k``."""
-        if self.rotation_deg_per_step == 0:
+        if self.rotation_deg_per_step == 0:  # (a scaled fixed pair where radius_scale != 1)
             return self._base
         return rotated(self._base, k * self.rotation_deg_per_step)
 

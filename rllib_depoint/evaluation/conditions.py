@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from ..env.batched import BatchedDepointEnv
 from ..errors import UserInputError
-from .bayes_scan import ROTATION_KEY, scan_controller, scan_mismatch
+from .bayes_scan import scan_controller, scan_label, scan_mismatch
 from .compare import Condition
 from .controllers import (
     FollowController,
@@ -108,8 +108,7 @@ def classical_conditions(env: BatchedDepointEnv, names=("static", "follow", "kal
             check_baselines(env.cfg, (b,))
             if tracker_params is None or b not in tracker_params:
                 raise UserInputError(f"baseline {b!r} has no tuned parameters (tracker_parameters)")
-            rate = float(tracker_params[b].get(ROTATION_KEY, 0.0))
-            label = f"{name} {b}: bayes_powers tracker, formation rotating {rate:g} deg per step ({n} sensors)"
+            label = f"{name} {b}: bayes_powers tracker, formation {scan_label(tracker_params[b])} ({n} sensors)"
             out.append(Condition(b, label, scan_controller(env, tracker_params[b]), env, kalman=False))
             continue
         if b in MODEL_LIMITS:  # the scenario's true dynamics: parameters from the scenario, not tuned

@@ -26,7 +26,13 @@ import numpy as np
 
 from ..env.batched import BatchedDepointEnv
 from ..errors import UserInputError
-from ..evaluation.bayes_scan import ISSUE_ROTATION_DEG_PER_STEP, ScanningBayesController
+from ..evaluation.bayes_scan import (
+    ISSUE_ROTATION_DEG_PER_STEP,
+    RADIUS_KEY,
+    ROTATION_KEY,
+    ScanningBayesController,
+    split_scan_params,
+)
 from .data import EXPLORATION_RESIDUAL_DEG, PHASE_STEPS, Recording
 
 #: the base trackers ``--base-tracker`` accepts (kalman: the default, ``data.RecordingKalmanController``;
@@ -56,8 +62,8 @@ class RecordingBayesController(Recording, ScanningBayesController):
     adds the exploration residual (mean-free over the UAVs, as ``data.RecordingKalmanController``)."""
 
     def __init__(self, env: BatchedDepointEnv, params: dict, residual_std_deg: np.ndarray | None = None,
-                 seed: int = 0, rotation_deg_per_step: float = 0.0):
-        super().__init__(env, params, rotation_deg_per_step)
+                 seed: int = 0, rotation_deg_per_step: float = 0.0, radius_scale: float = 1.0):
+        super().__init__(env, params, rotation_deg_per_step, radius_scale=radius_scale)
         self._start_recording(residual_std_deg, seed)
 
     def _take(self, info: dict, env: BatchedDepointEnv) -> None:
@@ -91,21 +97,26 @@ class BayesBase:
     params: dict = field(default_factory=lambda: dict(DEFAULT_BAYES_PARAMS))
     #: the scanning formation's rotation (degrees per step; 0: the Kalman controller's formation)
     rotation_deg_per_step: float = 0.0
+    #: the scanning formation's distance from the prediction over the CRB pair's (1: the CRB pair's)
+    radius_scale: float = 1.0
 
     @property
     def name(self) -> str:
-        return "bayes_scan" if self.rotation_deg_per_step else "bayes_powers"
+        return "bayes_scan" if self.rotation_deg_per_step or self.radius_scale != 1.0 else "bayes_powers"
 
     def feature_names(self, n_uavs: int, dims: int) -> list[str]:
         return feature_names(n_uavs, dims)
 
     def make_controller(self, env: BatchedDepointEnv, residual_std_deg=None, seed: int = 0):
-        return RecordingBayesController(env, self.params, residual_std_deg, seed, self.rotation_deg_per_step)
+        return RecordingBayesController(env, self.params, residual_std_deg, seed, self.rotation_deg_per_step,
+                                        self.radius_scale)
 
     def record(self) -> dict:
         out = {"name": self.name, "params": dict(self.params)}
         if self.rotation_deg_per_step:
-            out["params"]["rotation_deg_per_step"] = self.rotation_deg_per_step
+            out["params"][ROTATION_KEY] = self.rotation_deg_per_step
+        if self.radius_scale != 1.0:
+            out["params"][RADIUS_KEY] = self.radius_scale
         return out
 
 
@@ -127,8 +138,8 @@ def base_tracker(name: str, tracker_params: str | Path | None = None, scenario_n
 
 
 def _from_params(params: dict) -> BayesBase:
-    rotation = float(params.pop("rotation_deg_per_step", 0.0))
-    return BayesBase(params, rotation)
+    filter_params, rotation, radius = split_scan_params(params)
+    return BayesBase(filter_params, rotation, radius)
 
 
 def base_of(meta: dict):
