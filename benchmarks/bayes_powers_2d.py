@@ -27,7 +27,7 @@ from trackers_vs_learned import ROWS, config
 
 from rllib_depoint.env.batched import BatchedDepointEnv
 from rllib_depoint.evaluation import seeds
-from rllib_depoint.evaluation.bayes_scan import ScanningBayesController
+from rllib_depoint.evaluation.bayes_scan import RADIUS_KEY, ROTATION_KEY, scan_candidates, scan_controller
 from rllib_depoint.evaluation.rollout import run_episodes
 from rllib_depoint.evaluation.tracker_baselines import score_tracker
 
@@ -37,7 +37,9 @@ OUT = Path("docs/results/trackers")
 CANDIDATES = [{"q_scale": 4.0, "level_memory": 1.0, "n_particles": 4000},
               {"q_scale": 1.0, "level_memory": 1.0, "n_particles": 4000},
               {"q_scale": 4.0, "level_memory": 1.0, "n_particles": 1000}]
-#: the scan's rotation per step, degrees: the issue's 0.2 rad (11.46 deg), half and twice that
+#: the scan's rotation per step, degrees: the issue's 0.2 rad (11.46 deg), half and twice that (the
+#: calibrated row's grid below; the unknown-level row tunes ``bayes_scan.scan_candidates``: these rotations
+#: at 1, 2 and 3 times the CRB pair's radius, and no rotation)
 SCAN_RATES = [round(float(np.degrees(r)), 3) for r in (0.1, 0.2, 0.4)]
 #: the calibrated-level row: its stored parameters (q_scale 1, tuned on 3 validation episodes; level_memory
 #: has no effect with a known level) at 1000 and 4000 particles; the scan at 0 (the filter's own
@@ -86,6 +88,9 @@ def _store_score(name: str, params: dict, rmse: np.ndarray, wall: float) -> None
     scores = json.loads(scores_file.read_text())
     if name == "bayes_powers" and "bayes_powers_round8" not in scores:
         scores["bayes_powers_round8"] = scores["bayes_powers"]
+    kept = "bayes_scan_crb_radius"  # the scan at the CRB pair's radius, before the radius was tuned
+    if name == "bayes_scan" and kept not in scores and RADIUS_KEY not in scores.get(name, {}).get("params", {RADIUS_KEY: 1}):
+        scores[kept] = scores[name]
     scores[name] = {"params": params, "episodes": int(rmse.size), "wall_s": round(wall, 1),
                     "per_episode_rmse_deg": [round(float(x), 6) for x in rmse]}
     scores_file.write_text(json.dumps(scores, indent=1))
@@ -100,41 +105,51 @@ def test(episodes: int) -> None:
           f"({time.time() - t:.0f} s)")
 
 
-def score_scan(params: dict, rate: float, episodes: int, split: str) -> np.ndarray:
+def score_scan(record: dict, episodes: int, split: str) -> np.ndarray:
+    """Per-episode RMSE (deg) of a bayes_scan parameter record (filter parameters, rotation, radius)."""
     env = BatchedDepointEnv(config(ROWS[ROW]), num_envs=min(100, episodes))
-    ctl = ScanningBayesController(env, params, rotation_deg_per_step=rate)
     first = int(seeds.split(split).seeds(episodes, 0)[0])
-    return run_episodes(env, ctl, episodes, seed=first, with_crb=False, with_kalman=False).own_rmse_deg
+    return run_episodes(env, scan_controller(env, record), episodes, seed=first, with_crb=False,
+                        with_kalman=False).own_rmse_deg
+
+
+def _scan_grid(p: dict) -> list[dict]:
+    if ROW in ROW_SCAN_RATES:
+        return [{**p, ROTATION_KEY: rate, RADIUS_KEY: 1.0} for rate in ROW_SCAN_RATES[ROW]]
+    return scan_candidates(p)
 
 
 def tune_scan(episodes: int) -> None:
     params_file, _ = _files()
     everything = json.loads(params_file.read_text())
     p, scored = _bayes_params(), []
-    for rate in ROW_SCAN_RATES.get(ROW, SCAN_RATES):
+    for cand in _scan_grid(p):
         t = time.time()
-        rmse = score_scan(p, rate, episodes, "validation")
-        scored.append({"rotation_deg_per_step": rate, "mean_rmse_deg": float(rmse.mean()),
-                       "median_rmse_deg": float(np.median(rmse)), "max_rmse_deg": float(rmse.max()),
-                       "wall_s": round(time.time() - t, 1)})
+        rmse = score_scan(cand, episodes, "validation")
+        scored.append({ROTATION_KEY: cand[ROTATION_KEY], RADIUS_KEY: cand[RADIUS_KEY],
+                       "mean_rmse_deg": float(rmse.mean()), "median_rmse_deg": float(np.median(rmse)),
+                       "max_rmse_deg": float(rmse.max()), "wall_s": round(time.time() - t, 1)})
         print(json.dumps(scored[-1]), flush=True)
     best = min(scored, key=lambda s: s["mean_rmse_deg"])
-    everything["parabolic_2d"]["trackers"]["bayes_scan"] = {
-        "params": {**p, "rotation_deg_per_step": best["rotation_deg_per_step"]}, "validation_episodes": episodes,
+    trackers = everything["parabolic_2d"]["trackers"]
+    if "bayes_scan" in trackers and RADIUS_KEY not in trackers["bayes_scan"]["params"]:
+        trackers.setdefault("bayes_scan_crb_radius", trackers["bayes_scan"])
+    trackers["bayes_scan"] = {
+        "params": {**p, ROTATION_KEY: best[ROTATION_KEY], RADIUS_KEY: best[RADIUS_KEY]},
+        "validation_episodes": episodes,
         "first_episode_seed": int(seeds.VALIDATION.start), "validation_mean_rmse_deg": best["mean_rmse_deg"],
         "candidates": scored, "tuned_by": f"benchmarks/bayes_powers_2d.py --row {ROW} --stage tune-scan"}
     params_file.write_text(json.dumps(everything, indent=2))
-    print(f"chosen rate: {best['rotation_deg_per_step']} deg per step")
+    print(f"chosen: {best[ROTATION_KEY]} deg per step at {best[RADIUS_KEY]}x the CRB pair's radius")
 
 
 def test_scan(episodes: int) -> None:
     params_file, _ = _files()
-    p = dict(json.loads(params_file.read_text())["parabolic_2d"]["trackers"]["bayes_scan"]["params"])
-    rate = p.pop("rotation_deg_per_step")
+    record = json.loads(params_file.read_text())["parabolic_2d"]["trackers"]["bayes_scan"]["params"]
     t = time.time()
-    rmse = score_scan(p, rate, episodes, "test")
-    _store_score("bayes_scan", {**p, "rotation_deg_per_step": rate}, rmse, time.time() - t)
-    print(f"bayes_scan {p} rate {rate}: mean {rmse.mean():.4f} median {np.median(rmse):.4f} max {rmse.max():.3f} "
+    rmse = score_scan(record, episodes, "test")
+    _store_score("bayes_scan", record, rmse, time.time() - t)
+    print(f"bayes_scan {record}: mean {rmse.mean():.4f} median {np.median(rmse):.4f} max {rmse.max():.3f} "
           f"deg ({time.time() - t:.0f} s)")
 
 
