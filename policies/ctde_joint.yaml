@@ -14,9 +14,9 @@ td3:            # Fujimoto et al. 2018 defaults
   target_noise_clip: 0.5
   exploration_noise: 0.1
   warmup_steps: 5000
-  # RLlib training_intensity. Kept at 1.0: 0.25 with 4 envs per runner (5x the env steps/s, docs/benchmarks.md)
-  # measured worse on Table I's validation episodes at the rows' budgets (2D 2 UAVs +0.094 deg, 1D ULA +0.0005
-  # deg; docs/results/defaults_validation.md, 2026-12-22): a quarter of the gradient steps per env step
+  # RLlib training_intensity. 1.0 (Fujimoto's) at these 256-256 nets. The Table I rows (64-64) train 0.25 with
+  # 4 envs per runner since 2026-12-25, at 1.9-2.2x the env steps/s and the same or better validation RMSE once
+  # the GRU's cadence was fixed (docs/results/defaults_validation.md); not yet validated at 256-256
   updates_per_env_step: 1.0
   buffer_capacity: 1000000
 estimator:      # GRU de-pointing estimator (paper III-C, Fig. 3)

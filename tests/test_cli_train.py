@@ -74,9 +74,10 @@ def test_train_refuses_to_overwrite_and_resume_needs_a_run(tmp_path, ray_session
 def test_reproduce_tiny_runs_two_seeds_as_concurrent_ray_tasks_and_writes_table(tmp_path):
     runs, results = tmp_path / "runs", tmp_path / "results"
     uri = sqlite_store(tmp_path / "mlflow.db")
+    # one env per runner: the rows' 4 (reproduce_rows.NETS) would round the 500 steps up to one 4-episode iteration
     assert main(["reproduce", "--rows", "1d_uav_parabolic", "1d_static_parabolic", "--seeds", "2", "--steps", "500",
                  "--episodes", "2", "--runs", str(runs), "--results", str(results), "--quick", "--parallel", "2",
-                 "--tracking-uri", uri]) == 0
+                 "--set", "env_runners.num_envs_per_env_runner=1", "--tracking-uri", uri]) == 0
     rows = {r["row"]: r for r in csv.DictReader((results / "table1.csv").open())}
     assert set(rows) == {"1d_uav_parabolic", "1d_static_parabolic"}
     trained = rows["1d_uav_parabolic"]
@@ -96,8 +97,9 @@ def test_reproduce_tiny_runs_two_seeds_as_concurrent_ray_tasks_and_writes_table(
     assert max(a for a, _ in spans) < min(b for _, b in spans)  # the two tasks ran at the same time
     # a second call with --resume trains nothing and rewrites the same table (one row of the two: a table with
     # fewer filled rows replaces the results only when told to, issue 22)
+    one_env = ["--set", "env_runners.num_envs_per_env_runner=1"]  # as trained: a run differing from its row is refused
     assert main(["reproduce", "--rows", "1d_uav_parabolic", "--seeds", "2", "--runs", str(runs),
-                 "--results", str(results), "--resume", "--report-only", "--overwrite-results"]) == 0
+                 "--results", str(results), "--resume", "--report-only", "--overwrite-results", *one_env]) == 0
     # both start protocols, each paired: the formation-start evaluation with the run's formation-start gate
     assert float(trained["gru_formation_start"]) > 0 and float(trained["gru_vs_kalman_formation_start"]) > 0
     assert len(trained["residual_scales_formation_start"].split("/")) == 2
@@ -106,7 +108,8 @@ def test_reproduce_tiny_runs_two_seeds_as_concurrent_ray_tasks_and_writes_table(
     trained_at = (run0 / "metrics.csv").stat().st_mtime
     evaluated_at = (run0 / "eval_formation" / "summary.json").stat().st_mtime
     assert main(["reproduce", "--rows", "1d_uav_parabolic", "--seeds", "2", "--episodes", "2", "--runs", str(runs),
-                 "--results", str(results), "--quick", "--reevaluate", "--parallel", "1", "--tracking-uri", uri]) == 0
+                 "--results", str(results), "--quick", "--reevaluate", "--parallel", "1", "--tracking-uri", uri,
+                 *one_env]) == 0
     assert (run0 / "metrics.csv").stat().st_mtime == trained_at
     assert (run0 / "eval_formation" / "summary.json").stat().st_mtime > evaluated_at
 

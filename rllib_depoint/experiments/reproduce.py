@@ -101,8 +101,10 @@ def reproduce(rows: list[str] | None, seeds: int, quick: bool, out_runs: Path, r
     # (round 7: 25 s for a 1D run, 150 s for a 2D 4-UAV run at 200 episodes)
     gate_s = 0.08 * 6 * (QUICK_GATE_EPISODES if quick else 200)
 
-    def rate(row) -> float:
-        return 150.0 if row.overrides.get("td3.hidden") == NETS["td3.hidden"] else 60.0
+    def rate(row) -> float:  # NETS with a quarter update per env step and 4 envs: ~2x the 1.0-update rate
+        if row.overrides.get("td3.hidden") != NETS["td3.hidden"]:
+            return 60.0
+        return 300.0 if row.overrides.get("td3.updates_per_env_step") == 0.25 else 150.0
 
     est = (sum(j[3] / rate(j[0]) + gate_s for j in jobs if j[4] != "evaluate") / max(1, parallel)
            + eval_s * len(jobs) / max(1, parallel))

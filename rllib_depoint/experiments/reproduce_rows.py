@@ -55,9 +55,16 @@ PAPER_SETTING = SETTINGS["paper"]
 #: Kalman tracker that is near the floor already), and 64-64 with a 32-unit GRU costs 6.3 s of CPU per 1000
 #: env steps against 16.2 s for Fujimoto's 256-256 (benchmarks/bench_net_sizes.py): the reproduction trains
 #: the small nets, 12k env steps in 1D and 15k in 2D (the sweep's trials reached their validation level
-#: within 8k-20k), so that all rows x 3 seeds fit about an hour on 2 cores
-NETS = {"td3.hidden": [64, 64], "estimator.hidden": 32}
-STEPS_1D, STEPS_2D = 12_000, 15_000
+#: within 8k-20k), so that all rows x 3 seeds fit about an hour on 2 cores.
+#: Since 2026-12-25 (issue 20) they also take a quarter TD3 update per env step with 4 envs per EnvRunner
+#: (1.9-2.2x the training env steps/s), and the 1D rows twice the env steps in about the old wall time:
+#: paired on the gates' 200 validation episodes against 1.0 update / 1 env at the old budgets
+#: (docs/results/defaults_validation.md), 2D 2 UAVs -0.015 +- 0.005 deg (3 seeds, 15k steps), 1D ULA
+#: -0.0008 +- 0.0003 deg (3 seeds, 24k against 12k), 2D 2 UAVs calibrated +0.023 +- 0.022 (seed 0, 15k);
+#: the rows whose gate keeps the Kalman controller do not depend on the training
+NETS = {"td3.hidden": [64, 64], "estimator.hidden": 32, "td3.updates_per_env_step": 0.25,
+        "env_runners.num_envs_per_env_runner": 4}
+STEPS_1D, STEPS_2D = 24_000, 15_000
 #: Fig. 4 (the paper's setting, where the policy must learn to track and the GRU to measure from raw powers)
 #: keeps round 1's budget and Fujimoto's nets: the sweep that found the small nets as accurate ran in the
 #: project's setting only, and round 4 trained Fig. 4 with them for 30k steps: the GRU did not learn
