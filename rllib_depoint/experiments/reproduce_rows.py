@@ -60,11 +60,14 @@ PAPER_SETTING = SETTINGS["paper"]
 #: (1.9-2.2x the training env steps/s), and the 1D rows twice the env steps in about the old wall time:
 #: paired on the gates' 200 validation episodes against 1.0 update / 1 env at the old budgets
 #: (docs/results/defaults_validation.md), 2D 2 UAVs -0.015 +- 0.005 deg (3 seeds, 15k steps), 1D ULA
-#: -0.0008 +- 0.0003 deg (3 seeds, 24k against 12k), 2D 2 UAVs calibrated +0.023 +- 0.022 (seed 0, 15k);
-#: the rows whose gate keeps the Kalman controller do not depend on the training
+#: -0.0008 +- 0.0003 deg (3 seeds, 24k against 12k); 2D 2 UAVs calibrated +0.036 +- 0.015 (seeds 0-1, 15k):
+#: that row keeps the old setting (below); the rows whose gate keeps the Kalman controller do not depend on
+#: the training
 NETS = {"td3.hidden": [64, 64], "estimator.hidden": 32, "td3.updates_per_env_step": 0.25,
         "env_runners.num_envs_per_env_runner": 4}
 STEPS_1D, STEPS_2D = 24_000, 15_000
+#: the setting before 2026-12-25, for a row where the faster one did not hold up on validation
+OLD_TD3_SETTING = {"td3.updates_per_env_step": 1.0, "env_runners.num_envs_per_env_runner": 1}
 #: Fig. 4 (the paper's setting, where the policy must learn to track and the GRU to measure from raw powers)
 #: keeps round 1's budget and Fujimoto's nets: the sweep that found the small nets as accurate ran in the
 #: project's setting only, and round 4 trained Fig. 4 with them for 30k steps: the GRU did not learn
@@ -92,8 +95,10 @@ TABLE1 = [
     _t1("2d_2uav_rate", "2D 2UAVs (Δθ)", "parabolic_2d", "centralized", 2, 0.373, 0.204, 0.684),
     # the same row with a calibrated reference level (estimator.gain_offset): with an unknown level, 2 powers
     # cannot fix a 2D de-pointing in one step (3 unknowns), a calibrated level makes the step determined
+    # (it keeps one update per env step with 1 env: the faster setting measured +0.036 +- 0.015 deg worse on its
+    # validation episodes over seeds 0-1, within its seed spread of 0.041 but worse on both; defaults_validation.md)
     _t1("2d_2uav_rate_cal", "2D 2UAVs (Δθ), calibrated level", "parabolic_2d", "centralized", 2, 0.373, 0.204,
-        0.684, env_overrides={"estimator.gain_offset": "calibrated"}),
+        0.684, env_overrides={"estimator.gain_offset": "calibrated"}, overrides=OLD_TD3_SETTING),
     _t1("2d_3uav_rate", "2D 3UAVs (Δθ)", "parabolic_2d", "centralized", 3, 0.057, 0.047, 0.377),
     _t1("2d_3uav_norate", "2D 3UAVs (no Δθ)", "parabolic_2d", "centralized", 3, 0.069, 0.049, 0.176,
         overrides={"estimator.use_rate": False}),
