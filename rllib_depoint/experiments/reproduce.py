@@ -162,7 +162,6 @@ def _train_and_evaluate(row: dict, seed: int, run: str, steps: int, resume: bool
     gate chosen again only where it predates the per-start gates).  Returns the run folder."""
     import contextlib
 
-
     run_path = Path(run)
     run_path.parent.mkdir(parents=True, exist_ok=True)
     with (run_path.parent / f"{run_path.name}.log").open("a") as log, contextlib.redirect_stdout(log), \
