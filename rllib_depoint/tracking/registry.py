@@ -177,7 +177,6 @@ def _signature_and_example(meta: dict[str, Any]):
     from mlflow.models import ModelSignature
     from mlflow.types.schema import Schema, TensorSpec
 
-
     lay = meta["layout"]
     h, f, n = int(lay["horizon"]), int(lay["n_features"]), int(lay["n_uavs"]) * int(lay["dims"])
     sig = ModelSignature(inputs=Schema([TensorSpec(np.dtype(np.float32), (-1, h, f))]),
@@ -203,7 +202,6 @@ def register_run(run: str | Path, name: str | None = None, tracking_uri: str | N
     """Register the run's policy (see module docstring); returns what was done and why."""
     import mlflow
     from mlflow.exceptions import MlflowException
-
 
     client, store = registry_client(tracking_uri)
     with tempfile.TemporaryDirectory(prefix="depoint-register-") as tmp:
