@@ -89,8 +89,8 @@ def _store_score(name: str, params: dict, rmse: np.ndarray, wall: float) -> None
     if name == "bayes_powers" and "bayes_powers_round8" not in scores:
         scores["bayes_powers_round8"] = scores["bayes_powers"]
     kept = "bayes_scan_crb_radius"  # the scan at the CRB pair's radius, before the radius was tuned
-    if name == "bayes_scan" and kept not in scores and RADIUS_KEY not in scores.get(name, {}).get("params", {RADIUS_KEY: 1}):
-        scores[kept] = scores[name]
+    if name == "bayes_scan" and name in scores and RADIUS_KEY not in scores[name]["params"]:
+        scores.setdefault(kept, scores[name])
     scores[name] = {"params": params, "episodes": int(rmse.size), "wall_s": round(wall, 1),
                     "per_episode_rmse_deg": [round(float(x), 6) for x in rmse]}
     scores_file.write_text(json.dumps(scores, indent=1))
