@@ -11,6 +11,7 @@ from rllib_depoint.env import load_scenario
 from rllib_depoint.env.config import with_step_actions
 from rllib_depoint.errors import UserInputError
 from rllib_depoint.evaluation.tracker_baselines import score_tracker
+from rllib_depoint.learned_filter.baseline import RULE, validation_gate
 from rllib_depoint.learned_filter.bayes_base import BayesBase, base_of, base_tracker, feature_names
 from rllib_depoint.learned_filter.bayes_evaluate import evaluate_bayes_filter
 from rllib_depoint.learned_filter.data import collect
@@ -67,6 +68,14 @@ def test_training_on_the_bayes_base_keeps_the_gate_and_the_base(cfg, tmp_path):
     assert r["base_matches_stored_scores_max_abs_deg"] < 1e-5
     assert r["strongest_classical"] in ("kalman", "kalman_scaled") and r["model_based_limit"] == "bayes_powers"
     assert r["vs_base"]["ratio"] <= 1 + 1e-6 or t["best_epoch"] > 0  # the untrained checkpoint is the base
+    assert "gated" not in r  # no gate given: the filter's own output only
+    # with its validation gate: the measurement as delivered is the learned filter's or its base's, as chosen
+    gate = validation_gate(tmp_path / "f", model, meta, base, cfg, tmp_path / "cache")
+    r = evaluate_bayes_filter(tmp_path / "f", model, meta, base, 2, "test", tmp_path / "scores.json",
+                              cache_dir=tmp_path / "cache", gate=gate)
+    chosen = "learned_filter" if gate["use_learned"] else "bayes_powers"
+    assert r["gated"]["mean_rmse_deg"] == pytest.approx(r["mean_rmse_deg"][chosen])
+    assert r["gate"]["rule"] == RULE and r["gated"]["use_learned"] == gate["use_learned"]
     # its cached data are the Bayes base's, apart from the Kalman base's
     assert data_key(cfg, "training", 6, True, 0.0, base) != data_key(cfg, "training", 6, True, 0.0)
     assert any("bayes_powers" in p.name for p in (tmp_path / "cache").iterdir())

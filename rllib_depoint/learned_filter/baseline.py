@@ -7,9 +7,10 @@ base's posterior plus the GRU's correction, the GRU state carried from the reset
 
 The gate: the learned output is used only where the filter's own validation episodes (filter.json's
 ``training.val_episodes``, flown exactly as training validated on them) say that it beats its base by more
-than the paired standard error of the difference; otherwise the column reports the base's posterior.  The
-decision is kept in ``<filter>/gate_validation.json`` (keyed by the weights' sha256: a retrained filter
-is gated again), so the test episodes never choose it.
+than the paired standard error of the difference, and still does without its single most favourable
+episode (``evaluate.beats``: a gain one episode carries is not one); otherwise the column reports the
+base's posterior.  The decision is kept in ``<filter>/gate_validation.json`` (keyed by the weights' sha256 and the rule: a
+retrained filter is gated again), so the test episodes never choose it.
 """
 
 from __future__ import annotations
@@ -26,17 +27,19 @@ from ..env.config import ScenarioConfig
 from ..errors import UserInputError
 from ..evaluation.compare import Condition
 from ..outputs import sha256_file
+from . import DEFAULT_CACHE
 from .bayes_base import base_of
 from .data import RecordingKalmanController, collect, feature_names, filter_scenario, load_npz
-from .evaluate import paired
+from .evaluate import beats
 from .model import META_FILE, WEIGHTS_FILE, LearnedFilter, load_filter
 from .train import DATA_SEED, data_key, episode_rmse_deg, scored_rows
 
 #: the gate's record, kept in the filter's folder
 GATE_FILE = "gate_validation.json"
-#: where ``depoint filter train`` caches its data by default: the gate reads its validation set there if present
-DEFAULT_CACHE = "runs/learned_filter_cache"
 FLAG = "--learned-filter"
+#: the gate's rule, in words (``evaluate.beats``), kept in its record
+RULE = ("learned used only if learned - base < -(paired SE) on these validation episodes, and still so "
+        "without the one episode most in the learned filter's favour")
 
 
 class LearnedFilterController:
@@ -140,7 +143,7 @@ def _validation_data(cfg: ScenarioConfig, meta: dict, base, cache_dir) -> dict:
 
 
 def stored_gate(folder: str | Path, flag: str = FLAG) -> dict | None:
-    """The gate record kept in ``folder``/GATE_FILE if it holds these weights (sha256), else None;
+    """The gate record kept in ``folder``/GATE_FILE if it holds these weights (sha256) and this rule, else None;
     UserInputError naming ``flag`` and the file where it is not JSON."""
     folder = Path(folder)
     stored = folder / GATE_FILE
@@ -152,7 +155,7 @@ def stored_gate(folder: str | Path, flag: str = FLAG) -> dict | None:
         raise UserInputError(f"{flag} {folder}: {stored.name} is not a gate record ({exc}); delete it to "
                              f"choose the gate again") from exc
     if isinstance(record, dict) and record.get("weights_sha256") == sha256_file(folder / WEIGHTS_FILE) \
-            and "use_learned" in record:
+            and "use_learned" in record and record.get("rule") == RULE:  # (an older rule's record: chosen again)
         return record
     return None
 
@@ -160,7 +163,8 @@ def stored_gate(folder: str | Path, flag: str = FLAG) -> dict | None:
 def validation_gate(folder: str | Path, model: LearnedFilter, meta: dict, base, cfg: ScenarioConfig,
                     cache_dir: str | Path | None = DEFAULT_CACHE) -> dict:
     """The gate's record: learned against base, paired, on the filter's validation episodes, and
-    ``use_learned`` = the learned filter's mean is below the base's by more than the paired SE.  Read from
+    ``use_learned`` = ``evaluate.beats``: the learned filter's mean is below the base's by more than the
+    paired SE, with and without the one episode most in its favour.  Read from
     ``folder``/GATE_FILE where it holds this filter's weights, else computed and written there."""
     folder = Path(folder)
     record = stored_gate(folder)
@@ -172,15 +176,14 @@ def validation_gate(folder: str | Path, model: LearnedFilter, meta: dict, base, 
     learned = episode_rmse_deg(data["tracker_deg"] + model.correct_episodes(data["features"]), data["truth_deg"],
                                rows)
     own_base = episode_rmse_deg(data["tracker_deg"], data["truth_deg"], rows)
-    vs = paired(learned, own_base)
+    vs = beats(learned, own_base)
     trained_val = (meta.get("training") or {}).get("val_rmse_deg")
     record = {
         "weights_sha256": sha, "scenario": cfg.name, "base_tracker": "kalman" if base is None else base.name,
         "split": "validation", "validation_episodes": int(learned.size),
         "first_episode_seed": int(data["episode_seeds"][0]),
         "learned_mean_rmse_deg": float(learned.mean()), "base_mean_rmse_deg": float(own_base.mean()), **vs,
-        "rule": "learned used only if learned - base < -(paired SE) on these validation episodes",
-        "use_learned": bool(np.isfinite(vs["paired_se_deg"]) and vs["diff_deg"] < -vs["paired_se_deg"]),
+        "rule": RULE, "use_learned": vs.pop("beats"),
         # the same episodes training selected the filter on: its recorded validation RMSE, for a check
         "training_val_rmse_deg": trained_val,
     }
@@ -196,7 +199,10 @@ def validation_gate(folder: str | Path, model: LearnedFilter, meta: dict, base, 
 def gate_summary(gate: dict) -> str:
     used = "learned filter used" if gate["use_learned"] else f"its base {gate['base_tracker']} reported"
     return (f"learned filter gate: {used} (validation, {gate['validation_episodes']} episodes: learned - base "
-            f"{gate['diff_deg']:+.5f} +- {gate['paired_se_deg']:.5f} deg paired SE, ratio {gate['ratio']:.3f})")
+            f"{gate['diff_deg']:+.5f} +- {gate['paired_se_deg']:.5f} deg paired SE, ratio {gate['ratio']:.3f}"
+            + (f"; without its best episode {gate['diff_without_best_episode_deg']:+.5f} +- "
+               f"{gate['paired_se_without_best_episode_deg']:.5f}" if "diff_without_best_episode_deg" in gate else "")
+            + ")")
 
 
 def learned_filter_condition(env: BatchedDepointEnv, folder: str | Path, checked=None, gate: dict | None = None,

@@ -21,9 +21,10 @@ import numpy as np
 
 from ..env.config import load_scenario
 from ..evaluation.tracker_baselines import score_tracker
+from . import DEFAULT_CACHE
 from .bayes_base import BayesBase
 from .data import cached, collect
-from .evaluate import RESULT_FILE, paired, read_scores
+from .evaluate import RESULT_FILE, format_gated, gated_result, paired, read_scores
 from .model import LearnedFilter
 from .train import data_key, episode_rmse_deg, scored_rows
 
@@ -40,9 +41,10 @@ def _stored(path, episodes: int) -> dict[str, dict]:
 
 def evaluate_bayes_filter(folder: str | Path, model: LearnedFilter, meta: dict, base: BayesBase, episodes: int,
                           split: str = "test", scores: str | Path | None = None, log=print,
-                          cache_dir: str | Path = "runs/learned_filter_cache") -> dict:
+                          cache_dir: str | Path = DEFAULT_CACHE, gate: dict | None = None) -> dict:
     """Score the filter in ``folder`` on ``episodes`` episodes of ``split`` against its Bayes base and the
-    trackers of ``scores`` (test split only); also written to ``folder``/evaluation_<split>.json."""
+    trackers of ``scores`` (test split only); also written to ``folder``/evaluation_<split>.json.  ``gate``:
+    the filter's validation gate, for the measurement as delivered (``evaluate.gated_result``)."""
     folder = Path(folder)
     cfg = load_scenario(meta["scenario"])
     t0 = time.time()
@@ -89,6 +91,7 @@ def evaluate_bayes_filter(folder: str | Path, model: LearnedFilter, meta: dict, 
         "per_episode_rmse_deg": {"learned_filter": [round(float(x), 6) for x in learned]},
         "wall_s": wall,
     }
+    result = gated_result(result, per_episode, base.name, gate, limit, strongest)
     (folder / RESULT_FILE.format(split=split)).write_text(json.dumps(result, indent=2))
     return result
 
@@ -107,4 +110,4 @@ def format_bayes_result(r: dict) -> str:
                  f"{r['vs_strongest']['ratio']:.3f}")
     if r["base_matches_stored_scores_max_abs_deg"] is not None:
         lines.append(f"base vs the stored {r['base_tracker']['name']} column: max |difference| {r['base_matches_stored_scores_max_abs_deg']:.2e} deg")
-    return "\n".join(lines)
+    return "\n".join(lines + format_gated(r))

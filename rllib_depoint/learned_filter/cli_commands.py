@@ -8,9 +8,7 @@ from pathlib import Path
 from ..argtypes import finite_float, non_negative_int, positive_finite_float, positive_int
 from ..errors import UserInputError
 from ..outputs import output_dir
-
-#: where generated data sets are cached (gitignored: /runs/)
-DEFAULT_CACHE = "runs/learned_filter_cache"
+from . import DEFAULT_CACHE  # where generated data sets are cached (gitignored: /runs/)
 
 
 def cmd_filter_train(args) -> int:
@@ -41,47 +39,53 @@ def cmd_filter_evaluate(args) -> int:
 
     # lazy: the env stack and torch: only `depoint filter evaluate` pays them
     from ..evaluation.tracker_baselines import TRACKER_BASELINES
+    from .baseline import validation_gate
     from .evaluate import evaluate_filter, format_result
 
     torch.set_num_threads(args.threads)
-    # lazy: the env stack and torch, as above
-    from .bayes_base import base_of
-    from .model import load_filter
-
-    model, meta = load_filter(args.folder)
-    base = base_of(meta)
+    cfg, model, meta, base = _checked(args.folder)
+    gate = validation_gate(args.folder, model, meta, base, cfg, args.cache)
     if base is not None:  # a filter on the Bayes base flies that filter's formation (bayes_evaluate)
         # lazy: the env stack and torch, only for a filter on the Bayes base
         from .bayes_evaluate import evaluate_bayes_filter, format_bayes_result
 
-        result = evaluate_bayes_filter(args.folder, model, meta, base, args.episodes, args.split, args.scores)
+        result = evaluate_bayes_filter(args.folder, model, meta, base, args.episodes, args.split, args.scores,
+                                       cache_dir=args.cache, gate=gate)
         print(format_bayes_result(result))
         return 0
     trackers = args.trackers or list(TRACKER_BASELINES)
     result = evaluate_filter(args.folder, args.episodes, args.split, trackers, args.tune_episodes,
-                             tracker_params=args.tracker_params, scores=args.scores)
+                             tracker_params=args.tracker_params, scores=args.scores, gate=gate)
     print(format_result(result))
     if args.json:
         print(json.dumps(result, indent=2))
     return 0
 
 
-def cmd_filter_export(args) -> int:
-    import torch
-
-    # lazy: the env stack and torch: only `depoint filter export` pays them
+def _checked(folder):
+    """(scenario, model, meta, base) of the filter in ``folder``, its record checked (``load_checked_filter``)."""
+    # lazy: the env stack and torch (the callers have paid them already)
     from ..env import load_scenario
-    from .baseline import gate_summary, load_checked_filter, validation_gate
+    from .baseline import load_checked_filter
     from .model import load_filter
-    from .onnx_export import ONNX_FILE, export_filter_onnx
 
-    torch.set_num_threads(args.threads)
-    folder = Path(args.folder)
     _, meta = load_filter(folder)
     if not isinstance(meta.get("scenario"), dict):
         raise UserInputError(f"{folder}: filter.json has no field 'scenario' (the scenario it was trained on)")
     cfg = load_scenario(meta["scenario"])
-    model, meta, base = load_checked_filter(folder, cfg)
+    return (cfg, *load_checked_filter(folder, cfg))
+
+
+def cmd_filter_export(args) -> int:
+    import torch
+
+    # lazy: the env stack and torch: only `depoint filter export` pays them
+    from .baseline import gate_summary, validation_gate
+    from .onnx_export import ONNX_FILE, export_filter_onnx
+
+    torch.set_num_threads(args.threads)
+    folder = Path(args.folder)
+    cfg, model, meta, base = _checked(folder)
     out = folder / ONNX_FILE if args.out is None else Path(args.out)
     if out.exists() and not args.overwrite:
         raise UserInputError(f"--out {out}: exists; pass --overwrite to replace it")
@@ -163,6 +167,9 @@ def add_parsers(sub, scenario_file) -> None:
     e.add_argument("--scores", default=None,
                    help="per-episode test RMSEs of trackers already flown on these episodes (a scores JSON of "
                         "benchmarks/trackers_vs_learned.py): those trackers are read, not flown again")
+    e.add_argument("--cache", default=DEFAULT_CACHE,
+                   help=f"data cache folder: the training's validation episodes, read for the gate, and the base's "
+                        f"test episodes of a Bayes base (default {DEFAULT_CACHE})")
     e.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
     e.add_argument("--json", action="store_true", help="also print the result JSON")
     e.set_defaults(func=cmd_filter_evaluate)

@@ -35,13 +35,65 @@ def paired(a: np.ndarray, b: np.ndarray) -> dict:
     return {"diff_deg": float(diff.mean()), "paired_se_deg": se, "ratio": float(np.mean(a) / np.mean(b))}
 
 
+def beats(a: np.ndarray, b: np.ndarray) -> dict:
+    """Whether per-episode RMSEs ``a`` beat ``b`` on the same episodes: the mean difference a - b below minus
+    its paired SE, and still so without the one episode most in ``a``'s favour.
+
+    Why the second test: a particle filter that loses lock once in a validation set (a 7 deg episode among
+    0.08 deg ones) gives any correction that softens that one episode a mean gain about one SE large, as
+    that one difference also sets the SE; such a gain does not carry over to other episodes (the filter's
+    lock losses are rare and fall elsewhere), and on the 2-UAV 2D row it chose a filter 6-7 % worse on
+    the test episodes.  A real gain survives losing any single episode."""
+    diff = np.asarray(a, float) - np.asarray(b, float)
+    whole = paired(a, b)
+    rest = np.delete(diff, int(np.argmin(diff))) if diff.size > 2 else diff
+    rest_se = float(rest.std(ddof=1) / np.sqrt(rest.size)) if rest.size > 1 else float("nan")
+    ok_whole = bool(np.isfinite(whole["paired_se_deg"]) and whole["diff_deg"] < -whole["paired_se_deg"])
+    ok_rest = bool(np.isfinite(rest_se) and rest.mean() < -rest_se)
+    return {**whole, "diff_without_best_episode_deg": float(rest.mean()),
+            "paired_se_without_best_episode_deg": rest_se, "wins": int((diff < 0).sum()),
+            "beats": ok_whole and ok_rest}
+
+
+def gated_result(result: dict, per_episode: dict[str, np.ndarray], base: str, gate: dict | None,
+                 limit: str | None, strongest: str) -> dict:
+    """``result`` with the measurement as delivered (``depoint evaluate --learned-filter``, ``depoint measure``):
+    the learned filter where its validation gate (``gate``, ``baseline.validation_gate``) chose it, else its
+    base's estimate, and that against the base, the model-based limit and the strongest classical; unchanged
+    where no gate was chosen.  (The 'learned_filter' columns stay the filter's own, ungated output.)"""
+    if gate is None:
+        return result
+    delivered = per_episode["learned_filter"] if gate["use_learned"] else per_episode[base]
+    out = {"mean_rmse_deg": float(delivered.mean()), "use_learned": bool(gate["use_learned"]),
+           "vs_base": paired(delivered, per_episode[base]),
+           "vs_strongest": paired(delivered, per_episode[strongest])}
+    if limit is not None:
+        out["vs_limit"] = paired(delivered, per_episode[limit])
+    keep = ("rule", "validation_episodes", "first_episode_seed", "diff_deg", "paired_se_deg",
+            "diff_without_best_episode_deg", "paired_se_without_best_episode_deg", "wins", "use_learned")
+    return {**result, "gate": {k: gate[k] for k in keep if k in gate}, "gated": out}
+
+
+def format_gated(r: dict) -> list[str]:
+    """The gated lines of a result (``gated_result``), if it has them."""
+    if "gated" not in r:
+        return []
+    g, gate = r["gated"], r["gate"]
+    used = "the learned filter" if g["use_learned"] else "its base's estimate"
+    lines = [f"as delivered (the validation gate, {gate['validation_episodes']} episodes, chose {used}): "
+             f"{g['mean_rmse_deg']:.5f} deg; / strongest classical {g['vs_strongest']['ratio']:.3f}"
+             + (f"; / model-based limit {g['vs_limit']['ratio']:.3f}" if "vs_limit" in g else "")]
+    return lines
+
+
 def evaluate_filter(folder: str | Path, episodes: int, split: str = "test", trackers=TRACKER_BASELINES,
                     tune_episodes: int = 50, log=print, tracker_params: str | Path | None = None,
-                    scores: str | Path | None = None) -> dict:
+                    scores: str | Path | None = None, gate: dict | None = None) -> dict:
     """Score the filter in ``folder`` and the ``trackers`` on ``episodes`` episodes of ``split``; the result
     is also written to ``folder``/evaluation_<split>.json.  ``tracker_params``: a stored parameter file to
     read (default ``folder``/tracker_params.json, tuned on validation and written there if absent);
-    ``scores``: per-episode RMSEs of trackers already flown on exactly these episodes (read, not flown)."""
+    ``scores``: per-episode RMSEs of trackers already flown on exactly these episodes (read, not flown);
+    ``gate``: the filter's validation gate, for the measurement as delivered (``gated_result``)."""
     folder = Path(folder)
     model, meta = load_filter(folder)
     cfg = load_scenario(meta["scenario"])  # the recorded scenario, as written (no setting over it)
@@ -79,6 +131,7 @@ def evaluate_filter(folder: str | Path, episodes: int, split: str = "test", trac
         "filter_val_rmse_deg": meta.get("training", {}).get("val_rmse_deg"),
         "wall_s": times,
     }
+    result = gated_result(result, per_episode, "kalman", gate, None, strongest)
     (folder / RESULT_FILE.format(split=split)).write_text(json.dumps(result, indent=2))
     return result
 
@@ -131,7 +184,7 @@ def format_result(r: dict) -> str:
     for n, v in r.get("vs_limit", {}).items():
         lines.append(f"model-based limit {n}: {v['mean_rmse_deg']:.5f}; learned / limit = {v['ratio']:.3f} "
                      f"(learned - limit {v['diff_deg']:+.5f} +- {v['paired_se_deg']:.5f} paired SE)")
-    return "\n".join(lines)
+    return "\n".join(lines + format_gated(r))
 
 
 def where_reference_holds(learned: np.ndarray, reference: np.ndarray, lost_deg: float) -> dict:
