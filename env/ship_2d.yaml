@@ -48,11 +48,15 @@ estimator:
 observation:               # the paper's observation (the settings in env/settings/ change it)
   include_estimate: false
   include_kalman: false
+  tracker: kalman           # or bayes_powers: the particle filter on the raw powers (observation.bayes_powers)
+  bayes_powers: {q_scale: 4.0, level_memory: 1.0, n_particles: 4000}
 action:                    # the paper's step actions
   mode: step
   offset_range_deg: 2.0
   base: none
   anchor: match
+  base_radius_scale: 1.0    # action.base crb: the base formation's offsets x this
+  base_rotation_deg_per_step: 0.0  # 2D, action.base crb: the base turned per step (a conical scan)
 reward:
   start_step: 50
   collision_penalty: 0.1

@@ -3,13 +3,16 @@
 One step:
 1. each UAV moves by its action (in [-1, 1] per axis): ``action.mode: step`` moves it by ``action *
    max_step_deg``; ``offset`` heads for ``latest estimate + action * offset_range_deg`` (plus the
-   CRB-optimal formation's offsets from the beam with ``action.base: crb``; the residuals made mean-free,
-   so the formation stays built around the measurement), at most ``max_step_deg`` per axis; perfect
-   control, clipped to the test area;
+   CRB-optimal formation's offsets from the beam with ``action.base: crb``, scaled by
+   ``action.base_radius_scale`` and turned by ``action.base_rotation_deg_per_step`` per step; the residuals
+   made mean-free, so the formation stays built around the measurement), at most ``max_step_deg`` per
+   axis; perfect control, clipped to the test area;
 2. the AUT beam de-pointing advances by its random-acceleration motion;
 3. every probe measures the received power (dB) from its (possibly mis-known) position;
 4. the pattern matcher turns powers and positions into the measured de-pointing, using the previous
-   estimate as the prior of its main-lobe search window;
+   estimate as the prior of its main-lobe search window; with ``observation.include_kalman`` a tracker
+   takes the step (``observation.tracker``: the Kalman filter on the match, or the particle filter on the
+   raw powers);
 5. the shared reward, paper eq. (5)-(7): 0 before step ``start_step``, then -|error| - penalty * M, with M
    the number of UAV pairs closer than ``collision_distance_deg``.
 
@@ -28,7 +31,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..physics.kalman import DepointingKalmanFilter
-from ..physics.trackers import MatchTracker
+from ..physics.trackers import MatchTracker, PowersTracker
+from ..physics.trackers.registry import build_tracker
 from .beyond import BeyondRuntime
 from .config import ScenarioConfig, load_scenario
 from .layout import ObsLayout, obs_layout
@@ -104,6 +108,21 @@ def pair_collisions(positions_deg: np.ndarray, distance_deg: float) -> np.ndarra
     return (dist[:, iu[0], iu[1]] < distance_deg).sum(axis=1)
 
 
+def observation_tracker(cfg: ScenarioConfig, scenario: Scenario, num_envs: int) -> MatchTracker | None:
+    """The tracker of the observation's ``include_kalman`` columns and of ``action.anchor: kalman``: the
+    Kalman filter on the match, or (``observation.tracker: bayes_powers``) the particle filter on the raw
+    powers, with particle seed 0 as the ``bayes_powers`` / ``bayes_scan`` baselines (the same filter on
+    the same episodes, batched alike, gives the same estimates); None without ``include_kalman``."""
+    obs = cfg.observation
+    if not obs.include_kalman:
+        return None
+    if obs.tracker == "kalman":
+        return MatchTracker(DepointingKalmanFilter(scenario.motion, num_envs), scenario.noise, scenario.matcher)
+    particles = build_tracker("bayes_powers", scenario.motion, num_envs, obs.bayes_powers.model_dump(),
+                              scenario.noise, scenario.matcher.known_offset, seed=0)
+    return PowersTracker(particles, scenario.noise, scenario.matcher)
+
+
 class BatchedDepointEnv:
     """E de-pointing environments as arrays; see the module docstring for the dynamics."""
 
@@ -126,15 +145,17 @@ class BatchedDepointEnv:
         # (with step actions and a calibrated level, the classical controllers fly that formation: the
         # window is centred on the beam it is built around as well)
 
-        self._kalman = None
-        if self.cfg.observation.include_kalman:
-            self._kalman = MatchTracker(DepointingKalmanFilter(self.scenario.motion, self.num_envs),
-                                        self.scenario.noise, self.scenario.matcher)
+        self._kalman = observation_tracker(self.cfg, self.scenario, self.num_envs)
         self._base_offsets = np.zeros((self.n_uavs, self.dims))
         self._base_centre = np.zeros(self.dims)
+        self._base_rotation_deg = 0.0
         if self.cfg.is_residual():  # action.base crb, the only base formation
             self._base_offsets = crb_formation_deg(self.cfg, prior_rms_deg=0.0)
             self._base_centre = self._base_offsets.mean(axis=0)
+            # a wider or turning base (a conical scan, evaluation/bayes_scan.py) about the same centre
+            self._base_offsets = (self._base_centre
+                                  + self.cfg.action.base_radius_scale * (self._base_offsets - self._base_centre))
+            self._base_rotation_deg = self.cfg.action.base_rotation_deg_per_step
         elif self.cfg.estimator.gain_offset == "calibrated":
             self._base_centre = crb_formation_deg(self.cfg, prior_rms_deg=0.0).mean(axis=0)
         # issue 10 (env/beyond.py): a moving commanded direction, real UAVs, vehicle motion; None in the paper's
@@ -192,7 +213,7 @@ class BatchedDepointEnv:
         self.estimate = self._matcher().estimate(self.positions, powers, self._prior())
         if self._kalman is not None:
             self._kalman.reset(e)
-            self._filter_match()
+            self._filter_match(powers)
         row = self._row(powers)
         self._history = np.repeat(row[:, None, :], self.layout.history, axis=1)
         self.last_info = self._info(powers, np.zeros(e), np.zeros(e, dtype=np.int64))
@@ -206,15 +227,7 @@ class BatchedDepointEnv:
         a = np.asarray(actions, float).reshape(self.num_envs, self.n_uavs, self.dims)
         # a NaN action (an actor fed a bad observation) is no move, not a NaN position for the episode's rest
         a = np.clip(np.nan_to_num(a, nan=0.0), -1.0, 1.0)
-        if self.cfg.action.mode == "offset":
-            # the actor shapes the formation; its centre stays on the measurement (a free centre lets
-            # the matcher's window, centred on the formation, drag the estimate along: runaway)
-            res = a * self.cfg.action.offset_range_deg
-            anchor = self._kalman.prior_angle_deg if self.cfg.action.anchor == "kalman" else self.estimate
-            target = anchor[:, None, :] + self._base_offsets + res - res.mean(axis=1, keepdims=True)
-            move = np.clip(target - self.positions, -g.max_step_deg, g.max_step_deg)
-        else:
-            move = a * g.max_step_deg
+        move = self._commanded_move(a)
         moved = self.positions + move if self._beyond is None else self._beyond.move(self.positions, move)
         self.positions = np.clip(moved, -g.area_halfwidth_deg, g.area_halfwidth_deg)
         draws = self._streams.next_step()
@@ -224,7 +237,7 @@ class BatchedDepointEnv:
         powers = self._measure(draws)
         self.estimate = self._matcher().estimate(self.positions, powers, self._prior())
         if self._kalman is not None:
-            self._filter_match()
+            self._filter_match(powers)
         error = self.error_deg
         collisions = pair_collisions(self.positions, self._collision_deg)
         r = self.cfg.reward
@@ -239,7 +252,31 @@ class BatchedDepointEnv:
         self.last_info = info
         return self._history.copy(), reward, truncated, info
 
+    def base_formation_deg(self, k: int) -> np.ndarray:
+        """The base formation's offsets (N, d), degrees, from the beam it is built around, for the
+        measurement at step ``k`` (turned by ``k`` x ``action.base_rotation_deg_per_step`` about its
+        centre; zeros without ``action.base``)."""
+        if self._base_rotation_deg == 0:
+            return self._base_offsets
+        angle = np.radians(k * self._base_rotation_deg)
+        c, s = np.cos(angle), np.sin(angle)
+        return self._base_centre + (self._base_offsets - self._base_centre) @ np.array([[c, s], [-s, c]])
+
     # ------------------------------------------------------------ internals
+    def _commanded_move(self, a: np.ndarray) -> np.ndarray:
+        """The move (E, N, d), degrees, that actions ``a`` (E, N, d, in [-1, 1]) command before the physics
+        (real UAVs, the test area) has its say."""
+        g = self.cfg.geometry
+        if self.cfg.action.mode != "offset":
+            return a * g.max_step_deg
+        # the actor shapes the formation; its centre stays on the measurement (a free centre lets the
+        # matcher's window, centred on the formation, drag the estimate along: runaway)
+        res = a * self.cfg.action.offset_range_deg
+        anchor = self._kalman.prior_angle_deg if self.cfg.action.anchor == "kalman" else self.estimate
+        target = (anchor[:, None, :] + self.base_formation_deg(self._t + 1) + res
+                  - res.mean(axis=1, keepdims=True))
+        return np.clip(target - self.positions, -g.max_step_deg, g.max_step_deg)
+
     @property
     def depointing_deg(self) -> np.ndarray:
         return self.motion_state[..., 0]
@@ -294,13 +331,15 @@ class BatchedDepointEnv:
         current = None if self._beyond is None else self._beyond.evaluation_angle_deg()
         return self.scenario.evaluation_angle_deg if current is None else current
 
-    def _filter_match(self) -> None:
-        """The Kalman tracker takes this step's match, weighted by its CRB at the formation that made it."""
-        self._kalman.take(self.estimate, self.positions, self.pattern)
+    def _filter_match(self, powers: np.ndarray) -> None:
+        """The tracker takes this step: the Kalman filter the match, weighted by its CRB at the formation that
+        made it; the particle filter the powers (``observation.tracker``)."""
+        self._kalman.take(self.estimate, self.positions, self.pattern, powers)
 
     @property
     def kalman_deg(self) -> np.ndarray | None:
-        """The Kalman tracker's filtered de-pointing (E, d), degrees (``observation.include_kalman``)."""
+        """The tracker's filtered de-pointing (E, d), degrees (``observation.include_kalman``; the Kalman
+        filter's, or ``observation.tracker``'s)."""
         return None if self._kalman is None else self._kalman.angle_deg
 
     def _row(self, powers: np.ndarray) -> np.ndarray:

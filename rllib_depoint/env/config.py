@@ -59,8 +59,11 @@ from .settings import (  # noqa: F401  (re-exported)
 
 def with_step_actions(cfg: ScenarioConfig) -> ScenarioConfig:
     """The same physics with the paper's step actions: what the classical controllers (which command
-    displacements) run on beside a policy trained with another action parametrisation."""
-    return cfg.model_copy(update={"action": ActionConfig()})
+    displacements) run on beside a policy trained with another action parametrisation.  The observation's
+    tracker is the Kalman filter there: each classical controller carries its own tracker, and a policy's
+    particle filter (``observation.tracker: bayes_powers``, several ms per env step) would only slow them."""
+    observation = cfg.observation.model_copy(update={"tracker": "kalman"})
+    return cfg.model_copy(update={"action": ActionConfig(), "observation": observation})
 
 
 def load_scenario(source: str | Path | dict[str, Any] | ScenarioConfig, *, setting: str | Path | None = None,

@@ -201,6 +201,20 @@ class EstimatorConfig(StrictModel):
                                                                       "episode (gain_offset: calibrated)")
 
 
+class BayesPowersTrackerConfig(StrictModel):
+    """The particle filter on the raw powers as the observation's tracker (``observation.tracker:
+    bayes_powers``; ``physics/trackers/particle.py``); the defaults are the 2-UAV 2D unknown-level row's
+    tuned ones (docs/results/trackers/tracker_params_2d_2uav.json)."""
+
+    q_scale: Finite = Field(4.0, gt=0, le=1e4, description="process noise of its random-acceleration model "
+                                                          "over the scenario's, (0, 10000]")
+    level_memory: Finite = Field(1.0, ge=0, le=1, description="how long the unknown received level is taken "
+                                                             "to stay the same: 0 a new level every step, 1 "
+                                                             "one per episode, [0, 1]")
+    n_particles: int = Field(4000, ge=100, le=100_000, description="particles per env, 100..100000 (fewer: "
+                                                                   "faster, and lost lock more often)")
+
+
 class ObservationConfig(StrictModel):
     include_estimate: bool = Field(
         False, description="append the pattern matcher's de-pointing estimate (d columns, degrees) to every "
@@ -212,6 +226,13 @@ class ObservationConfig(StrictModel):
                            "columns, degrees; physics.kalman: the exact motion model, each match weighted by its "
                            "CRB): the classical optimum on the matches, which the GRU then refines as a "
                            "residual (needs include_estimate)")
+    tracker: Literal["kalman", "bayes_powers"] = Field(
+        "kalman", description="the tracker of include_kalman's columns and of action.anchor kalman: kalman -- "
+                              "the Kalman filter on each step's match; bayes_powers -- the particle filter on "
+                              "the raw probe powers (observation.bayes_powers; the model-based limit of the "
+                              "2-UAV 2D rows, ~4-6 ms per env step at 4000 particles)")
+    bayes_powers: BayesPowersTrackerConfig = Field(default_factory=BayesPowersTrackerConfig,
+                                                   description="the bayes_powers tracker's parameters")
 
 
 class ActionConfig(StrictModel):
@@ -235,6 +256,13 @@ class ActionConfig(StrictModel):
                              "latest per-step match; kalman -- the Kalman tracker's prediction of the "
                              "de-pointing at the next step (where the beam will be when the UAVs arrive; needs "
                              "observation.include_kalman)")
+    base_radius_scale: Finite = Field(
+        1.0, gt=0, le=10, description="action.base crb: the base formation's offsets from the beam times this, "
+                                      "(0, 10] (1: the CRB-optimal pair; a turning pair measures better wider: "
+                                      "evaluation/bayes_scan.py)")
+    base_rotation_deg_per_step: Finite = Field(
+        0.0, ge=-180, le=180, description="action.base crb, 2D: the base formation turned about the beam by this "
+                                          "many degrees per step (a conical scan; 0: fixed), [-180, 180]")
 
 
 class RewardConfig(StrictModel):
@@ -300,6 +328,17 @@ class ScenarioConfig(StrictModel):
         if self.action.base != "none" and self.action.mode != "offset":
             raise ValueError(f"action.base {self.action.base!r} is a formation for offset actions: set "
                              "action.mode: offset, or action.base: none")
+        if self.observation.tracker != "kalman" and not self.observation.include_kalman:
+            raise ValueError(f"observation.tracker {self.observation.tracker!r} is the tracker of the "
+                             "include_kalman columns: set observation.include_kalman: true (or tracker: kalman)")
+        turned = self.action.base_rotation_deg_per_step != 0 or self.action.base_radius_scale != 1
+        if turned and not self.is_residual():
+            raise ValueError("action.base_rotation_deg_per_step / base_radius_scale shape the base formation: "
+                             "set action.mode: offset and action.base: crb (or leave them at 0 / 1)")
+        if self.action.base_rotation_deg_per_step != 0 and self.geometry.dims != 2:
+            raise ValueError(f"action.base_rotation_deg_per_step {self.action.base_rotation_deg_per_step:g}: a "
+                             f"formation turns about the beam in 2D only (geometry.dims {self.geometry.dims}); "
+                             "allowed 0 in 1D")
         return self
 
     @model_validator(mode="after")

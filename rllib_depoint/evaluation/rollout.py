@@ -65,17 +65,23 @@ def run_episodes(env: BatchedDepointEnv, controller, n_episodes: int, seed: int 
     Traces (for plots and the measurement report) hold, per episode, the true and measured de-pointing
     and the UAV positions over time.  ``with_kalman`` also scores the controller's matches through a
     Kalman filter (the same one as ``KalmanController``: exact motion model, CRB variance at the positions
-    that made each match), the classical optimum a learned measurement is compared with.
+    that made each match), the classical optimum a learned measurement is compared with; where the
+    scenario's tracker is another (``observation.tracker: bayes_powers``, the particle filter on the
+    powers), that column is the env's own tracker on the controller's flight instead.
     """
     sc = env.scenario
     start = env.cfg.reward.start_step
     rmse, crb, coll, rew, traces, own, kal = [], [], [], [], [], [], []
-    kf = MatchTracker(DepointingKalmanFilter(sc.motion, env.num_envs), sc.noise, sc.matcher) if with_kalman else None
+    own_tracker = with_kalman and env.cfg.observation.include_kalman and env.cfg.observation.tracker != "kalman"
+    kf = None
+    if with_kalman and not own_tracker:
+        kf = MatchTracker(DepointingKalmanFilter(sc.motion, env.num_envs), sc.noise, sc.matcher)
 
     def filter_match(info) -> np.ndarray:
-        # env.pattern: the pattern of this step (a steered array's current steering; else the scenario's)
-        kf.take(info["estimate_deg"], info["positions_deg"], env.pattern)
-        return np.linalg.norm(kf.angle_deg - info["depointing_deg"], axis=-1)
+        if not own_tracker:
+            # env.pattern: the pattern of this step (a steered array's current steering; else the scenario's)
+            kf.take(info["estimate_deg"], info["positions_deg"], env.pattern)
+        return np.linalg.norm((env.kalman_deg if own_tracker else kf.angle_deg) - info["depointing_deg"], axis=-1)
 
     estimates = getattr(controller, "estimate_deg", None)  # a controller's own measurement, if any
     n_batches = -(-n_episodes // env.num_envs)
@@ -84,7 +90,7 @@ def run_episodes(env: BatchedDepointEnv, controller, n_episodes: int, seed: int 
         obs = env.reset(episode_seeds=seeds, positions_deg=controller.initial_positions_deg(env))
         controller.reset(env)
         errs, crbs, steps, cols, rews, own_errs, kal_errs = [], [], [], [], [], [], []
-        if kf is not None:
+        if kf is not None:  # (the env's own tracker took the reset's step already)
             kf.reset(env.num_envs)
             filter_match(env.last_info)  # the reset's match
         true_t, est_t, pos_t = [], [], []
@@ -96,7 +102,7 @@ def run_episodes(env: BatchedDepointEnv, controller, n_episodes: int, seed: int 
             rews.append(reward)
             if estimates is not None:
                 own_errs.append(np.linalg.norm(estimates(obs) - info["depointing_deg"], axis=-1))
-            if kf is not None:
+            if with_kalman:
                 kal_errs.append(filter_match(info))
             if with_crb:
                 crbs.append(sc.crb_rmse_deg(info["positions_deg"], info["depointing_deg"], env.pattern))

@@ -123,17 +123,10 @@ class ReplayEnv(BatchedDepointEnv):
         paper's physics (perfect control, at most ``max_step_deg`` per axis, inside the test area), known
         before the next measurement (``flown_deg`` is the env's own answer one step later: the tests hold
         the two equal)."""
-        g, act = self.cfg.geometry, self.cfg.action
         a = np.clip(np.nan_to_num(np.asarray(actions, float).reshape(self.num_envs, self.n_uavs, self.dims),
                                   nan=0.0), -1.0, 1.0)
-        if act.mode == "offset":
-            res = a * act.offset_range_deg
-            anchor = self._kalman.prior_angle_deg if act.anchor == "kalman" else self.estimate
-            target = anchor[:, None, :] + self._base_offsets + res - res.mean(axis=1, keepdims=True)
-            move = np.clip(target - self.positions, -g.max_step_deg, g.max_step_deg)
-        else:
-            move = a * g.max_step_deg
-        return np.clip(self.positions + move, -g.area_halfwidth_deg, g.area_halfwidth_deg)
+        half = self.cfg.geometry.area_halfwidth_deg
+        return np.clip(self.positions + self._commanded_move(a), -half, half)
 
 
 @dataclass

@@ -4,7 +4,8 @@ Every tracker has ``reset(num_envs)``, ``correct(match_deg, var_deg2)`` (take a 
 angle, degrees, with its variance, deg^2), ``predict()`` (the next step's prior), ``update`` (= ``step``:
 both), and the estimates ``angle_deg`` / ``angle_var_deg2`` (posterior) and ``prior_angle_deg`` /
 ``prior_angle_var_deg2`` (prediction), each (E, d).  ``MatchTracker`` feeds one each step's pattern match
-with its CRB variance; ``particle.PowerParticleTracker`` reads the raw probe powers instead.
+with its CRB variance; ``particle.PowerParticleTracker`` reads the raw probe powers instead (``PowersTracker``:
+the same interface as ``MatchTracker``, for the env).
 
 Files: ``models`` (linear motion models), ``kalman`` (the Kalman filter of one model), ``imm`` (the IMM
 over several), ``match`` (the match feed), ``particle`` (the Bayes filter on the powers), ``registry``
@@ -13,8 +14,8 @@ over several), ``match`` (the match feed), ``particle`` (the Bayes filter on the
 
 from .imm import IMMTracker, switching_matrix
 from .kalman import GATE_PROBABILITY, LinearKalmanTracker
-from .match import MatchTracker, match_variance_deg2
+from .match import MatchTracker, PowersTracker, match_variance_deg2
 from .models import LinearModel, constant_velocity, random_acceleration, singer
 
-__all__ = ["GATE_PROBABILITY", "IMMTracker", "LinearKalmanTracker", "LinearModel", "MatchTracker",
+__all__ = ["GATE_PROBABILITY", "IMMTracker", "LinearKalmanTracker", "LinearModel", "MatchTracker", "PowersTracker",
            "constant_velocity", "match_variance_deg2", "random_acceleration", "singer", "switching_matrix"]

@@ -44,8 +44,10 @@ class MatchTracker:
         return match_variance_deg2(self.matcher.pattern if pattern is None else pattern, self.noise, self.matcher,
                                    positions_deg, self.tracker.prior_angle_deg)
 
-    def take(self, match_deg, positions_deg, pattern: Pattern | None = None) -> np.ndarray:
-        """One step: the match (E, d), degrees, made at ``positions_deg`` (E, N, d); returns the gate flags."""
+    def take(self, match_deg, positions_deg, pattern: Pattern | None = None, powers_db=None) -> np.ndarray:
+        """One step: the match (E, d), degrees, made at ``positions_deg`` (E, N, d); returns the gate flags.
+        (``powers_db``: the step's powers, which a match-fed tracker does not read: ``PowersTracker``'s
+        signature.)"""
         return self.tracker.update(match_deg, self.variance_deg2(positions_deg, pattern))
 
     def filter_sequence(self, matches_deg, positions_deg, pattern: Pattern | None = None) -> np.ndarray:
@@ -75,3 +77,14 @@ class MatchTracker:
     @property
     def prior_angle_var_deg2(self) -> np.ndarray:
         return self.tracker.prior_angle_var_deg2
+
+
+class PowersTracker(MatchTracker):
+    """A tracker that reads each step's raw powers (``particle.PowerParticleTracker``: ``take_powers``) behind
+    ``MatchTracker``'s interface, so that the env's observation and anchor take either kind: ``take`` uses the
+    powers and the probe positions and ignores the match."""
+
+    def take(self, match_deg, positions_deg, pattern: Pattern | None = None, powers_db=None) -> None:
+        if powers_db is None:
+            raise ValueError("a powers tracker needs the step's powers (powers_db)")
+        self.tracker.take_powers(powers_db, positions_deg, self.matcher.pattern if pattern is None else pattern)
