@@ -285,3 +285,14 @@ def f():
     import rllib_depoint.h
 '''
     assert unmarked_lazy_imports(source) == [6, 14, 15]
+
+
+#: the longest a source file of the package may be (issue 23: a file past it mixes concerns; split it along its
+#: seams, as env/schema.py -> env/aut_schema.py)
+MAX_LINES = 400
+
+
+def test_no_source_file_is_longer_than_the_cap():
+    long = {str(p.relative_to(ROOT)): n for p in sorted(PKG.rglob("*.py"))
+            if (n := len(p.read_text().splitlines())) > MAX_LINES}
+    assert not long, f"source files over {MAX_LINES} lines: {long}"
