@@ -98,3 +98,20 @@ def test_what_cannot_be_flown_is_refused_naming_the_field(extra, field):
 def test_a_turning_base_in_1d_is_refused():
     with pytest.raises(UserInputError, match="allowed 0 in 1D"):
         load_scenario(CONFIGS / "parabolic_1d.yaml", setting="project", **{"action.base_rotation_deg_per_step": 5.0})
+
+
+def test_the_reproduce_row_flies_the_tuned_bayes_scan():
+    """The beyond row 2d_2uav_bscan's tracker and base are the bayes_scan record tuned on validation episodes."""
+    import json
+
+    from rllib_depoint.experiments.reproduce_rows import BAYES_SCAN_BASE, BEYOND_ROWS
+
+    tuned = json.loads((Path(__file__).resolve().parents[1] / "docs/results/trackers/tracker_params_2d_2uav.json")
+                       .read_text())["parabolic_2d"]["trackers"]["bayes_scan"]["params"]
+    assert BAYES_SCAN_BASE == {"observation.tracker": "bayes_powers",
+                               **{f"observation.bayes_powers.{k}": tuned[k] for k in FILTER},
+                               "action.base_rotation_deg_per_step": tuned["rotation_deg_per_step"],
+                               "action.base_radius_scale": tuned["radius_scale"]}
+    row = BEYOND_ROWS["2d_2uav_bscan"]
+    cfg = load_scenario(CONFIGS / f"{row.env}.yaml", setting="project", n_uavs=row.n_uavs, **row.env_overrides)
+    assert cfg.observation.tracker == "bayes_powers" and cfg.is_residual() and cfg.geometry.n_uavs == 2

@@ -121,6 +121,13 @@ ROWS = {r.key: r for r in TABLE1}
 #: under the same UAV limits) and the CRB; plus the Table I 1D dish policy, trained on the paper's perfect
 #: control, evaluated with real UAVs.  No paper figures: the paper leaves these cases as future work.
 _NAN = float("nan")
+#: the Bayes filter on the raw powers and its scan as the 2-UAV 2D row's tracker and base formation, with the
+#: parameters tuned on validation episodes (docs/results/trackers/tracker_params_2d_2uav.json, bayes_scan: q x4,
+#: one level per episode, 4000 particles, 0.2 rad per step at 3x the CRB pair's radius)
+BAYES_SCAN_BASE = {"observation.tracker": "bayes_powers", "observation.bayes_powers.q_scale": 4.0,
+                   "observation.bayes_powers.level_memory": 1.0, "observation.bayes_powers.n_particles": 4000,
+                   "action.base_rotation_deg_per_step": 11.459, "action.base_radius_scale": 3.0}
+BAYES_SCAN_GATE = {"residual_gate.episodes": 30, "residual_gate.scales": [0.0, 1.0]}
 BEYOND = [
     Row("leo_550_dish", "LEO 550 km zenith pass, 2D dish, 3 UAVs at 200 m", "leo_550_dish", "centralized", 3,
         _NAN, _NAN, _NAN, 15_000),
@@ -132,6 +139,12 @@ BEYOND = [
         "centralized", 2, _NAN, _NAN, _NAN, 15_000, eval_env="real_uav_1d"),
     Row("ship_2d", "Ship, sea state 5, 2D dish, 3 UAVs", "ship_2d", "centralized", 3, _NAN, _NAN, _NAN, 15_000),
     Row("land_1d", "Land vehicle (turns, bumps), 1D dish", "land_1d", "centralized", 2, _NAN, _NAN, _NAN, 15_000),
+    # Table I's 2D 2-UAV row with the Bayes filter on the raw powers as the policy's tracker and the conical scan
+    # as its residual's base (issue 19): BAYES_SCAN_BASE, the Table I nets; the gate on 30 validation
+    # episodes per candidate (the filter's ~4-6 ms per env step makes 200 x 3 scales x 2 starts hours)
+    Row("2d_2uav_bscan", "2D dish, 2 UAVs, unknown level: policy on the Bayes filter, scanning base", "parabolic_2d",
+        "centralized", 2, _NAN, _NAN, _NAN, STEPS_2D, overrides={**NETS, **BAYES_SCAN_GATE},
+        env_overrides=BAYES_SCAN_BASE),
 ]
 #: every condition of the beyond table starts in the CRB formation around the commanded direction: a real test
 #: forms up before the pass, and speed-limited UAVs on a moving track take much of an episode to acquire
