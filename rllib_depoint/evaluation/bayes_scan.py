@@ -8,10 +8,14 @@ restoring term.  Rotating the pair turns the blind direction round, so over a fe
 measured, as a conical scan does with one feed.  The Kalman controller's formation is the special case
 ``rotation_deg_per_step = 0``, ``radius_scale = 1``.
 
-Why a radius: the CRB pair's spacing is optimal for one step of a fixed pair; a turning pair measures every
-direction over a few steps, and on the 2-UAV 2D unknown-level row a pair 2-3x as far from the prediction
-measured better on validation episodes (docs/results/trackers.md, 2026-12-25), so the radius is tuned with
-the rotation.
+Why a radius: the commanded circle is not the flown one.  The UAVs move at most ``geometry.max_step_deg``
+per axis and step, and a pair turning 0.2 rad per step at the CRB pair's distance (0.64 deg on the 2-UAV 2D
+row) would need 0.13 deg per step: the speed-limited UAVs lag inside it (flown 0.57 deg).  Commanded 3x as
+far, they run at their limit and settle on a circle of 0.63 deg, about the CRB pair's distance, turning at
+the commanded rate (2 validation episodes, 2026-12-25:
+benchmarks/bayes_scan_flown.py, docs/results/trackers.md).  So the radius is tuned
+with the rotation (on validation episodes: 3x measured 0.0822 against 0.0987 at 1x), and what it buys is a
+pair at the CRB distance that keeps up with the turn.
 """
 
 from __future__ import annotations
