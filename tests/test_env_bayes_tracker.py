@@ -26,7 +26,7 @@ SHORT = {"episode.length": 40, "reward.start_step": 10}
 
 
 def scan_scenario(**extra):
-    return load_scenario(CONFIGS / "parabolic_2d.yaml", setting="project", n_uavs=2, **SHORT, **{
+    return load_scenario(CONFIGS / "parabolic_2d.yaml", setting="project", n_uavs=2, **{**SHORT,
         "observation.tracker": "bayes_powers", "observation.bayes_powers": FILTER,
         "action.base_rotation_deg_per_step": SCAN["rotation_deg_per_step"],
         "action.base_radius_scale": SCAN["radius_scale"], **extra})
@@ -115,3 +115,21 @@ def test_the_reproduce_row_flies_the_tuned_bayes_scan():
     row = BEYOND_ROWS["2d_2uav_bscan"]
     cfg = load_scenario(CONFIGS / f"{row.env}.yaml", setting="project", n_uavs=row.n_uavs, **row.env_overrides)
     assert cfg.observation.tracker == "bayes_powers" and cfg.is_residual() and cfg.geometry.n_uavs == 2
+
+
+def test_the_bayes_tracker_takes_powers_once_the_probes_have_formed_up():
+    """From a start far off the beam the particle filter only predicts until the probes reach the formation about
+    its prediction (then latched for the episode); a formation start measures from its first step."""
+    env = BatchedDepointEnv(scan_scenario(**{"episode.length": 80}), num_envs=2)
+    far = env.base_formation_deg(0) + np.array([4.0, -3.0])
+    env.reset(episode_seeds=np.array([int(seeds.TEST.start)] * 2),
+              positions_deg=np.stack([far, env.base_formation_deg(0)]))
+    assert env._formed.tolist() == [False, True]
+    prior_spread = np.sqrt(env._kalman.tracker.prior_angle_var_deg2[0])
+    for _ in range(10):  # on the way in: the far env's filter has not narrowed
+        env.step(np.zeros((2, 2, 2)))
+    assert not env._formed[0] and np.all(np.sqrt(env._kalman.angle_var_deg2[0]) > 0.5 * prior_spread)
+    assert np.all(np.sqrt(env._kalman.angle_var_deg2[1]) < 0.3 * prior_spread)
+    for _ in range(60):
+        env.step(np.zeros((2, 2, 2)))
+    assert env._formed.all()

@@ -213,6 +213,7 @@ class BatchedDepointEnv:
         self.estimate = self._matcher().estimate(self.positions, powers, self._prior())
         if self._kalman is not None:
             self._kalman.reset(e)
+            self._formed = np.zeros(e, bool)  # (the powers tracker's form-up latch: _formed_up)
             self._filter_match(powers)
         row = self._row(powers)
         self._history = np.repeat(row[:, None, :], self.layout.history, axis=1)
@@ -333,8 +334,26 @@ class BatchedDepointEnv:
 
     def _filter_match(self, powers: np.ndarray) -> None:
         """The tracker takes this step: the Kalman filter the match, weighted by its CRB at the formation that
-        made it; the particle filter the powers (``observation.tracker``)."""
-        self._kalman.take(self.estimate, self.positions, self.pattern, powers)
+        made it; the particle filter the powers (``observation.tracker``), once the formation has formed up."""
+        if isinstance(self._kalman, PowersTracker):
+            self._kalman.take(self.estimate, self.positions, self.pattern, powers, self._formed_up())
+        else:
+            self._kalman.take(self.estimate, self.positions, self.pattern, powers)
+
+    def _formed_up(self) -> np.ndarray:
+        """(E,) bool: whether each env's probes have formed up about the tracker's prediction (every probe
+        within the base formation's commanded radius plus one step of it), latched for the episode.
+
+        Why the particle filter waits for it: from the paper's random starts the probes cross the sidelobes
+        on their way in, where the powers are nearly flat in the de-pointing and their likelihood ripples; the
+        4000 particles collapse onto a wrong ripple and follow it (8 of 30 validation episodes lost lock,
+        1.97 deg mean, against 0.085 on the others; docs/results/policy_bayes_tracker.md).  A test engineer
+        forms up, then measures: until then the filter only predicts."""
+        radius = float(np.max(np.linalg.norm(self._base_offsets - self._base_centre, axis=-1), initial=0.0))
+        reach = radius + self.cfg.geometry.max_step_deg * np.sqrt(self.dims)
+        rel = self.positions - (self._kalman.prior_angle_deg + self._base_centre)[:, None, :]
+        self._formed |= np.all(np.linalg.norm(rel, axis=-1) <= reach, axis=1)
+        return self._formed
 
     @property
     def kalman_deg(self) -> np.ndarray | None:

@@ -84,7 +84,11 @@ class PowersTracker(MatchTracker):
     ``MatchTracker``'s interface, so that the env's observation and anchor take either kind: ``take`` uses the
     powers and the probe positions and ignores the match."""
 
-    def take(self, match_deg, positions_deg, pattern: Pattern | None = None, powers_db=None) -> None:
+    def take(self, match_deg, positions_deg, pattern: Pattern | None = None, powers_db=None,
+             active: np.ndarray | None = None) -> None:
+        """One step: the powers (E, N), dB, at ``positions_deg`` (E, N, d); ``active`` (E,): the envs whose
+        powers are taken (``PowerParticleTracker.take_powers``)."""
         if powers_db is None:
             raise ValueError("a powers tracker needs the step's powers (powers_db)")
-        self.tracker.take_powers(powers_db, positions_deg, self.matcher.pattern if pattern is None else pattern)
+        self.tracker.take_powers(powers_db, positions_deg, self.matcher.pattern if pattern is None else pattern,
+                                 active)

@@ -244,7 +244,15 @@ class PowerParticleTracker(ParticleTracker):
             self._stats = after
         return self._path_log_likelihood(after) - self._path_log_likelihood(before) + spread
 
-    def take_powers(self, powers_db, positions_deg, pattern: Pattern) -> None:
-        """One step: the powers into the weights, then the prediction for the next step."""
-        self.reweight(self.powers_log_likelihood(powers_db, positions_deg, pattern, commit=True))
+    def take_powers(self, powers_db, positions_deg, pattern: Pattern, active: np.ndarray | None = None) -> None:
+        """One step: the powers into the weights, then the prediction for the next step.  ``active`` (E,)
+        bool: the envs whose powers are taken (the others only predict: their probes are not yet where the
+        measurement is meant to be made); None: every env."""
+        if active is None or np.all(active):
+            self.reweight(self.powers_log_likelihood(powers_db, positions_deg, pattern, commit=True))
+        elif np.any(active):
+            stats = self._stats
+            ll = self.powers_log_likelihood(powers_db, positions_deg, pattern, commit=True)
+            self._stats = np.where(active[None, :, None], self._stats, stats)
+            self.reweight(np.where(active[:, None], ll, 0.0))
         self.predict()
