@@ -106,9 +106,11 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
     if cfg.is_residual():
         # the residual policy's own starting point, in its own action space and from the policy's starts: the
         # Kalman controller's formation flown from them (the paired classical controller of a random start)
-        conditions.append(Condition("formation", f"{cfg.name} zero residual ({cfg.geometry.n_uavs} UAVs, "
-                                                 f"{cfg.action.base} formation)", ZeroResidualController(starts),
-                                 env))
+        act = cfg.action
+        base = f"{act.base} formation" + (f", x{act.base_radius_scale:g} radius" if act.base_radius_scale != 1 else "") \
+            + (f", turning {act.base_rotation_deg_per_step:g} deg/step" if act.base_rotation_deg_per_step else "")
+        conditions.append(Condition("formation", f"{cfg.name} zero residual ({cfg.geometry.n_uavs} UAVs, {base})",
+                                    ZeroResidualController(starts), env))
     rows, per_episode, traces = compare(conditions, episodes, seed, record=("policy",))
     bounds = limits(base_env)
     print(format_rows(rows))
