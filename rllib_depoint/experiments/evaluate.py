@@ -109,8 +109,11 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
         act = cfg.action
         base = f"{act.base} formation" + (f", x{act.base_radius_scale:g} radius" if act.base_radius_scale != 1 else "") \
             + (f", turning {act.base_rotation_deg_per_step:g} deg/step" if act.base_rotation_deg_per_step else "")
+        # its own env: an env's tracker with random streams of its own (the particle filter's, drawn per reset)
+        # then draws for it what it drew for the policy, which stays paired with it in them too
         conditions.append(Condition("formation", f"{cfg.name} zero residual ({cfg.geometry.n_uavs} UAVs, {base})",
-                                    ZeroResidualController(starts), env))
+                                    ZeroResidualController(starts),
+                                    BatchedDepointEnv(cfg, num_envs=env.num_envs, seed=seed)))
     rows, per_episode, traces = compare(conditions, episodes, seed, record=("policy",))
     bounds = limits(base_env)
     print(format_rows(rows))

@@ -98,14 +98,16 @@ def score_scales(policy, scenario, scales, episodes: int, num_envs: int = 100, s
     if start not in STARTS:
         raise UserInputError(f"start {start!r}: allowed {', '.join(STARTS)}")
     first = int(seeds.VALIDATION.seeds(episodes, offset)[0])
-    env = BatchedDepointEnv(scenario, num_envs=min(num_envs, episodes), seed=first)
-    starts = centred_formation_deg(env) if start == "formation" else None  # None: random, as in training
     candidates, own, match = [], [], []
     trained = policy.residual_scale, policy.estimate_scale
     try:
         policy.estimate_scale = 1.0
         for s in sorted({float(x) for x in scales}):
             policy.residual_scale = s
+            # a fresh env per candidate: a tracker with random streams of its own (the particle filter's,
+            # drawn per reset) then draws the same ones for every candidate, which stay paired in them too
+            env = BatchedDepointEnv(scenario, num_envs=min(num_envs, episodes), seed=first)
+            starts = centred_formation_deg(env) if start == "formation" else None  # None: random, as trained
             stats = run_episodes(env, PolicyController(policy, starts), episodes, seed=first, with_crb=False,
                                  with_kalman=True)
             for m, score in (("kalman", stats.kalman_rmse_deg), ("gru", stats.own_rmse_deg)):
