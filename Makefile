@@ -22,9 +22,13 @@ demo: $(STAMP)
 # two tiers (CONTRIBUTING.md): test-fast = unit tests (-m "not system"); test = the fast tier, then the
 # system tests (Ray, trainings, subprocesses)
 PYTEST := $(BIN)/python -m pytest -q -p no:cacheprovider
+# the fast tier runs on TEST_WORKERS processes (pytest-xdist; 2: this project's boxes have 2 cores; 761 tests in
+# 198 s against 431 s in one, 2026-12-25); the system tier in one (its Ray sessions and subprocess trainings
+# take the cores themselves)
+TEST_WORKERS ?= 2
 
 test-fast: $(STAMP)
-	$(PYTEST) -m "not system" tests
+	$(PYTEST) -n $(TEST_WORKERS) -m "not system" tests
 
 test: test-fast
 	$(PYTEST) -m system tests

@@ -258,8 +258,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--learned-filter", default=None, metavar="DIR",
                    help="a depoint filter train --out folder scored as a column on the same episodes, flown in "
                         "its base's formation; its learned output used only if its validation episodes say it "
-                        "beats its base by more than the paired SE (else the base is reported; "
-                        "<DIR>/gate_validation.json)")
+                        "beats its base by more than the paired SE, with and without its most favourable "
+                        "episode (else the base is reported; <DIR>/gate_validation.json)")
     e.add_argument("--start", choices=["random", "formation"], default="random",
                    help="where the policy's UAVs start: random (the paper's, default) or formation (in the "
                         "classical controllers' CRB formation on the nominal direction, where they start); "
