@@ -119,8 +119,10 @@ def test_train_and_evaluate_in_the_project_setting(tiny_run, tmp_path):
     # (test_config_cli: every command defaults to it); evaluate writes into the run: a copy of it
     run = Path(shutil.copytree(tiny_run, tmp_path / "project", symlinks=True))
     scenario = json.loads((run / "config.json").read_text())["scenario"]
-    assert scenario["action"] == {"mode": "offset", "offset_range_deg": 0.5, "base": "crb", "anchor": "kalman"}
-    assert scenario["observation"] == {"include_estimate": True, "include_kalman": True}
+    assert scenario["action"] == {"mode": "offset", "offset_range_deg": 0.5, "base": "crb", "anchor": "kalman",
+                                  "base_radius_scale": 1.0, "base_rotation_deg_per_step": 0.0}
+    assert scenario["observation"] == {"include_estimate": True, "include_kalman": True, "tracker": "kalman",
+                                       "bayes_powers": {"q_scale": 4.0, "level_memory": 1.0, "n_particles": 4000}}
     assert main(["evaluate", str(run), "--episodes", "4", "--baselines", "static"]) == 0
     summary = {r["controller"]: r for r in json.loads((run / "eval" / "summary.json").read_text())}
     # the residual policy's starting point (the formation) is scored too
