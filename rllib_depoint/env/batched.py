@@ -152,9 +152,11 @@ class BatchedDepointEnv:
         if self.cfg.is_residual():  # action.base crb, the only base formation
             self._base_offsets = crb_formation_deg(self.cfg, prior_rms_deg=0.0)
             self._base_centre = self._base_offsets.mean(axis=0)
-            # a wider or turning base (a conical scan, evaluation/bayes_scan.py) about the same centre
-            self._base_offsets = (self._base_centre
-                                  + self.cfg.action.base_radius_scale * (self._base_offsets - self._base_centre))
+            # a wider or turning base (a conical scan, evaluation/bayes_scan.py) about the same centre (at scale 1
+            # the offsets are kept as computed, bit for bit)
+            if self.cfg.action.base_radius_scale != 1.0:
+                self._base_offsets = (self._base_centre + self.cfg.action.base_radius_scale
+                                      * (self._base_offsets - self._base_centre))
             self._base_rotation_deg = self.cfg.action.base_rotation_deg_per_step
         elif self.cfg.estimator.gain_offset == "calibrated":
             self._base_centre = crb_formation_deg(self.cfg, prior_rms_deg=0.0).mean(axis=0)
