@@ -108,6 +108,13 @@ def pair_collisions(positions_deg: np.ndarray, distance_deg: float) -> np.ndarra
     return (dist[:, iu[0], iu[1]] < distance_deg).sum(axis=1)
 
 
+def rotated(offsets_deg: np.ndarray, angle_deg: float) -> np.ndarray:
+    """The formation offsets (N, 2), degrees, rotated by ``angle_deg`` about the origin (the base formation's
+    turn, and ``evaluation.bayes_scan``'s)."""
+    c, s = np.cos(np.radians(angle_deg)), np.sin(np.radians(angle_deg))
+    return offsets_deg @ np.array([[c, s], [-s, c]])
+
+
 def observation_tracker(cfg: ScenarioConfig, scenario: Scenario, num_envs: int) -> MatchTracker | None:
     """The tracker of the observation's ``include_kalman`` columns and of ``action.anchor: kalman``: the
     Kalman filter on the match, or (``observation.tracker: bayes_powers``) the particle filter on the raw
@@ -261,9 +268,7 @@ class BatchedDepointEnv:
         centre; zeros without ``action.base``)."""
         if self._base_rotation_deg == 0:
             return self._base_offsets
-        angle = np.radians(k * self._base_rotation_deg)
-        c, s = np.cos(angle), np.sin(angle)
-        return self._base_centre + (self._base_offsets - self._base_centre) @ np.array([[c, s], [-s, c]])
+        return self._base_centre + rotated(self._base_offsets - self._base_centre, k * self._base_rotation_deg)
 
     # ------------------------------------------------------------ internals
     def _commanded_move(self, a: np.ndarray) -> np.ndarray:

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..env.batched import BatchedDepointEnv
+from ..env.batched import BatchedDepointEnv, rotated  # noqa: F401  (rotated: re-exported)
 from ..env.config import ScenarioConfig
 from .tracker_controller import TrackerController
 
@@ -74,12 +74,6 @@ def scan_controller(env: BatchedDepointEnv, params: dict) -> ScanningBayesContro
     """The scanning controller of a bayes_scan parameter record (``scan_candidates``)."""
     p, rate, radius = split_scan_params(params)
     return ScanningBayesController(env, p, rotation_deg_per_step=rate, radius_scale=radius)
-
-
-def rotated(offsets_deg: np.ndarray, angle_deg: float) -> np.ndarray:
-    """The formation offsets (N, 2), degrees, rotated by ``angle_deg`` about their centre (the origin)."""
-    c, s = np.cos(np.radians(angle_deg)), np.sin(np.radians(angle_deg))
-    return offsets_deg @ np.array([[c, s], [-s, c]])
 
 
 class ScanningBayesController(TrackerController):
