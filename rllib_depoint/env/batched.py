@@ -363,6 +363,12 @@ class BatchedDepointEnv:
         return self._formed
 
     @property
+    def tracker_kind(self) -> str | None:
+        """The env's own tracker (``observation.tracker``: kalman or bayes_powers); None without
+        ``observation.include_kalman``."""
+        return None if self._kalman is None else self.cfg.observation.tracker
+
+    @property
     def kalman_deg(self) -> np.ndarray | None:
         """The tracker's filtered de-pointing (E, d), degrees (``observation.include_kalman``; the Kalman
         filter's, or ``observation.tracker``'s)."""

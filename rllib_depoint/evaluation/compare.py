@@ -58,9 +58,8 @@ def compare(conditions: list[Condition], episodes: int, seed: int, record: tuple
             per_episode[key] = stats.own_rmse_deg
         if stats.kalman_rmse_deg is not None:
             key = f"{c.key}_kalman"
-            obs = c.env.cfg.observation
             # (run_episodes' tracker column: the env's own tracker where it is not the Kalman filter)
-            tracker = ("Bayes filter on its powers" if obs.include_kalman and obs.tracker == "bayes_powers"
+            tracker = ("Bayes filter on its powers" if c.env.tracker_kind == "bayes_powers"
                        else "Kalman filter on its match")
             rows.append(_scored(row, "kalman", key, f"{c.label}, {tracker}"))
             per_episode[key] = stats.kalman_rmse_deg

@@ -72,7 +72,7 @@ def run_episodes(env: BatchedDepointEnv, controller, n_episodes: int, seed: int 
     sc = env.scenario
     start = env.cfg.reward.start_step
     rmse, crb, coll, rew, traces, own, kal = [], [], [], [], [], [], []
-    own_tracker = with_kalman and env.cfg.observation.include_kalman and env.cfg.observation.tracker != "kalman"
+    own_tracker = with_kalman and env.tracker_kind not in (None, "kalman")
     kf = None
     if with_kalman and not own_tracker:
         kf = MatchTracker(DepointingKalmanFilter(sc.motion, env.num_envs), sc.noise, sc.matcher)
