@@ -189,8 +189,8 @@ class ActionConfig(StrictModel):
                              "observation.include_kalman)")
     base_radius_scale: Finite = Field(
         1.0, gt=0, le=10, description="action.base crb: the base formation's offsets from the beam times this, "
-                                      "(0, 10] (1: the CRB-optimal pair; a turning pair measures better wider: "
-                                      "evaluation/bayes_scan.py)")
+                                      "(0, 10] (1: the CRB-optimal pair; a turning pair commanded wider keeps up with "
+                                      "its turn at the UAVs' speed limit: evaluation/bayes_scan.py)")
     base_rotation_deg_per_step: Finite = Field(
         0.0, ge=-180, le=180, description="action.base crb, 2D: the base formation turned about the beam by this "
                                           "many degrees per step (a conical scan; 0: fixed), [-180, 180]")

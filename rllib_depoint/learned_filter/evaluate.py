@@ -42,8 +42,9 @@ def beats(a: np.ndarray, b: np.ndarray) -> dict:
     Why the second test: a particle filter that loses lock once in a validation set (a 7 deg episode among
     0.08 deg ones) gives any correction that softens that one episode a mean gain about one SE large, as
     that one difference also sets the SE; such a gain does not carry over to other episodes (the filter's
-    lock losses are rare and fall elsewhere), and on the 2-UAV 2D row it chose a filter 6-7 % worse on
-    the test episodes.  A real gain survives losing any single episode."""
+    lock losses are rare and fall elsewhere: on the 2-UAV 2D row such filters were 6-7 % worse on the test
+    episodes, and only the other episodes' noise kept the one-SE rule from taking them).  A real gain
+    survives losing any single episode."""
     diff = np.asarray(a, float) - np.asarray(b, float)
     whole = paired(a, b)
     rest = np.delete(diff, int(np.argmin(diff))) if diff.size > 2 else diff
