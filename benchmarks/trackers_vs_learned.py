@@ -43,6 +43,8 @@ class Row:
     learned_source: str
     docs_kalman_deg: float
     overrides: dict = field(default_factory=dict)
+    #: the Bayes filter's particles at test where its default (1000) is too few for the row's state (2D)
+    bayes_particles: int | None = None
 
 
 ROWS = {
@@ -63,6 +65,18 @@ ROWS = {
     "2d_2uav_cal": Row("2D dish, 2 UAVs, calibrated level (Table I 2D 2UAVs, calibrated)", "parabolic_2d", 2,
                        0.0555, "table1.md, GRU, formation starts, 3 seeds x 200 test episodes", 0.0555,
                        {"estimator.gain_offset": "calibrated"}),
+    # the Table I rows whose one-step match is already well determined (2 probes in 1D, 3-4 in 2D): the
+    # learned figures are table1.md's formation starts, where every seed's gate kept the Kalman controller
+    "1d_parabolic": Row("1D dish, 2 UAVs (Table I 1D UAVs, Parabolic)", "parabolic_1d", 2, 0.0226,
+                        "table1.md, gated policy, formation starts, 3 seeds x 200 test episodes", 0.0226),
+    "1d_ula": Row("1D ULA, 2 UAVs (Table I 1D UAVs ULA)", "ula_1d", 2, 0.0388,
+                  "table1.md, gated policy, formation starts, 3 seeds x 200 test episodes", 0.0388),
+    "2d_3uav": Row("2D dish, 3 UAVs (Table I 2D 3UAVs, also its no-Δθ and Dec* rows)", "parabolic_2d", 3, 0.0359,
+                   "table1.md, gated policy, formation starts, 3 seeds x 200 test episodes", 0.0359,
+                   bayes_particles=4000),
+    "2d_4uav": Row("2D dish, 4 UAVs (Table I 2D 4UAVs, also its Dec* rows)", "parabolic_2d", 4, 0.0322,
+                   "table1.md, gated policy, formation starts, 3 seeds x 200 test episodes", 0.0322,
+                   bayes_particles=4000),
 }
 
 
@@ -70,7 +84,8 @@ ROWS = {
 #: dynamics; for the ambiguous 2D row the particle filter on the raw powers already there
 #: (2d_2uav: the Bayes filter in the scanning formation, benchmarks/bayes_powers_2d.py, a specialist row)
 LIMIT_OF = {"land_1d": "vehicle_imm", "ship_2d": "ship_oscillators", "2d_2uav": "bayes_scan",
-            "2d_2uav_cal": "bayes_powers"}
+            "2d_2uav_cal": "bayes_powers", "1d_parabolic": "bayes_powers", "1d_ula": "bayes_powers",
+            "2d_3uav": "bayes_powers", "2d_4uav": "bayes_powers"}
 
 
 #: rows flown in another formation than the Kalman controller's (scored by benchmarks/bayes_powers_2d.py)
@@ -102,6 +117,8 @@ def test(key: str, trackers, episodes: int, out: Path) -> None:
         elif name != "kalman" and name not in params:
             print(f"{key}: {name} has no tuned parameters (run --stage tune first)")
             continue
+        if name == "bayes_powers" and ROWS[key].bayes_particles:  # tuned at 1000, scored at the row's count
+            params[name] = {**params[name], "n_particles": ROWS[key].bayes_particles}
         t = time.time()
         rmse = score_tracker(cfg, name, params.get(name), episodes, split="test")
         wall = time.time() - t

@@ -2,26 +2,31 @@
 # state s_i (plus the shared estimate rate), a_i = mu_i(s_i); one shared team critic on the joint state.
 name: ctde_local
 structure: ctde_local
-td3:            # Fujimoto et al. 2018 defaults
+td3:            # Fujimoto et al. 2018 defaults (the code's, PolicyConfig), but for the nets and the update ratio:
+                # this project's setting since 2026-12-25 (issue 20; docs/results/defaults_validation.md)
   gamma: 0.99
   tau: 0.005
   actor_lr: 3.0e-4
   critic_lr: 3.0e-4
   batch_size: 256
-  hidden: [256, 256]  # Fujimoto's; as accurate here at 64-64, 2.5x faster (docs/results/sweeps.md): --set 'td3.hidden=[64, 64]'
+  # 64-64: as accurate as Fujimoto's 256-256 here (docs/results/sweeps.md) and 2.5x faster; Fujimoto's:
+  # --set 'td3.hidden=[256, 256]' --set estimator.hidden=64 --set td3.updates_per_env_step=1.0
+  # --set env_runners.num_envs_per_env_runner=1 (what Fig. 4 trains: reproduce_rows.FIG4_PINS)
+  hidden: [64, 64]
   policy_delay: 2
   target_noise: 0.2
   target_noise_clip: 0.5
   exploration_noise: 0.1
   warmup_steps: 5000
-  # RLlib training_intensity. 1.0 (Fujimoto's) at these 256-256 nets. The Table I rows (64-64) train 0.25 with
-  # 4 envs per runner since 2026-12-25, at 1.9-2.2x the env steps/s and the same or better validation RMSE once
-  # the GRU's cadence was fixed (docs/results/defaults_validation.md); not yet validated at 256-256
-  updates_per_env_step: 1.0
+  # RLlib training_intensity (Fujimoto's: 1.0). A quarter update per env step with 4 envs per runner: on the
+  # demo row the gate's 200 validation episodes measure the same (0.02265 / 0.02265 deg, seeds 0-1) in 4.2-5.6x
+  # less training time; on the Table I rows the same or better (defaults_validation.md), but the calibrated
+  # 2D 2-UAV row, which keeps 1.0 and 1 env (reproduce_rows.OLD_TD3_SETTING)
+  updates_per_env_step: 0.25
   buffer_capacity: 1000000
 estimator:      # GRU de-pointing estimator (paper III-C, Fig. 3)
   kind: gru
-  hidden: 64
+  hidden: 32              # the code's default (and Fig. 4's) 64; 32 beside the 64-64 nets (reproduce_rows.NETS)
   num_layers: 1
   lr: 1.0e-3
   use_rate: true
@@ -31,7 +36,8 @@ estimator:      # GRU de-pointing estimator (paper III-C, Fig. 3)
   batch_size: 256
   gate: true              # a trained GRU acts only once it measures a fresh episode better
 env_runners:    # sampling (RLlib's env_runners naming)
-  num_envs_per_env_runner: 1  # envs stepped together per EnvRunner (batched actor call); 4: see updates_per_env_step
+  num_envs_per_env_runner: 4  # envs stepped together per EnvRunner (batched actor call); one training iteration
+                              # is one episode of each, so a budget of env steps rounds up to 4 episodes
 residual_gate:  # after training: the residual formation's scale, chosen on validation episodes (offset actions)
   enabled: true
   episodes: 200           # per candidate scale and start protocol (random, formation)

@@ -28,6 +28,7 @@ import tempfile
 from pathlib import Path
 
 import pytest
+from tiny import short_env
 
 # the checkpoint-signing key (experiments/manifest_checks.py: $XDG_CONFIG_HOME/rllib-depoint/) of the
 # suite's trainings lives in a folder of the session's own, not in the user's ~/.config; set before any
@@ -39,9 +40,10 @@ ROOT = Path(__file__).resolve().parent.parent
 SYSTEM_FIXTURES = {"ray_session", "tiny_run"}
 FAST_LIMIT_S = 10.0
 
-# what tiny_run trains: small nets, short warm-up, a 4-episode residual gate (the gate has its own tests)
+# what tiny_run trains: small nets, short warm-up, a 4-episode residual gate (the gate has its own tests), one env
+# per runner (an iteration is one episode); the GRU's 20 epochs and the YAML's update ratio as shipped
 TINY_TRAIN = ["--set", "td3.warmup_steps=200", "--set", "td3.hidden=[32, 32]", "--set", "estimator.hidden=16",
-              "--set", "residual_gate.episodes=4"]
+              "--set", "residual_gate.episodes=4", "--set", "env_runners.num_envs_per_env_runner=1"]
 TINY_RUN_STEPS = 400
 
 
@@ -88,9 +90,7 @@ def ray_session():
 
 def short_scenario(folder: Path, length: int = 200) -> Path:
     """env/parabolic_1d.yaml with ``length``-step episodes (the tiny trainings' scenario)."""
-    path = folder / "short.yaml"
-    path.write_text((ROOT / "env" / "parabolic_1d.yaml").read_text().replace("length: 1000", f"length: {length}"))
-    return path
+    return Path(short_env(folder, length))
 
 
 def _tree(folder: Path) -> dict[str, tuple[int, int]]:

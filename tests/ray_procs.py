@@ -22,22 +22,9 @@ import time
 from pathlib import Path
 
 import psutil
+from tiny import POLICY, TINY, short_env  # noqa: F401  (re-exported: the fault and security tests take them from here)
 
 ROOT = Path(__file__).resolve().parents[1]
-POLICY = str(ROOT / "policies" / "centralized.yaml")
-# the gate has its own tests (test_residual_gate.py); a quarter TD3 update per env step and 2 GRU epochs:
-# these trainings test plumbing (resume, faults, sockets, jobs), not learning
-TINY = ["--set", "td3.warmup_steps=200", "--set", "td3.hidden=[32, 32]", "--set", "estimator.hidden=16",
-        "--set", "residual_gate.episodes=4", "--set", "td3.updates_per_env_step=0.25", "--set", "estimator.epochs=2"]
-
-
-def short_env(folder: Path, length: int = 200) -> str:
-    text = (ROOT / "env" / "parabolic_1d.yaml").read_text().replace("length: 1000", f"length: {length}")
-    p = folder / "short.yaml"
-    p.write_text(text)
-    return str(p)
-
-
 def is_loopback(ip: str) -> bool:
     addr = ipaddress.ip_address(ip.split("%", 1)[0])
     if isinstance(addr, ipaddress.IPv6Address) and addr.ipv4_mapped is not None:

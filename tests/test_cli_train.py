@@ -9,28 +9,14 @@ from pathlib import Path
 
 import pytest
 from mlflow_store import sqlite_store
+from tiny import POLICY, TINY, short_env
 
 from rllib_depoint.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = str(ROOT / "env" / "parabolic_1d.yaml")
-POLICY = str(ROOT / "policies" / "centralized.yaml")
-# tiny and fast: short episodes, small nets, short warm-up
-# the gate has its own tests (test_residual_gate.py); a quarter TD3 update per env step and 2 GRU epochs:
-# these trainings test plumbing (resume, faults, sockets, jobs), not learning
-TINY = ["--set", "td3.warmup_steps=200", "--set", "td3.hidden=[32, 32]", "--set", "estimator.hidden=16",
-        "--set", "residual_gate.episodes=4", "--set", "td3.updates_per_env_step=0.25", "--set", "estimator.epochs=2"]
-
-
-def _short_env(tmp_path: Path) -> str:
-    text = Path(ENV).read_text().replace("length: 1000", "length: 200")
-    p = tmp_path / "short.yaml"
-    p.write_text(text)
-    return str(p)
-
-
 def test_train_evaluate_resume(tmp_path, ray_session, monkeypatch):
-    env = _short_env(tmp_path)
+    env = short_env(tmp_path)
     monkeypatch.chdir(tmp_path)
     run = Path("run")  # relative, as a user types it (RLlib's save_to_path needs it made absolute)
     uri = sqlite_store(tmp_path / "mlflow.db")

@@ -21,6 +21,8 @@ from rllib_depoint.env.config import (
     load_setting,
 )
 from rllib_depoint.errors import ConfigError
+from rllib_depoint.experiments.reproduce_rows import FIG4_PINS as FUJIMOTO
+from rllib_depoint.experiments.reproduce_rows import NETS
 from rllib_depoint.policies import PolicyConfig, load_policy_config, make_algorithm_config
 from rllib_depoint.policies.algorithm import TD3Config
 from rllib_depoint.policies.config import EstimatorSettings, TD3Settings, td3_training_fields
@@ -53,8 +55,10 @@ SCENARIO_OVERRIDES = {
     "land_1d": {"name": "land_1d", "estimator.matcher": "grid", "motion.axis": "cross_elevation", "motion.loop.order": 1, "motion.loop.bandwidth_hz": 3.0,
                 "motion.bump_amplitude_deg": 0.8},
 }
-POLICY_OVERRIDES = {"centralized": {"name": "centralized"},  # the default structure
-                    **{name: {"name": name, "structure": name} for name in ("ctde_joint", "ctde_local")}}
+#: the policy YAMLs ship this project's nets and update ratio (reproduce_rows.NETS, what Table I trains; the code
+#: keeps Fujimoto's as its defaults) and nothing else that differs from the code
+POLICY_OVERRIDES = {"centralized": {"name": "centralized", **NETS},  # the default structure
+                    **{name: {"name": name, "structure": name, **NETS} for name in ("ctde_joint", "ctde_local")}}
 AUT_DEFAULTS = {"parabolic": ParabolicAUT, "ula": ULAAUT, "ura": URAAUT}
 
 
@@ -132,10 +136,18 @@ TD3_ATTRIBUTES = ["gamma", "tau", "actor_lr", "critic_lr", "train_batch_size_per
 
 
 def test_default_policy_builds_exactly_td3config_defaults():
-    built = make_algorithm_config(ROOT / "env" / "parabolic_1d.yaml", ROOT / "policies" / "centralized.yaml")
+    built = make_algorithm_config(ROOT / "env" / "parabolic_1d.yaml", ROOT / "policies" / "centralized.yaml",
+                                  **FUJIMOTO)
     default = TD3Config()
     for attr in TD3_ATTRIBUTES:
         assert getattr(built, attr) == getattr(default, attr), attr
+    # as shipped it differs in the nets and the update ratio alone (POLICY_OVERRIDES)
+    shipped = make_algorithm_config(ROOT / "env" / "parabolic_1d.yaml", ROOT / "policies" / "centralized.yaml")
+    assert [a for a in TD3_ATTRIBUTES if getattr(shipped, a) != getattr(default, a)] == [
+        "hidden", "updates_per_env_step", "estimator_config"]
+    assert (shipped.hidden, shipped.updates_per_env_step, shipped.estimator_config["hidden"]) == (
+        NETS["td3.hidden"], NETS["td3.updates_per_env_step"], NETS["estimator.hidden"])
+    assert shipped.num_envs_per_env_runner == NETS["env_runners.num_envs_per_env_runner"]
     # every TD3/GRU field of the schema reaches a TD3Config attribute, none is left out of the comparison
     assert set(td3_training_fields()) | {"structure", "metrics_start_step"} == set(TD3_ATTRIBUTES)
     assert default.estimator_config == EstimatorSettings().model_dump()

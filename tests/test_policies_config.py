@@ -4,6 +4,7 @@ each structure (no Ray needed: specs are only built, not run)."""
 import pytest
 
 from rllib_depoint.errors import ConfigError
+from rllib_depoint.experiments.reproduce_rows import NETS
 from rllib_depoint.policies import PolicyConfig, load_policy_config, make_algorithm_config
 from rllib_depoint.policies.rl_modules import TD3ActorRLModule, TD3TorchRLModule, TeamCriticRLModule
 
@@ -15,11 +16,18 @@ def test_shipped_yaml_validates_with_fujimoto_defaults(name):
     cfg = load_policy_config(f"policies/{name}.yaml")
     assert cfg.structure == name
     t = cfg.td3
-    assert (t.gamma, t.tau, t.actor_lr, t.critic_lr, t.batch_size, t.hidden) == (0.99, 0.005, 3e-4, 3e-4, 256, [256, 256])
+    assert (t.gamma, t.tau, t.actor_lr, t.critic_lr, t.batch_size) == (0.99, 0.005, 3e-4, 3e-4, 256)
     assert (t.policy_delay, t.target_noise, t.target_noise_clip, t.exploration_noise) == (2, 0.2, 0.5, 0.1)
-    assert t.updates_per_env_step == 1.0
     assert cfg.estimator.kind == "gru" and cfg.estimator.use_rate and cfg.estimator.train_every == "episode"
-    assert PolicyConfig().td3 == t  # the YAMLs spell out the code defaults
+    # the code keeps Fujimoto's nets and ratio (sfujim/TD3's keyword defaults); the YAMLs ship this project's
+    # faster setting, the one Table I trains (reproduce_rows.NETS), and differ from the code in nothing else
+    assert load_policy_config(f"policies/{name}.yaml", **NETS) == cfg  # it already says NETS
+    code = PolicyConfig(structure=name, name=name)
+    assert (code.td3.hidden, code.estimator.hidden, code.td3.updates_per_env_step,
+            code.env_runners.num_envs_per_env_runner) == ([256, 256], 64, 1.0, 1)
+    differs = {f"{section}.{k}" for section in ("td3", "estimator", "env_runners")
+               for k, v in getattr(cfg, section).model_dump().items() if getattr(getattr(code, section), k) != v}
+    assert differs == set(NETS), differs
 
 
 def test_bad_fields_name_the_field():

@@ -27,18 +27,13 @@ from pathlib import Path
 import psutil
 import pytest
 from mlflow_store import sqlite_store
+from tiny import TINY, short_env
 
 pytestmark = pytest.mark.system  # a Ray head of its own and a submitted job
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent  # the venv's bin: ray, depoint, python
 ENV = ROOT / "env" / "parabolic_1d.yaml"
-# the gate has its own tests (test_residual_gate.py); a quarter TD3 update per env step and 2 GRU epochs:
-# these trainings test plumbing (resume, faults, sockets, jobs), not learning
-TINY = ["--set", "td3.warmup_steps=200", "--set", "td3.hidden=[32, 32]", "--set", "estimator.hidden=16",
-        "--set", "residual_gate.episodes=4", "--set", "td3.updates_per_env_step=0.25", "--set", "estimator.epochs=2"]
-
-
 def _free_ports(n: int) -> list[int]:
     """n distinct free ports (all held open until each is known, so none is handed out twice)."""
     socks = [socket.socket() for _ in range(n)]
@@ -153,15 +148,6 @@ def ray_head(tmp_path):
         shutil.rmtree(temp_dir, ignore_errors=True)
 
 
-def _short_env(tmp_path: Path) -> Path:
-    # as tests/test_cli_train.py::_short_env: 200-step episodes instead of 1000
-    text = ENV.read_text()
-    assert "length: 1000" in text
-    p = tmp_path / "short.yaml"
-    p.write_text(text.replace("length: 1000", "length: 200"))
-    return p
-
-
 def test_train_submitted_as_a_ray_job(tmp_path, ray_head):
     from mlflow.tracking import MlflowClient
     from ray.job_submission import JobStatus, JobSubmissionClient
@@ -175,7 +161,7 @@ def test_train_submitted_as_a_ray_job(tmp_path, ray_head):
     with pytest.raises(Exception, match="(?i)auth|token|401|403"):
         JobSubmissionClient(f"http://127.0.0.1:{dashboard_port}", headers={"Authorization": "Bearer wrong"}).list_jobs()
 
-    env = _short_env(tmp_path)
+    env = short_env(tmp_path)
     run = tmp_path / "run"
     uri = sqlite_store(tmp_path / "mlflow.db")
     # README's command: `ray job submit --address ... --working-dir . -- depoint train ...`, from the

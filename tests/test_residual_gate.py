@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from tiny import short_env
 
 from rllib_depoint.cli import main
 from rllib_depoint.env import BatchedDepointEnv, load_scenario
@@ -29,17 +30,11 @@ ROOT = Path(__file__).resolve().parents[1]
 POLICY = str(ROOT / "policies" / "centralized.yaml")
 
 
-def _short_env(folder: Path) -> str:
-    p = folder / "short.yaml"
-    p.write_text((ROOT / "env" / "parabolic_1d.yaml").read_text().replace("length: 1000", "length: 200"))
-    return str(p)
-
-
 @pytest.fixture(scope="module")
 def random_residual_policy(ray_session, tmp_path_factory):
     """A no-GRU policy in the project setting whose actor has random weights: a residual that only hurts."""
     folder = tmp_path_factory.mktemp("gate") / "policy"
-    scen = load_scenario(_short_env(folder.parent), **SETTINGS["project"])
+    scen = load_scenario(short_env(folder.parent), **SETTINGS["project"])
     algo = make_algorithm_config(scen, POLICY, seed=3, env_steps_per_iteration=200, **{
         "td3.hidden": [16], "td3.warmup_steps": 100, "estimator.kind": "none"}).build_algo()
     try:
@@ -222,7 +217,7 @@ def test_gate_refuses_a_run_without_a_residual_formation(tmp_path, capsys):
     setting's config and an unread checkpoint is all it needs (no training)."""
     run = tmp_path / "paper"
     run.mkdir()
-    scen = load_scenario(_short_env(tmp_path), **SETTINGS["paper"])
+    scen = load_scenario(short_env(tmp_path), **SETTINGS["paper"])
     (run / "config.json").write_text(json.dumps({
         "scenario": scen.model_dump(mode="json"), "policy": load_policy_config(POLICY).model_dump(mode="json"),
         "seed": 0, "steps": 300}))

@@ -19,6 +19,7 @@ import pytest
 import torch
 import yaml
 from mlflow_store import sqlite_store
+from tiny import short_env
 
 from rllib_depoint.cli import main
 from rllib_depoint.policies.config import load_policy_config
@@ -27,13 +28,6 @@ ROOT = Path(__file__).resolve().parents[1]
 POLICY = str(ROOT / "policies" / "centralized.yaml")
 METRIC = "evaluation/validation_rmse_deg"
 SHIPPED_POLICY = load_policy_config(POLICY)  # the defaults trial's values
-
-
-def _short_env(folder: Path) -> str:
-    text = (ROOT / "env" / "parabolic_1d.yaml").read_text().replace("length: 1000", "length: 200")
-    p = folder / "short.yaml"
-    p.write_text(text)
-    return str(p)
 
 
 def _with(values: list, *more) -> list:
@@ -46,15 +40,17 @@ def _sweep_yaml(folder: Path, trials: int = 3, iterations: int = 3, **extra) -> 
     """A tiny sweep: 200-step episodes, tiny nets, 200 warm-up steps, 200 env steps per Tune iteration."""
     data = {
         "name": "tiny",
-        "scenario": _short_env(folder),
+        "scenario": short_env(folder),
         "policy": POLICY,
         "setting": "project",
         "n_uavs": 2,
         # a quarter TD3 update per env step and 2 GRU epochs: what is tested is the sweep's machinery, not
         # how well its trials learn (the defaults trial's 256-256 nets made the most of this test's time); a
-        # 4-episode residual gate for the best trial's train command (the gate has its own tests)
+        # 4-episode residual gate for the best trial's train command (the gate has its own tests); one env per
+        # runner, so that a Tune iteration is the budget's 200 env steps (the shipped 4 would sample 4 episodes)
         "fixed": {"policy": {"td3.warmup_steps": 200, "td3.batch_size": 64, "td3.updates_per_env_step": 0.25,
-                             "estimator.epochs": 2, "residual_gate.episodes": 4}, "scenario": {}},
+                             "estimator.epochs": 2, "residual_gate.episodes": 4,
+                             "env_runners.num_envs_per_env_runner": 1}, "scenario": {}},
         "budget": {"steps_per_trial": 200 * iterations, "report_every_steps": 200, "grace_period_steps": 400,
                    "reduction_factor": 2},
         "trials": trials,

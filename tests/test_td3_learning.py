@@ -12,11 +12,17 @@ from rllib_depoint.policies import load_inference_policy, make_algorithm_config
 
 SCENARIO = "env/parabolic_1d.yaml"
 EVAL_ENVS, EVAL_SEED = 8, VALIDATION.start  # validation episodes: nothing here is a reported figure
-# Tiny budget: 2000 random warm-up steps + 6000 learning steps.  Small nets, batch 128 and two updates
-# per env step buy more gradient steps per second of test time than Fujimoto's 256-256 / 256 / 1.
-FAST = {"td3.hidden": [64, 64], "td3.batch_size": 128, "td3.updates_per_env_step": 2.0,
-        "td3.warmup_steps": 2000, "estimator.hidden": 32, "estimator.epochs": 20}
-ITERATIONS = 8  # x 1000 env steps
+# Tiny budget: 2000 random warm-up steps + 6000 learning steps, 4 envs per EnvRunner (one iteration: an
+# episode of each, 4000 env steps) and half an update per env step. Small nets and batch 128 buy more gradient
+# steps per second of test time than Fujimoto's 256-256 / 256; the 4 batched envs (the shipped YAMLs' setting)
+# sample 4 episodes for about the price of one, and the structures learn at least as well as they did with one
+# env at 2 updates per env step (RMSE / random, 2026-12-25, seeds 0/1/2: centralized 0.21/0.07/-, ctde_joint
+# 0.30-0.40 (it differs between processes)/0.08/0.11, where one env at 2 updates measured 0.65/0.85/0.39;
+# ctde_local 0.26/0.08/-), in 48-65 s per structure against 62-208 s
+FAST = {"td3.hidden": [64, 64], "td3.batch_size": 128, "td3.updates_per_env_step": 0.5,
+        "td3.warmup_steps": 2000, "estimator.hidden": 32, "estimator.epochs": 20,
+        "env_runners.num_envs_per_env_runner": 4}
+ITERATIONS = 2  # x 4 envs x 1000 env steps
 
 
 def rmse_over_episode(act, seed=EVAL_SEED):
@@ -48,9 +54,8 @@ def _check_team_return(result, n_agents: int) -> None:
 
 
 def train_and_compare(structure, margin=0.5, seed=0, iterations=ITERATIONS, **overrides):
-    # one env per EnvRunner pinned (the margins below were measured so; the shipped YAML's value may change)
-    cfg = make_algorithm_config(SCENARIO, f"policies/{structure}.yaml", seed=seed, num_envs_per_env_runner=1,
-                                **{**FAST, **overrides})
+    # the envs per EnvRunner pinned in FAST (the margins below were measured so, whatever the YAML ships)
+    cfg = make_algorithm_config(SCENARIO, f"policies/{structure}.yaml", seed=seed, **{**FAST, **overrides})
     algo = cfg.build_algo()
     try:
         for _ in range(iterations):
@@ -67,27 +72,15 @@ def train_and_compare(structure, margin=0.5, seed=0, iterations=ITERATIONS, **ov
     assert learned < margin * baseline, (learned, baseline)
 
 
-#: one update per env step (half FAST's) is enough for centralized and ctde_local, measured: RMSE / random
-#: after 8 x 1000 env steps, centralized seeds 0/1: 0.224/0.338 (bound 0.5; at 2 updates seed 0: 0.31);
-#: ctde_local seeds 1/2/3: 0.071/0.032/0.446 (at 2 updates seed 1: 0.022). ctde_joint keeps FAST's 2.
-ONE_UPDATE = {"td3.updates_per_env_step": 1.0}
-
-
-#: centralized learns within 3000 learning steps: RMSE / random after 5 x 1000 env steps (at one update per
-#: env step, 2026-12-25, with the GRU's per-episode cadence of 907d3a2), seeds 0/1/2: 0.202/0.130/0.297
-#: (after 8 x 1000: 0.224/0.360/0.300), bound 0.5. ctde_local keeps 8 (seed 3 after 5: 0.62, after 8: 0.45).
-CENTRALIZED_ITERATIONS = 5
-
-
 def test_centralized_beats_random_motion(ray_session):
-    train_and_compare("centralized", iterations=CENTRALIZED_ITERATIONS, **ONE_UPDATE)
+    train_and_compare("centralized")
 
 
 # The GRU tests: what they measure is the GRU (trained every episode on the buffer, warm-up rows included),
 # not the TD3 actor, so a quarter update per env step and 2000 learning steps suffice. Measured (match
 # anchor, GRU / match on the validation episodes, seeds 0/1/2): 0.675 / 0.657 / 0.670 against the bound 0.85
 # (at the former 8 iterations, 2 updates per step: 0.65); the Kalman anchor: gate held, GRU = Kalman.
-GRU_FAST = {**FAST, "td3.updates_per_env_step": 0.25}
+GRU_FAST = {**FAST, "td3.updates_per_env_step": 0.25, "env_runners.num_envs_per_env_runner": 1}
 GRU_ITERATIONS = 4  # x 1000 env steps
 
 
@@ -95,8 +88,7 @@ def _train_and_measure(scen):
     from rllib_depoint.evaluation.conditions import PolicyController
     from rllib_depoint.evaluation.rollout import run_episodes
 
-    algo = make_algorithm_config(scen, "policies/centralized.yaml", seed=0, num_envs_per_env_runner=1,
-                                 **GRU_FAST).build_algo()
+    algo = make_algorithm_config(scen, "policies/centralized.yaml", seed=0, **GRU_FAST).build_algo()
     try:
         for _ in range(GRU_ITERATIONS):
             result = algo.train()

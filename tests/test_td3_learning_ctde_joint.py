@@ -5,7 +5,7 @@ from test_td3_learning import train_and_compare
 
 
 def test_ctde_joint_beats_random_motion(ray_session):
-    # ctde_joint learns more slowly and less steadily at this budget than centralized / ctde_local
-    # (seeds 0/1/2: 0.72/0.94/0.43 deg vs 1.11 deg random after 6000 learning steps; the others reach
-    # ~0.05): a weaker margin here, see docs/algorithm.md.
-    train_and_compare("ctde_joint", margin=0.75)
+    # ctde_joint learns more slowly and less steadily at this budget than centralized / ctde_local (seeds
+    # 0/1/2: 0.30-0.40/0.08/0.11 of random with FAST; with one env at 2 updates per env step, seeds 0/1/2: 0.65/0.85/0.39):
+    # a weaker margin here, see docs/algorithm.md.
+    train_and_compare("ctde_joint", margin=0.6)
