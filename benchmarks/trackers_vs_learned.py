@@ -148,8 +148,11 @@ def report(out: Path) -> str:
             s = scores[name]
             x = np.array(s["per_episode_rmse_deg"])
             paired = "–"
-            if base is not None and base.size == x.size and name != "kalman":
-                d = (x - base) / base.mean()  # per-episode differences on the same draws: paired
+            if base is not None and base.size >= x.size and name != "kalman":
+                # per-episode differences on the same draws (paired); a tracker scored on fewer test episodes is
+                # compared on the Kalman controller's first as many (the same seeds: both count from the split's start)
+                b = base[:x.size]
+                d = (x - b) / b.mean()
                 paired = f"{100 * d.mean():+.1f} % ± {100 * d.std(ddof=1) / np.sqrt(d.size):.1f}"
             p = ", ".join(f"{k} {v}" for k, v in s["params"].items()) or "–"
             if name in LIMITS:

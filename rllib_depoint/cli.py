@@ -314,7 +314,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--env", type=scenario_file, default=None, help="scenario YAML or shipped name (default "
                                                                    "parabolic_1d)")
     d.add_argument("--episodes", type=positive_int, default=100)
-    d.add_argument("--steps", type=positive_int, default=15_000, help="env steps to train (default 15000)")
+    # 4 iterations of the shipped 4 envs x 1000-step episodes
+    d.add_argument("--steps", type=positive_int, default=16_000, help="env steps to train (default 16000)")
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--out", default="demo_out")
     d.add_argument("--overwrite", action="store_true", help="replace an earlier demo output in --out")
