@@ -133,6 +133,15 @@ def _ratio(value: float, limit: float | None) -> str:
     return f"{value / limit:.2f}" if limit else "–"
 
 
+def _common_means(x: np.ndarray, lim: np.ndarray | None) -> tuple[float, float | None]:
+    """The means of ``x`` and of the limit ``lim`` over the episodes both were scored on (the first ones: both
+    count from the test split's start), so that a limit scored on fewer episodes is compared on the same draws."""
+    if lim is None:
+        return float(x.mean()), None
+    n = min(x.size, lim.size)
+    return float(x[:n].mean()), float(lim[:n].mean())
+
+
 def report(out: Path) -> str:
     lines = ["| row | tracker | tuned parameters | test episodes | mean RMSE (deg) | ± s.e. | vs Kalman (paired) | "
              "vs learned | vs model-based limit |", "|---|---|---|---|---|---|---|---|---|"]
@@ -143,7 +152,8 @@ def report(out: Path) -> str:
         scores = json.loads(f.read_text())
         base = np.array(scores["kalman"]["per_episode_rmse_deg"]) if "kalman" in scores else None
         lim_name = LIMIT_OF.get(key)
-        limit = np.mean(scores[lim_name]["per_episode_rmse_deg"]) if lim_name in scores else None
+        lim = np.array(scores[lim_name]["per_episode_rmse_deg"]) if lim_name in scores else None
+        limit = lim.mean() if lim is not None else None
         for name in [n for n in NAMES + LIMITS + SPECIALISTS if n in scores]:
             s = scores[name]
             x = np.array(s["per_episode_rmse_deg"])
@@ -161,7 +171,7 @@ def report(out: Path) -> str:
                 p += " (scanning formation: the pair rotating about the prediction)"
             lines.append(f"| {row.label} | {name} | {p} | {x.size} | {x.mean():.4f} | "
                          f"{x.std(ddof=1) / np.sqrt(x.size):.4f} | {paired} | {x.mean() / row.learned_deg:.2f} | "
-                         f"{_ratio(x.mean(), limit)} |")
+                         f"{_ratio(*_common_means(x, lim))} |")
         lines.append(f"| {row.label} | learned (GRU), {row.learned_source} | – | – | {row.learned_deg:.4f} | – | – | "
                      f"1.00 | {_ratio(row.learned_deg, limit)} |")
     return "\n".join(lines)
