@@ -25,6 +25,8 @@ import psutil
 from tiny import POLICY, TINY, short_env  # noqa: F401  (re-exported: the fault and security tests take them from here)
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
 def is_loopback(ip: str) -> bool:
     addr = ipaddress.ip_address(ip.split("%", 1)[0])
     if isinstance(addr, ipaddress.IPv6Address) and addr.ipv4_mapped is not None:
