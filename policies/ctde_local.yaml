@@ -9,7 +9,7 @@ td3:            # Fujimoto et al. 2018 defaults (the code's, PolicyConfig), but 
   actor_lr: 3.0e-4
   critic_lr: 3.0e-4
   batch_size: 256
-  # 64-64: as accurate as Fujimoto's 256-256 here (docs/results/sweeps.md) and 2.5x faster; Fujimoto's:
+  # 64-64: as accurate as Fujimoto's 256-256 here (docs/results/sweeps.md) and 2.5x faster; the code's defaults:
   # --set 'td3.hidden=[256, 256]' --set estimator.hidden=64 --set td3.updates_per_env_step=1.0
   # --set env_runners.num_envs_per_env_runner=1 (what Fig. 4 trains: reproduce_rows.FIG4_PINS)
   hidden: [64, 64]

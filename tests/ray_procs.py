@@ -22,7 +22,6 @@ import time
 from pathlib import Path
 
 import psutil
-from tiny import POLICY, TINY, short_env  # noqa: F401  (re-exported: the fault and security tests take them from here)
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -21,7 +21,6 @@ from rllib_depoint.env.config import (
     load_setting,
 )
 from rllib_depoint.errors import ConfigError
-from rllib_depoint.experiments.reproduce_rows import FIG4_PINS as FUJIMOTO
 from rllib_depoint.experiments.reproduce_rows import NETS
 from rllib_depoint.policies import PolicyConfig, load_policy_config, make_algorithm_config
 from rllib_depoint.policies.algorithm import TD3Config
@@ -59,6 +58,8 @@ SCENARIO_OVERRIDES = {
 #: keeps Fujimoto's as its defaults) and nothing else that differs from the code
 POLICY_OVERRIDES = {"centralized": {"name": "centralized", **NETS},  # the default structure
                     **{name: {"name": name, "structure": name, **NETS} for name in ("ctde_joint", "ctde_local")}}
+#: the code's own values of the fields the YAMLs change (Fujimoto's nets and ratio, one env per runner)
+FUJIMOTO = {k: getattr(getattr(PolicyConfig(), k.split(".")[0]), k.split(".")[1]) for k in NETS}
 AUT_DEFAULTS = {"parabolic": ParabolicAUT, "ula": ULAAUT, "ura": URAAUT}
 
 

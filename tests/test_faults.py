@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mlflow_store import sqlite_store
-from ray_procs import POLICY, ROOT, TINY, Training, checkpoint_iteration, role, short_env
+from ray_procs import ROOT, Training, checkpoint_iteration, role
+from tiny import POLICY, TINY, short_env
 
 from rllib_depoint.cli import main
 from rllib_depoint.experiments import checkpoints

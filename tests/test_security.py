@@ -13,7 +13,8 @@ import signal
 import grpc
 from mlflow_store import sqlite_store
 from ray.core.generated import gcs_service_pb2, gcs_service_pb2_grpc, node_manager_pb2, node_manager_pb2_grpc
-from ray_procs import POLICY, TINY, Training, is_loopback, metrics_rows, short_env
+from ray_procs import Training, is_loopback, metrics_rows
+from tiny import POLICY, TINY, short_env
 
 from rllib_depoint.experiments import checkpoints
 
