@@ -167,14 +167,17 @@ def _fmt(s: dict, d: int = 2) -> str:
 
 # ------------------------------------------------------------------------------------------ algorithms
 def build(hidden, steps: int, warmup: int, upe: float | None = 1.0, envs: int | None = 1,
-          batched: bool | None = None, gru: int | None = None, scenario=SCENARIO):
-    """An algorithm past its warm-up; ``hidden``/``upe``/``envs``/``gru`` None: the policy YAML's own."""
+          batched: bool | None = None, gru: int | None = None, scenario=SCENARIO, vectorize: str | None = None):
+    """An algorithm past its warm-up; ``hidden``/``upe``/``envs``/``gru`` None: the policy YAML's own;
+    ``vectorize``: RLlib's ``gym_env_vectorize_mode`` for the team env (None: the project's)."""
     pinned = {"td3.hidden": None if hidden is None else list(hidden), "td3.updates_per_env_step": upe,
               "env_runners.num_envs_per_env_runner": envs, "estimator.hidden": gru}
     cfg = make_algorithm_config(scenario, POLICY, seed=0, env_steps_per_iteration=steps,
                                 **{k: v for k, v in pinned.items() if v is not None},
                                 **{"td3.warmup_steps": warmup, "td3.buffer_capacity": 100_000})
     cfg.training(batched_critics=batched)
+    if vectorize is not None:
+        cfg.env_runners(gym_env_vectorize_mode=vectorize)
     algo = cfg.build_algo()
     while algo._td3["env_steps"] < warmup + steps:  # warm-up, normalizer fit, GRU pre-training, one round
         algo.train()
@@ -235,21 +238,24 @@ def bench_update(hidden, args) -> dict:
 
 #: name -> (hidden, updates per env step, envs per EnvRunner, batched critics (None: by width), GRU hidden);
 #: hidden, updates, envs and GRU None: the shipped policy YAML's (policies/centralized.yaml)
+#: (hidden, updates per env step, envs per EnvRunner, batched critics, GRU hidden, RLlib's vectorisation of the
+#: team env: None, ours, env/vector.py; "sync", gymnasium's loop over one-env copies, the code before 2026-12-25 pm)
 SETTINGS = {
-    "previous default (256-256, 1.0, 1 env, GRU 64, separate critics)": ([256, 256], 1.0, 1, False, 64),
-    "256-256, 1.0, 1 env, GRU 64, batched critics": ([256, 256], 1.0, 1, True, 64),
-    "shipped default (policies/centralized.yaml)": (None, None, None, None, None),
-    "64-64, 1.0, 1 env, GRU 64": ([64, 64], 1.0, 1, None, 64),
-    "64-64, 0.25, 1 env, GRU 64": ([64, 64], 0.25, 1, None, 64),
-    "64-64, 0.25, 4 envs, GRU 64": ([64, 64], 0.25, 4, None, 64),
-    "256-256, 0.25, 4 envs, GRU 64": ([256, 256], 0.25, 4, None, 64),
+    "previous default (256-256, 1.0, 1 env, GRU 64, separate critics)": ([256, 256], 1.0, 1, False, 64, "sync"),
+    "256-256, 1.0, 1 env, GRU 64, batched critics": ([256, 256], 1.0, 1, True, 64, None),
+    "shipped default (policies/centralized.yaml)": (None, None, None, None, None, None),
+    "64-64, 1.0, 1 env, GRU 64": ([64, 64], 1.0, 1, None, 64, None),
+    "64-64, 0.25, 1 env, GRU 64": ([64, 64], 0.25, 1, None, 64, None),
+    "64-64, 0.25, 4 envs, GRU 64": ([64, 64], 0.25, 4, None, 64, None),
+    "256-256, 0.25, 4 envs, GRU 64": ([256, 256], 0.25, 4, None, 64, None),
+    "shipped default, gymnasium's sync vector env (before 2026-12-25 pm)": (None, None, None, None, None, "sync"),
 }
 
 
 def bench_end_to_end(args) -> dict:
     names = args.settings or list(SETTINGS)
-    algos = {name: build(h, args.steps, 1000, upe, envs, bat, gru, args.scenario)
-             for name, (h, upe, envs, bat, gru) in SETTINGS.items() if name in names}
+    algos = {name: build(h, args.steps, 1000, upe, envs, bat, gru, args.scenario, mode)
+             for name, (h, upe, envs, bat, gru, mode) in SETTINGS.items() if name in names}
     rec = interleaved({n: (lambda a=a: env_steps(a)) for n, a in algos.items()}, args.rounds)
     prev = next(iter(SETTINGS))
     out = {"rounds": rec}

@@ -13,7 +13,7 @@ from .agent_ids import agent_ids
 from .batched import BatchedDepointEnv
 from .config import ScenarioConfig, load_scenario
 
-_OBS_LIMIT = 1e4  # observations are degrees and dB; finite bounds keep space checks meaningful
+OBS_LIMIT = 1e4  # observations are degrees and dB; finite bounds keep space checks meaningful
 
 
 def _scalar_info(info: dict[str, np.ndarray]) -> dict:
@@ -33,7 +33,7 @@ class DepointParallelEnv(ParallelEnv):
         self.cfg = cfg
         self.possible_agents = agent_ids(cfg.geometry.n_uavs)
         self.agents: list[str] = []
-        self._obs_space = gym.spaces.Box(-_OBS_LIMIT, _OBS_LIMIT, shape=self._env.obs_shape, dtype=np.float32)
+        self._obs_space = gym.spaces.Box(-OBS_LIMIT, OBS_LIMIT, shape=self._env.obs_shape, dtype=np.float32)
         self._act_space = gym.spaces.Box(-1.0, 1.0, shape=(cfg.geometry.dims,), dtype=np.float32)
 
     @functools.lru_cache(maxsize=None)  # noqa: B019 - PettingZoo requires the same space object each call
@@ -84,7 +84,7 @@ class DepointTeamEnv(gym.Env):
         self.cfg = cfg
         self._env = BatchedDepointEnv(cfg, num_envs=1, seed=seed)
         n, d = cfg.geometry.n_uavs, cfg.geometry.dims
-        self.observation_space = gym.spaces.Box(-_OBS_LIMIT, _OBS_LIMIT, shape=self._env.obs_shape, dtype=np.float32)
+        self.observation_space = gym.spaces.Box(-OBS_LIMIT, OBS_LIMIT, shape=self._env.obs_shape, dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(n * d,), dtype=np.float32)
 
     @property

@@ -22,11 +22,15 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from .parallel import DepointParallelEnv, DepointTeamEnv
+from .vector import DepointTeamVectorEnv
 
 MULTI_AGENT_ENV = "depoint_multi"
 TEAM_ENV = "depoint_team"
 MULTI_AGENT_FLAT_ENV = "depoint_multi_flat"
 TEAM_FLAT_ENV = "depoint_team_flat"
+#: how RLlib's single-agent EnvRunner vectorises the team env: our own batched vector env (env/vector.py),
+#: not gymnasium's loop over one-env copies ("sync")
+TEAM_VECTORIZE_MODE = "vector_entry_point"
 
 
 def _seed(env_config) -> int | None:
@@ -96,6 +100,12 @@ def make_multi_agent_env(env_config):
 
 
 def make_team_env(env_config):
+    """The team env; with ``num_envs`` in ``env_config`` (RLlib's ``gym_env_vectorize_mode=
+    "vector_entry_point"``, ``TEAM_VECTORIZE_MODE``) all of them as one batched ``DepointTeamVectorEnv``."""
+    if "num_envs" in env_config:
+        return DepointTeamVectorEnv(env_config.get("scenario"), num_envs=env_config["num_envs"],
+                                    seed=_seed(env_config), n_uavs=env_config.get("n_uavs"),
+                                    flatten=bool(env_config.get("flatten")))
     env = DepointTeamEnv(env_config.get("scenario"), seed=_seed(env_config), n_uavs=env_config.get("n_uavs"))
     return gym.wrappers.FlattenObservation(env) if env_config.get("flatten") else env
 

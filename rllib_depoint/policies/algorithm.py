@@ -6,5 +6,5 @@ module's name (the config, the algorithm class, the env snapshot's policy mappin
 imports them from it.  Only this module imports the other two, so no circle (issue 23).
 """
 
-from .td3_config import _OBS_LIMIT, TD3, TD3Config, _map_agent_to_module, _rllib_defaults, uav_module_id  # noqa: F401
+from .td3_config import TD3, TD3Config, _map_agent_to_module, _rllib_defaults, uav_module_id  # noqa: F401
 from .td3_training import TD3_STATE, TD3Training, _first_result  # noqa: F401

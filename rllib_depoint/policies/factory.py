@@ -5,10 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..env import MULTI_AGENT_ENV, TEAM_ENV, load_scenario, register_envs
+from ..env import load_scenario, register_envs
 from .algorithm import TD3Config
 from .config import PolicyConfig, load_policy_config
-from .overrides import apply_depoint_overrides, policy_training_fields
+from .overrides import apply_depoint_overrides, configure_env, policy_training_fields
 
 __all__ = ["apply_depoint_overrides", "make_algorithm_config"]  # the former kept importable from here
 
@@ -41,14 +41,10 @@ def make_algorithm_config(
     register_envs()
     if num_envs_per_env_runner is None:
         num_envs_per_env_runner = pol.env_runners.num_envs_per_env_runner
-    team = pol.structure != "centralized"
     per_iter = env_steps_per_iteration or scen.episode.length * max(1, num_envs_per_env_runner) * max(1, num_env_runners)
     cfg = (
         TD3Config()
-        .environment(MULTI_AGENT_ENV if team else TEAM_ENV,
-                     env_config={"scenario": scen.model_dump(), "seed": seed})
-        .env_runners(num_env_runners=num_env_runners, num_envs_per_env_runner=num_envs_per_env_runner,
-                     rollout_fragment_length=rollout_fragment_length)
+        .env_runners(num_env_runners=num_env_runners, rollout_fragment_length=rollout_fragment_length)
         .learners(num_learners=num_learners)
         .training(
             **policy_training_fields(pol, scen), env_steps_per_iteration=per_iter,
@@ -56,5 +52,6 @@ def make_algorithm_config(
         )
         .debugging(seed=seed)
     )
+    configure_env(cfg, pol, scen, seed, num_envs_per_env_runner)
     cfg._finalize_structure()
     return cfg

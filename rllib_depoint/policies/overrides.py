@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..env import MULTI_AGENT_ENV, TEAM_ENV, load_scenario, register_envs
+from ..env import MULTI_AGENT_ENV, TEAM_ENV, TEAM_VECTORIZE_MODE, load_scenario, register_envs
 from .config import PolicyConfig, load_policy_config, td3_training_fields
 
 
@@ -18,6 +18,17 @@ def policy_training_fields(pol: PolicyConfig, scen) -> dict[str, Any]:
 
 
 # --- sweeps (rllib_depoint/tune): dotted YAML fields carried by the TD3Config itself ----------------------
+def configure_env(cfg, pol: PolicyConfig, scen, seed, num_envs_per_env_runner: int | None = None) -> None:
+    """The env of policy ``pol`` on scenario ``scen`` (a config) in ``cfg``: the centralized structure's team env,
+    each EnvRunner's ``num_envs_per_env_runner`` envs (None: the policy's) as one batched vector env
+    (``env/vector.py``); the CTDE structures' multi-agent env (RLlib's multi-agent runner loops over copies).
+    The scenario travels as a dict, so remote EnvRunners need no access to its YAML file."""
+    multi = pol.structure != "centralized"
+    cfg.environment(MULTI_AGENT_ENV if multi else TEAM_ENV, env_config={"scenario": scen.model_dump(), "seed": seed})
+    n = pol.env_runners.num_envs_per_env_runner if num_envs_per_env_runner is None else num_envs_per_env_runner
+    cfg.env_runners(num_envs_per_env_runner=n, gym_env_vectorize_mode="sync" if multi else TEAM_VECTORIZE_MODE)
+
+
 def apply_depoint_overrides(cfg) -> None:
     """Resolve ``cfg.depoint_overrides`` into ``cfg`` (a ``TD3Config``), in place (called by
     ``TD3Config.validate``; the type is not imported here, which would close a circle with ``algorithm``).
@@ -33,8 +44,5 @@ def apply_depoint_overrides(cfg) -> None:
     scen = load_scenario(ov["scenario_base"], n_uavs=ov.get("n_uavs"), **dict(ov.get("scenario") or {}))
     pol = load_policy_config(ov["policy_base"], **dict(ov.get("policy") or {}))
     register_envs()
-    team = pol.structure != "centralized"
-    seed = (cfg.env_config or {}).get("seed", cfg.seed)
-    cfg.environment(MULTI_AGENT_ENV if team else TEAM_ENV, env_config={"scenario": scen.model_dump(), "seed": seed})
-    cfg.env_runners(num_envs_per_env_runner=pol.env_runners.num_envs_per_env_runner)
+    configure_env(cfg, pol, scen, (cfg.env_config or {}).get("seed", cfg.seed))
     cfg.training(**policy_training_fields(pol, scen))

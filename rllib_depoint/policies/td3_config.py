@@ -20,6 +20,7 @@ from ray.rllib.utils.annotations import override
 
 from ..env import load_scenario, obs_layout
 from ..env.agent_ids import agent_id
+from ..env.parallel import OBS_LIMIT
 from ..errors import UserInputError
 from .callbacks import DepointMetricsCallback
 from .config import EstimatorSettings, estimator_config_dict, td3_training_fields
@@ -31,7 +32,6 @@ from .overrides import apply_depoint_overrides
 from .rl_modules import TD3ActorRLModule, TD3TorchRLModule, TeamCriticRLModule
 from .td3_training import TD3Training
 
-_OBS_LIMIT = 1e4
 
 def uav_module_id(i: int) -> str:
     return agent_id(i)
@@ -157,7 +157,7 @@ class TD3Config(AlgorithmConfig):
 
     def _spaces(self):
         lay = self.obs_layout()
-        obs = gym.spaces.Box(-_OBS_LIMIT, _OBS_LIMIT, shape=(lay.horizon, lay.n_features), dtype=np.float32)
+        obs = gym.spaces.Box(-OBS_LIMIT, OBS_LIMIT, shape=(lay.horizon, lay.n_features), dtype=np.float32)
         return lay, obs
 
     @override(AlgorithmConfig)
