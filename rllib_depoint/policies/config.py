@@ -115,7 +115,9 @@ class ResidualGateSettings(StrictModel):
 
 class EnvRunnerSettings(StrictModel):
     """Sampling (RLlib's ``AlgorithmConfig.env_runners`` naming): several envs per EnvRunner step as one batch,
-    so the actor's forward pass and the env's vectorized physics run once per step for all of them."""
+    so the actor's forward pass runs once per step for all of them, and, for the centralized structure, the
+    env's vectorized physics too (one ``BatchedDepointEnv`` of all of them: ``env/vector.py``; RLlib's
+    multi-agent runner of the CTDE structures steps one copy per env)."""
 
     num_envs_per_env_runner: int = Field(1, ge=1, le=MAX_ENVS, description=f"envs each EnvRunner steps together "
                                                                          f"(one batched actor call per step), "
