@@ -176,8 +176,9 @@ def build(hidden, steps: int, warmup: int, upe: float | None = 1.0, envs: int | 
                                 **{k: v for k, v in pinned.items() if v is not None},
                                 **{"td3.warmup_steps": warmup, "td3.buffer_capacity": 100_000})
     cfg.training(batched_critics=batched)
-    if vectorize is not None:
+    if vectorize is not None:  # the code before 2026-12-25 pm: gymnasium's sync loop, S-hat for every draw
         cfg.env_runners(gym_env_vectorize_mode=vectorize)
+        cfg.training(cache_estimated_states=False)
     algo = cfg.build_algo()
     while algo._td3["env_steps"] < warmup + steps:  # warm-up, normalizer fit, GRU pre-training, one round
         algo.train()
@@ -239,7 +240,8 @@ def bench_update(hidden, args) -> dict:
 #: name -> (hidden, updates per env step, envs per EnvRunner, batched critics (None: by width), GRU hidden);
 #: hidden, updates, envs and GRU None: the shipped policy YAML's (policies/centralized.yaml)
 #: (hidden, updates per env step, envs per EnvRunner, batched critics, GRU hidden, RLlib's vectorisation of the
-#: team env: None, ours, env/vector.py; "sync", gymnasium's loop over one-env copies, the code before 2026-12-25 pm)
+#: team env: None, ours, env/vector.py, with S-hat cached per buffer row (state_cache.py); "sync", gymnasium's loop
+#: over one-env copies and S-hat for every draw: the code before 2026-12-25 pm)
 SETTINGS = {
     "previous default (256-256, 1.0, 1 env, GRU 64, separate critics)": ([256, 256], 1.0, 1, False, 64, "sync"),
     "256-256, 1.0, 1 env, GRU 64, batched critics": ([256, 256], 1.0, 1, True, 64, None),
@@ -248,7 +250,7 @@ SETTINGS = {
     "64-64, 0.25, 1 env, GRU 64": ([64, 64], 0.25, 1, None, 64, None),
     "64-64, 0.25, 4 envs, GRU 64": ([64, 64], 0.25, 4, None, 64, None),
     "256-256, 0.25, 4 envs, GRU 64": ([256, 256], 0.25, 4, None, 64, None),
-    "shipped default, gymnasium's sync vector env (before 2026-12-25 pm)": (None, None, None, None, None, "sync"),
+    "shipped default, before 2026-12-25 pm (sync vector env, no S-hat cache)": (None, None, None, None, None, "sync"),
 }
 
 

@@ -22,6 +22,9 @@ class FlatReplayBuffer:
         self.capacity = int(capacity)
         self.shapes = {k: tuple(v) for k, v in columns.items()}
         self._data = {k: np.zeros((self.capacity, *s), np.float32) for k, s in self.shapes.items()}
+        # each row's lifetime index (the n-th row ever added): with its slot it names the row's content, so a
+        # learner can cache what it computes per row (state_cache.py) and see when a slot was overwritten
+        self._row_ids = np.full(self.capacity, -1, np.int64)
         self._next = 0  # next write position
         self._size = 0
         self.rng = np.random.Generator(np.random.PCG64(seed))
@@ -44,6 +47,7 @@ class FlatReplayBuffer:
         idx = (self._next + np.arange(n)) % self.capacity
         for k, arr in self._data.items():
             arr[idx] = np.asarray(rows[k], np.float32).reshape(n, *self.shapes[k])
+        self._row_ids[idx] = self.num_added_lifetime + np.arange(n)
         self._next = int((self._next + n) % self.capacity)
         self._size = min(self._size + n, self.capacity)
         self.num_added_lifetime += n
@@ -73,6 +77,11 @@ class FlatReplayBuffer:
 
     def sample(self, n: int) -> dict[str, np.ndarray]:
         return self.gather(self.sample_indices(n))
+
+    def sample_with_ids(self, n: int) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+        """``sample(n)`` (the same draws) with each row's slot and lifetime index (int64, (n,) each)."""
+        idx = self.sample_indices(n)
+        return self.gather(idx), idx.astype(np.int64), self._row_ids[idx]
 
     def latest(self, n: int) -> dict[str, np.ndarray]:
         """The n most recently added rows (the GRU's 'last episode' training set), oldest first."""
@@ -109,3 +118,4 @@ class FlatReplayBuffer:
         self._next = n % self.capacity
         self.rng.bit_generator.state = state["rng"]
         self.num_added_lifetime = int(state["num_added_lifetime"])
+        self._row_ids[:n] = self.num_added_lifetime - n + np.arange(n)  # oldest first: the last n added

@@ -46,6 +46,7 @@ from .rl_modules import (
     TD3TorchRLModule,
     TeamCriticRLModule,
 )
+from .state_cache import ITERATION, ROW_ID, ROW_SLOT, EstimatedStateCache
 from .team import TEAM_CRITIC_ID, TeamView, _unwrapped  # noqa: F401 (re-exported)
 
 logger = logging.getLogger(__name__)
@@ -90,6 +91,7 @@ class TD3TorchLearner(TorchLearner):
         self._num_actor_updates = 0
         self._num_estimator_updates = 0
         self._num_skipped_nonfinite = 0
+        self._state_cache = EstimatedStateCache()
 
     @override(TorchLearner)
     def configure_optimizers_for_module(self, module_id, config=None) -> None:
@@ -138,7 +140,7 @@ class TD3TorchLearner(TorchLearner):
             # S-hat with the *current* GRU (no gradient: the GRU learns only from its supervised loss); the
             # target: one forward of the target actor(s) and one of the stacked target critics
             with torch.no_grad():
-                s, s2 = td3_math.estimated_states(team.estimator, team.featurizer, obs, next_obs)
+                s, s2 = self._estimated_states(data, sl, obs, next_obs)
                 y = td3_math.td3_target(team.joint_target_action, team.target_critic, s2, rew, term, cfg.gamma,
                                         cfg.target_noise, cfg.target_noise_clip)
             q1, q2 = team.critic(s, act)
@@ -179,6 +181,19 @@ class TD3TorchLearner(TorchLearner):
         self._log_td3_metrics(critic_losses, actor_losses, q_means, gru_losses, k)
         loss = torch.stack(critic_losses).mean()
         return {}, {team.critic_id: loss}, {}
+
+    def _estimated_states(self, data, sl: slice, obs: torch.Tensor, next_obs: torch.Tensor):
+        """S-hat of a minibatch's blocks and next blocks; from the per-row cache (state_cache.py) where the
+        rows come with their identity and there is a GRU to save."""
+        team = self._team
+
+        def compute(o, n):
+            return td3_math.estimated_states(team.estimator, team.featurizer, o, n)
+
+        if team.estimator is None or ROW_ID not in data:
+            return compute(obs, next_obs)
+        key = (int(data[ITERATION][0]), team.estimator_version)
+        return self._state_cache.states(key, data[ROW_SLOT][sl], data[ROW_ID][sl], obs, next_obs, compute)
 
     def _clip_gradients(self, params) -> None:
         """RLlib's ``grad_clip`` semantics (``ray.rllib.utils.torch_utils.clip_gradients``), in place:
@@ -332,6 +347,7 @@ class TD3TorchLearner(TorchLearner):
     @override(TorchLearner)
     def set_state(self, state) -> None:
         super().set_state(state)
+        self._state_cache.clear()  # its rows were computed with the weights this state replaces
         c = state.get("td3_counters")
         if c:
             self._num_critic_updates, self._num_actor_updates = int(c["critic"]), int(c["actor"])

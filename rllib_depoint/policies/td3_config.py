@@ -60,6 +60,9 @@ class TD3Config(AlgorithmConfig):
         # both critics as one stacked module (critics.BatchedTwinQ) or two nn.Sequential critics (nets.TwinQ,
         # the implementation before issue 20); None: whichever measured faster for the width (critics.py)
         self.batched_critics = None
+        # S-hat computed once per buffer row and acting GRU within an iteration (state_cache.py), or, False,
+        # for every draw (the implementation before 2026-12-25 pm; benchmarks/bench_td3.py's reference)
+        self.cache_estimated_states = True
         # --- structure / estimator / task ---
         self.structure = "centralized"
         self.env_steps_per_iteration = 1000
@@ -95,7 +98,7 @@ class TD3Config(AlgorithmConfig):
         exploration_noise=NotProvided, num_steps_sampled_before_learning_starts=NotProvided,
         updates_per_env_step=NotProvided, replay_buffer_capacity=NotProvided,
         minibatches_per_update=NotProvided, torch_num_threads=NotProvided, batched_critics=NotProvided,
-        structure=NotProvided,
+        cache_estimated_states=NotProvided, structure=NotProvided,
         estimator_config=NotProvided, env_steps_per_iteration=NotProvided, metrics_start_step=NotProvided,
         replay_buffer_config=NotProvided, **kwargs,
     ) -> TD3Config:
@@ -108,7 +111,7 @@ class TD3Config(AlgorithmConfig):
             num_steps_sampled_before_learning_starts=num_steps_sampled_before_learning_starts,
             updates_per_env_step=updates_per_env_step, replay_buffer_capacity=replay_buffer_capacity,
             minibatches_per_update=minibatches_per_update, torch_num_threads=torch_num_threads,
-            batched_critics=batched_critics,
+            batched_critics=batched_critics, cache_estimated_states=cache_estimated_states,
             structure=structure, env_steps_per_iteration=env_steps_per_iteration,
             metrics_start_step=metrics_start_step,
         ).items():

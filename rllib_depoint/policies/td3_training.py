@@ -42,6 +42,7 @@ from .buffer import FlatReplayBuffer
 from .episodes import EpisodeHoldout, episodes_to_rows
 from .finite import NonFiniteGuard, finite_rows, scenario_hint
 from .rl_modules import ACTIONS, DEP, DEP_NEXT, HOLDOUT, NEXT_OBS, OBS, REWARDS, STEP, TERMINATEDS
+from .state_cache import ITERATION, ROW_ID, ROW_SLOT
 
 TD3_STATE = "td3"
 
@@ -150,7 +151,11 @@ class TD3Training(Algorithm):
         bs = int(self.config.train_batch_size_per_learner) * max(1, int(self.config.num_learners))
         while n_updates > 0:
             k = min(n_updates, int(self.config.minibatches_per_update))
-            rows = self._buffer.sample(k * bs)
+            rows, slots, ids = self._buffer.sample_with_ids(k * bs)
+            if self.config.cache_estimated_states:
+                # each row's identity and the iteration: the learner computes S-hat once per row and acting
+                # GRU within an iteration (state_cache.py)
+                rows.update({ROW_SLOT: slots, ROW_ID: ids, ITERATION: np.full(k * bs, self.iteration, np.int64)})
             batch = MultiAgentBatch({self._critic_id: SampleBatch(rows)}, env_steps=k * bs)
             with self.metrics.log_time((TIMERS, LEARNER_UPDATE_TIMER)):
                 results = self.learner_group.update(

@@ -43,6 +43,9 @@ class TeamView:
         self.estimator = self.critic_module.estimator  # the accepted GRU (None: no-GRU ablation)
         self.candidate = self.critic_module.candidate_estimator  # the GRU that trains (see accept())
         self.featurizer = self.critic_module.featurizer
+        # counts the changes of the acting GRU or its normalizer (broadcast_estimator): S-hat of a buffer row is
+        # the same while it stands (state_cache.py)
+        self.estimator_version = 0
         self.actor_params = [p for a in self.actors for p in a.parameters()]
         self.target_actor_params = [p for a in self.target_actors for p in a.parameters()]
         self.critic_params = list(self.critic.parameters())
@@ -67,6 +70,7 @@ class TeamView:
 
     def broadcast_estimator(self) -> None:
         """Copy the accepted GRU (and the normalizer) into every actor module (CTDE: each UAV runs a copy)."""
+        self.estimator_version += 1
         src_est = self.estimator.state_dict() if self.estimator is not None else None
         src_feat = self.featurizer.state_dict()
         for m in self.actor_modules:
