@@ -5,7 +5,8 @@ YAML is written, or ``--env``/``--n-uavs``/``--setting``: e.g. the 2D 3-UAV dish
 ``--env parabolic_2d --n-uavs 3 --setting project``):
 
 * ``update vs arithmetic limit: N.Nx`` -- the time of one TD3 update as training runs it
-  (``TD3._run_updates``: buffer draw, ``learner_group.update``, the Learner's update) over its FLOPs
+  (``TD3._run_updates``: buffer draw, ``learner_group.update``, the Learner's update; without the Ŝ cache of
+  ``policies/state_cache.py``, so that the GRU's forward pass counted below is done) over its FLOPs
   (counted analytically: every matrix product of the GRU featurization of both blocks, the target actor
   and target critics, the critic step, every ``policy_delay``-th actor step, forward and backward; the
   element-wise work, Adam and Polyak are left out) at this core's sgemm rate (``torch.mm`` of 256 x 256
@@ -167,15 +168,17 @@ def _fmt(s: dict, d: int = 2) -> str:
 
 # ------------------------------------------------------------------------------------------ algorithms
 def build(hidden, steps: int, warmup: int, upe: float | None = 1.0, envs: int | None = 1,
-          batched: bool | None = None, gru: int | None = None, scenario=SCENARIO, vectorize: str | None = None):
+          batched: bool | None = None, gru: int | None = None, scenario=SCENARIO, vectorize: str | None = None,
+          cache: bool = True):
     """An algorithm past its warm-up; ``hidden``/``upe``/``envs``/``gru`` None: the policy YAML's own;
-    ``vectorize``: RLlib's ``gym_env_vectorize_mode`` for the team env (None: the project's)."""
+    ``vectorize``: RLlib's ``gym_env_vectorize_mode`` for the team env (None: the project's); ``cache``: the
+    update's Ŝ cache (``TD3Config.cache_estimated_states``)."""
     pinned = {"td3.hidden": None if hidden is None else list(hidden), "td3.updates_per_env_step": upe,
               "env_runners.num_envs_per_env_runner": envs, "estimator.hidden": gru}
     cfg = make_algorithm_config(scenario, POLICY, seed=0, env_steps_per_iteration=steps,
                                 **{k: v for k, v in pinned.items() if v is not None},
                                 **{"td3.warmup_steps": warmup, "td3.buffer_capacity": 100_000})
-    cfg.training(batched_critics=batched)
+    cfg.training(batched_critics=batched, cache_estimated_states=cache)
     if vectorize is not None:  # the code before 2026-12-25 pm: gymnasium's sync loop, S-hat for every draw
         cfg.env_runners(gym_env_vectorize_mode=vectorize)
         cfg.training(cache_estimated_states=False)
@@ -203,7 +206,9 @@ def raw_updates(raw: RawTD3, algo, n: int) -> int:
 
 
 def bench_update(hidden, args) -> dict:
-    algo = build(hidden, 200, 1000, scenario=args.scenario)
+    # without the Ŝ cache: in this loop the iteration never ends, so the cache would serve every row and the
+    # GRU's FLOPs counted in update_flops would not be done (its end-to-end effect is in bench_end_to_end)
+    algo = build(hidden, 200, 1000, scenario=args.scenario, cache=False)
     team = algo.learner_group._learner._team
     raw = RawTD3(team, hidden, int(algo.config.train_batch_size_per_learner))
     flops = update_flops(algo)
