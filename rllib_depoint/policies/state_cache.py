@@ -12,6 +12,10 @@ The key is (the algorithm's iteration, the team's estimator version): it changes
 every iteration's start, so a run restored from a checkpoint (taken between iterations) computes exactly
 the rows the original run computed at the same points, and resumes bit for bit.  A learner whose state is
 set (``TD3TorchLearner.set_state``) clears it.
+
+Memory: 2 x state_dim float32 values and one int64 per buffer slot drawn so far (grown on demand), about a
+tenth of what the buffer itself holds per row (two observation blocks and the rest); 96 MB for a full
+1M-row buffer of 4 UAVs in 2D (state_dim 12).
 """
 
 from __future__ import annotations
