@@ -242,11 +242,10 @@ def bench_update(hidden, args) -> dict:
     return out
 
 
-#: name -> (hidden, updates per env step, envs per EnvRunner, batched critics (None: by width), GRU hidden);
-#: hidden, updates, envs and GRU None: the shipped policy YAML's (policies/centralized.yaml)
-#: (hidden, updates per env step, envs per EnvRunner, batched critics, GRU hidden, RLlib's vectorisation of the
-#: team env: None, ours, env/vector.py, with S-hat cached per buffer row (state_cache.py); "sync", gymnasium's loop
-#: over one-env copies and S-hat for every draw: the code before 2026-12-25 pm)
+#: name -> (hidden, updates per env step, envs per EnvRunner, batched critics (None: by width), GRU hidden, RLlib's
+#: vectorisation of the team env); hidden, updates, envs and GRU None: the shipped policy YAML's
+#: (policies/centralized.yaml); vectorisation None: the project's (env/vector.py, with Ŝ cached per buffer row,
+#: state_cache.py), "sync": gymnasium's loop over one-env copies and Ŝ for every draw (the code before 2026-12-25 pm)
 SETTINGS = {
     "previous default (256-256, 1.0, 1 env, GRU 64, separate critics)": ([256, 256], 1.0, 1, False, 64, "sync"),
     "256-256, 1.0, 1 env, GRU 64, batched critics": ([256, 256], 1.0, 1, True, 64, None),

@@ -6,7 +6,7 @@ the tracker and the CRB each ran E times per step on arrays of one env.  Measure
 (cProfile, 2026-12-25): sampling was 60 % of an iteration, the env's step 3 ms per env.  With
 ``gym_env_vectorize_mode="vector_entry_point"`` RLlib asks the env creator for a vector env instead
 (``rllib.make_team_env`` with ``num_envs`` in its config), and every step is one batched call
-(``benchmarks/bench_td3.py --vector-env sync`` keeps the old path measurable).
+(``benchmarks/bench_td3.py``'s setting 7 flies the old path, ``gym_env_vectorize_mode="sync"``, for reference).
 
 Semantics are gymnasium's ``AutoresetMode.NEXT_STEP``, what RLlib's runner expects: the step after an
 episode ends resets it (the action is ignored, reward 0, not done) and returns its first observation.  Every
