@@ -61,6 +61,9 @@ def pytest_collection_modifyitems(config, items):
         if SYSTEM_FIXTURES & set(getattr(item, "fixturenames", ())) or (
                 module is not None and _uses_subprocess_trainings(module)):
             item.add_marker(pytest.mark.system)
+    # the system tests first (a stable sort): `make test` runs both tiers on the same workers, and the long system
+    # tests started first leave the short unit tests to fill the gaps at the end (xdist's worksteal scheduling)
+    items.sort(key=lambda item: item.get_closest_marker("system") is None)
 
 
 _slow_fast_tests: list[tuple[str, float]] = []

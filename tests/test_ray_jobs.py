@@ -148,6 +148,15 @@ def ray_head(tmp_path):
         shutil.rmtree(temp_dir, ignore_errors=True)
 
 
+def _listening(proc: psutil.Process) -> list:
+    """The inet sockets ``proc`` listens on; none for a process that has exited since it was listed (the head's
+    short-lived helpers come and go)."""
+    try:
+        return [c for c in proc.net_connections(kind="inet") if c.status == psutil.CONN_LISTEN]
+    except psutil.NoSuchProcess:
+        return []
+
+
 def test_train_submitted_as_a_ray_job(tmp_path, ray_head):
     from mlflow.tracking import MlflowClient
     from ray.job_submission import JobStatus, JobSubmissionClient
@@ -156,7 +165,7 @@ def test_train_submitted_as_a_ray_job(tmp_path, ray_head):
 
     # the Jobs API listens on loopback only, and refuses a request without the token
     listening = {c.laddr for p in [psutil.Process(head.pid), *psutil.Process(head.pid).children(recursive=True)]
-                 for c in p.net_connections(kind="inet") if c.status == psutil.CONN_LISTEN}
+                 for c in _listening(p)}
     assert {a.ip for a in listening if a.port == dashboard_port} == {"127.0.0.1"}
     with pytest.raises(Exception, match="(?i)auth|token|401|403"):
         JobSubmissionClient(f"http://127.0.0.1:{dashboard_port}", headers={"Authorization": "Bearer wrong"}).list_jobs()

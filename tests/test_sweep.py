@@ -318,10 +318,12 @@ def test_sweep_resume_after_driver_killed(tmp_path):
     restored = [t for t in running if any(r["iterations_since_restore"] < r["training_iteration"] for r in results[t])]
     assert restored, {t: [(r["training_iteration"], r["iterations_since_restore"]) for r in results[t]] for t in running}
     for t in restored:
-        # to the end of its budget, or to the ASHA rung (2 iterations) that stopped it; env steps went on
-        # from the checkpoint, not from 0
+        # to the end of its budget (4), or to ASHA's stop: at its rung (2), or at 3 when the trial had reached
+        # the rung before the kill but the restored scheduler state had not recorded it (ASHA decides at the first
+        # result at or past a milestone it has not recorded for the trial); env steps went on from the
+        # checkpoint, not from 0
         last = results[t][-1]["training_iteration"]
-        assert last in (2, 4)
+        assert last in (2, 3, 4)
         assert results[t][-1]["num_env_steps_sampled_lifetime"] == 200 * last
 
     # the Optuna searcher state came back: the study of the resumed session (its searcher-state file, named
