@@ -35,6 +35,10 @@ estimator:      # GRU de-pointing estimator (paper III-C, Fig. 3)
   epochs: 20              # x one episode of rows per training (~80 GRU steps of 256)
   batch_size: 256
   gate: true              # a trained GRU acts only once it measures a fresh episode better
+  warm_start:             # supervised GRU data before the RL: the Kalman controller's episodes (step actions only)
+    episodes: 0           # 0: off (the shipped project setting's GRU refines the Kalman tracker from its first step)
+    action_noise: 0.5     # largest per-episode std of the noise on its actions, action units
+    epochs: 2             # passes over those rows with the warm-up data
 env_runners:    # sampling (RLlib's env_runners naming)
   num_envs_per_env_runner: 4  # envs stepped together per EnvRunner (batched actor call); one training iteration
                               # is one episode of each, so a budget of env steps rounds up to 4 episodes

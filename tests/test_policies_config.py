@@ -26,7 +26,7 @@ def test_shipped_yaml_validates_with_fujimoto_defaults(name):
     assert (code.td3.hidden, code.estimator.hidden, code.td3.updates_per_env_step,
             code.env_runners.num_envs_per_env_runner) == ([256, 256], 64, 1.0, 1)
     differs = {f"{section}.{k}" for section in ("td3", "estimator", "env_runners")
-               for k, v in getattr(cfg, section).model_dump().items() if getattr(getattr(code, section), k) != v}
+               for k, v in getattr(cfg, section).model_dump().items() if getattr(code, section).model_dump()[k] != v}
     assert differs == set(NETS), differs
 
 

@@ -63,6 +63,19 @@ class TD3Settings(StrictModel):
                                  description=f"replay buffer capacity, rows (env steps), 1..{MAX_BUFFER}")
 
 
+class WarmStartSettings(StrictModel):
+    """The GRU's supervised warm start before the RL (policies/gru_warm_start.py; paper setting only)."""
+
+    episodes: int = Field(0, ge=0, le=100_000, description="simulated episodes flown by the Kalman controller from "
+                                                           "random starts, trained on by the GRU before the RL "
+                                                           "begins (step actions only); 0: off, 0..100000")
+    action_noise: Finite = Field(0.5, ge=0, le=2, description="largest std of the Gaussian noise on the warm-start "
+                                                             "controller's actions, action units (each episode "
+                                                             "draws its std uniformly below it), [0, 2]")
+    epochs: int = Field(2, ge=1, le=100, description="passes over the warm-start rows (with the warm-up data), "
+                                                    "1..100")
+
+
 class EstimatorSettings(StrictModel):
     kind: Literal["gru", "none"] = Field("gru", description="gru: the paper's GRU de-pointing estimator; none: "
                                                             "the no-GRU ablation (S-hat = the raw block)")
@@ -85,6 +98,9 @@ class EstimatorSettings(StrictModel):
                                          "next fresh episode (not trained on yet) better, so the acting GRU "
                                          "never gets worse than the measurement it refines; false: every "
                                          "training round acts at once")
+    warm_start: WarmStartSettings = Field(default_factory=WarmStartSettings,
+                                          description="supervised GRU training on simulated episodes of the "
+                                                      "Kalman controller before the RL (episodes: 0 = off)")
 
     @model_validator(mode="after")
     def _no_rate_without_gru(self) -> EstimatorSettings:

@@ -8,6 +8,7 @@ from typing import Any
 from ..env import load_scenario, register_envs
 from .algorithm import TD3Config
 from .config import PolicyConfig, load_policy_config
+from .gru_warm_start import check_warm_start_scenario
 from .overrides import apply_depoint_overrides, configure_env, policy_training_fields
 
 __all__ = ["apply_depoint_overrides", "make_algorithm_config"]  # the former kept importable from here
@@ -38,6 +39,8 @@ def make_algorithm_config(
     """
     scen = load_scenario(scenario_cfg_or_path, n_uavs=n_uavs)
     pol = load_policy_config(policy_cfg_or_path, **policy_overrides)
+    if pol.estimator.kind == "gru" and pol.estimator.warm_start.episodes:
+        check_warm_start_scenario(scen)  # before anything is built or written (a ConfigError: exit 2)
     register_envs()
     if num_envs_per_env_runner is None:
         num_envs_per_env_runner = pol.env_runners.num_envs_per_env_runner

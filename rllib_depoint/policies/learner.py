@@ -271,14 +271,18 @@ class TD3TorchLearner(TorchLearner):
                                window=1)
 
     # ------------------------------------------------------------- non-gradient-loop helpers (foreach)
-    def fit_normalizer(self, obs_block: np.ndarray, dep: np.ndarray, dep_next: np.ndarray) -> None:
-        """Freeze input/target scales fitted on warm-up data into the estimator and featurizer buffers."""
+    def fit_normalizer(self, obs_block: np.ndarray, dep: np.ndarray, dep_next: np.ndarray,
+                       featurizer_rows: int | None = None) -> None:
+        """Freeze input/target scales fitted on warm-up data into the estimator and featurizer buffers;
+        ``featurizer_rows``: the actor/critic featurizer is fitted on the first that many rows only (the RL's
+        own warm-up, where the GRU's warm-start rows follow them; None: all)."""
         team = self._team
         obs, dep = _tensor(obs_block), _tensor(dep)
         if team.estimator is not None:
             team.candidate.fit_normalizer(obs, dep)
             team.estimator.load_state_dict(team.candidate.state_dict())  # untrained: exactly the anchor
-        team.featurizer.fit_normalizer(obs, _tensor(dep_next) - dep)
+        k = len(obs) if featurizer_rows is None else int(featurizer_rows)
+        team.featurizer.fit_normalizer(obs[:k], _tensor(dep_next)[:k] - dep[:k])
         team.broadcast_estimator()
 
     @torch.no_grad()

@@ -26,6 +26,7 @@ from .callbacks import DepointMetricsCallback
 from .config import EstimatorSettings, estimator_config_dict, td3_training_fields
 from .critics import use_batched_critics
 from .env_runners import TD3MultiAgentEnvRunner, TD3SingleAgentEnvRunner
+from .gru_warm_start import check_warm_start_scenario
 from .learner import TEAM_CRITIC_ID, TD3TorchLearner
 from .nets import ObsLayout, StateFeaturizer
 from .overrides import apply_depoint_overrides
@@ -239,6 +240,11 @@ class TD3Config(AlgorithmConfig):
             estimator_config_dict(self.estimator_config, "TD3Config.estimator_config")
         except UserInputError as exc:
             self._value_error(str(exc))
+        if self.estimator_settings.kind == "gru" and self.estimator_settings.warm_start.episodes:
+            try:
+                check_warm_start_scenario(self.scenario_config())
+            except ValueError as exc:
+                self._value_error(str(exc))
         self._validate_rllib_settings()
 
     def _validate_rllib_settings(self) -> None:

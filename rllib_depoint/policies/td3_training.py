@@ -41,6 +41,7 @@ from ray.rllib.utils.metrics import (
 from .buffer import FlatReplayBuffer
 from .episodes import EpisodeHoldout, episodes_to_rows
 from .finite import NonFiniteGuard, finite_rows, scenario_hint
+from .gru_warm_start import warm_start_rows
 from .rl_modules import ACTIONS, DEP, DEP_NEXT, HOLDOUT, NEXT_OBS, OBS, REWARDS, STEP, TERMINATEDS
 from .state_cache import ITERATION, ROW_ID, ROW_SLOT
 
@@ -177,20 +178,50 @@ class TD3Training(Algorithm):
         n = min(len(self._buffer), 20_000)
         rows = self._buffer.latest(n)
         obs, dep, dep_next = rows[OBS], rows[DEP], rows[DEP_NEXT]
-        self.learner_group.foreach_learner(lambda learner: learner.fit_normalizer(obs, dep, dep_next))
+        ec = self.config.estimator_settings
+        warm = self._warm_start_rows() if ec.kind == "gru" and ec.warm_start.episodes else None
+        if warm is not None:
+            # the GRU's inputs are scaled for the warm start's formations as well as for the random warm-up
+            # (the featurizer's rate statistics stay the warm-up's: it never sees the warm-start rows)
+            take = np.random.default_rng([int(self.config.seed or 0), 20_202]).permutation(len(warm[DEP]))[:n]
+            obs_all = np.concatenate([obs, warm[NEXT_OBS][take]])
+            dep_all = np.concatenate([dep, warm[DEP_NEXT][take]])
+            self.learner_group.foreach_learner(lambda learner: learner.fit_normalizer(
+                obs_all, dep_all, np.concatenate([dep_next, warm[DEP_NEXT][take]]), featurizer_rows=len(obs)))
+        else:
+            self.learner_group.foreach_learner(lambda learner: learner.fit_normalizer(obs, dep, dep_next))
         self._td3["fitted"] = True
-        if self.config.estimator_settings.kind == "gru":
-            # Pre-train on the warm-up data so the first policy actions use a working estimate.  With a
-            # measurement to refine, the gate decides on the held-out warm-up episodes whether the
-            # pre-trained GRU acts (otherwise the untrained GRU, i.e. exactly that measurement, does);
-            # without one there is nothing better to keep, and the pre-trained GRU acts.
-            self._train_estimator(len(self._buffer), gate=False)
+        if ec.kind == "gru":
+            # Pre-train on the warm-up data (and the warm start's, if any) so the first policy actions use a
+            # working estimate.  With a measurement to refine, the gate decides on the held-out warm-up
+            # episodes whether the pre-trained GRU acts (otherwise the untrained GRU, i.e. exactly that
+            # measurement, does); without one there is nothing better to keep, and the pre-trained GRU acts.
+            if warm is not None:
+                self._train_warm_start(warm)
+            else:
+                self._train_estimator(len(self._buffer), gate=False)
             self._td3["since_gru"] = 0  # the warm-up data is trained on: the per-episode cadence starts here
             if self._layout.anchor_at is not None:
                 self._gate_estimator()
             else:
                 self.learner_group.foreach_learner(lambda learner: learner._team.accept())
         self._sync_actors()
+
+    def _warm_start_rows(self) -> Dict[str, np.ndarray]:
+        ws = self.config.estimator_settings.warm_start
+        return warm_start_rows(self.config.scenario_config(), ws.episodes, ws.action_noise, self.config.seed or 0)
+
+    def _train_warm_start(self, warm: Dict[str, np.ndarray]) -> None:
+        """The GRU's warm start (gru_warm_start.py): ``warm_start.epochs`` passes over the simulated rows
+        together with the warm-up data (held-out episodes excluded), before the policy first acts."""
+        ec = self.config.estimator_settings
+        own = self._buffer.gather(self._buffer.sample_indices_where(len(self._buffer), HOLDOUT, 0.0))
+        rows = {k: np.concatenate([warm[k], own[k].astype(warm[k].dtype)]) for k in (NEXT_OBS, DEP, DEP_NEXT)}
+        seed = (self.config.seed or 0) * 100_003 + self._td3["gru_trainings"]
+        self.learner_group.foreach_learner(
+            lambda learner: learner.train_estimator(rows, ec.warm_start.epochs, ec.batch_size, seed))
+        self._td3["gru_trainings"] += 1
+        self.metrics.log_value("td3/gru_warm_start_rows", len(rows[DEP]), window=1)
 
     #: rows of the gate's pool: the newest held-out rows (whole episodes, episodes.py), rewarded steps only
     GATE_POOL_ROWS = 20_000
