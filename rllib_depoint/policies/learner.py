@@ -275,7 +275,8 @@ class TD3TorchLearner(TorchLearner):
                        featurizer_rows: int | None = None) -> None:
         """Freeze input/target scales fitted on warm-up data into the estimator and featurizer buffers;
         ``featurizer_rows``: the actor/critic featurizer is fitted on the first that many rows only (the RL's
-        own warm-up, where the GRU's warm-start rows follow them; None: all)."""
+        own warm-up, where the GRU's warm-start rows follow them; ``dep_next`` may hold those rows only; None:
+        all)."""
         team = self._team
         obs, dep = _tensor(obs_block), _tensor(dep)
         if team.estimator is not None:

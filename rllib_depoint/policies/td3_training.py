@@ -187,7 +187,7 @@ class TD3Training(Algorithm):
             obs_all = np.concatenate([obs, warm[NEXT_OBS][take]])
             dep_all = np.concatenate([dep, warm[DEP_NEXT][take]])
             self.learner_group.foreach_learner(lambda learner: learner.fit_normalizer(
-                obs_all, dep_all, np.concatenate([dep_next, warm[DEP_NEXT][take]]), featurizer_rows=len(obs)))
+                obs_all, dep_all, dep_next, featurizer_rows=len(obs)))
         else:
             self.learner_group.foreach_learner(lambda learner: learner.fit_normalizer(obs, dep, dep_next))
         self._td3["fitted"] = True
