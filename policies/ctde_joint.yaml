@@ -39,6 +39,7 @@ estimator:      # GRU de-pointing estimator (paper III-C, Fig. 3)
     episodes: 0           # 0: off (the shipped project setting's GRU refines the Kalman tracker from its first step)
     action_noise: 0.5     # largest per-episode std of the noise on its actions, action units
     epochs: 2             # passes over those rows with the warm-up data
+    keep: 0.0             # share of every later GRU round's rows drawn from them (0: the warm start only)
 env_runners:    # sampling (RLlib's env_runners naming)
   num_envs_per_env_runner: 4  # envs stepped together per EnvRunner (batched actor call); one training iteration
                               # is one episode of each, so a budget of env steps rounds up to 4 episodes

@@ -74,6 +74,10 @@ class WarmStartSettings(StrictModel):
                                                              "draws its std uniformly below it), [0, 2]")
     epochs: int = Field(2, ge=1, le=100, description="passes over the warm-start rows (with the warm-up data), "
                                                     "1..100")
+    keep: Finite = Field(0.0, ge=0, lt=1, description="share of every later GRU round's rows drawn from the "
+                                                     "warm-start rows (the rest from the replay buffer), so the "
+                                                     "GRU keeps measuring the held beam while the policy learns "
+                                                     "to fly it; 0: only the warm start itself, [0, 1)")
 
 
 class EstimatorSettings(StrictModel):

@@ -209,7 +209,20 @@ class TD3Training(Algorithm):
 
     def _warm_start_rows(self) -> Dict[str, np.ndarray]:
         ws = self.config.estimator_settings.warm_start
-        return warm_start_rows(self.config.scenario_config(), ws.episodes, ws.action_noise, self.config.seed or 0)
+        rows = warm_start_rows(self.config.scenario_config(), ws.episodes, ws.action_noise, self.config.seed or 0)
+        if ws.keep > 0:
+            self._warm = rows
+        return rows
+
+    def _warm_pool(self) -> Dict[str, np.ndarray] | None:
+        """The warm-start rows later GRU rounds draw ``warm_start.keep`` of their rows from (None: not kept).
+        Not checkpointed: a restored run simulates them again, the same rows (deterministic in the seed)."""
+        ws = self.config.estimator_settings.warm_start
+        if not (ws.episodes and ws.keep > 0):
+            return None
+        if getattr(self, "_warm", None) is None:
+            self._warm_start_rows()
+        return self._warm
 
     def _train_warm_start(self, warm: Dict[str, np.ndarray]) -> None:
         """The GRU's warm start (gru_warm_start.py): ``warm_start.epochs`` passes over the simulated rows
@@ -262,8 +275,14 @@ class TD3Training(Algorithm):
             rows = {k: v[:n_rows][train] for k, v in rows.items()}
             epochs = ec.epochs
         else:
-            rows = self._buffer.gather(self._buffer.sample_indices_where(
-                min(n_rows, len(self._buffer)) * ec.epochs, HOLDOUT, 0.0))
+            n_draw = min(n_rows, len(self._buffer)) * ec.epochs
+            pool = self._warm_pool()
+            n_warm = int(round(n_draw * ec.warm_start.keep)) if pool is not None else 0
+            rows = self._buffer.gather(self._buffer.sample_indices_where(n_draw - n_warm, HOLDOUT, 0.0))
+            if n_warm:  # (the buffer's generator: checkpointed, so a resumed run draws the same rows)
+                ix = self._buffer.rng.integers(0, len(pool[DEP]), size=n_warm)
+                rows = {k: np.concatenate([rows[k], pool[k][ix].astype(rows[k].dtype)])
+                        for k in (NEXT_OBS, DEP, DEP_NEXT)}
             epochs = 1
         rows = {k: rows[k] for k in (NEXT_OBS, DEP, DEP_NEXT)}
         seed = (self.config.seed or 0) * 100_003 + self._td3["gru_trainings"]
