@@ -33,6 +33,14 @@ def test_baseline_writes_rows_report_and_plots(tmp_path, capsys):
     for f in ("baseline.md", "error_cdf.png", "trace_static.png", "follow/report.md", "follow/report_trace.png"):
         assert (out / f).stat().st_size > 0
     assert "avg RMSE" in capsys.readouterr().out
+    assert "Test episodes: 4;" in (out / "follow" / "report.md").read_text()  # the default split, named
+
+
+def test_a_validation_report_says_so(tmp_path):
+    out = tmp_path / "v"
+    assert main(["baseline", "--env", SCEN, "--controller", "follow", "--episodes", "2", "--split", "validation",
+                 "--out", str(out)]) == 0
+    assert "Validation episodes: 2;" in (out / "follow" / "report.md").read_text()
 
 
 @pytest.mark.parametrize("argv, needle", [

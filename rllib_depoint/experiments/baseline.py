@@ -34,7 +34,7 @@ def evaluate_controllers(cfg: ScenarioConfig, controllers: list[str], episodes: 
         for name, trace in traces.items():
             plot_trace(trace, out / f"trace_{name}.png", title=f"{cfg.name}: {name}, {split} episode 0")
             (out / name).mkdir()
-            write_report(trace, cfg.reward.start_step, out / name, f"{cfg.name} {name}")
+            write_report(trace, cfg.reward.start_step, out / name, f"{cfg.name} {name}", split)
         write_csv(rows, out / "baseline.csv")
         (out / "baseline.md").write_text(markdown_table(rows) + "\n")
         (out / "scenario.json").write_text(json.dumps(cfg.model_dump(), indent=2))

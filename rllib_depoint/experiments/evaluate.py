@@ -134,7 +134,7 @@ def evaluate_policy(source: str | Path, episodes: int = 500, out: Path | None = 
             w.writerow(["episode", "episode_seed", *per_episode])
             for i in range(episodes):
                 w.writerow([i, seed + i, *(f"{per_episode[k][i]:.6f}" for k in per_episode)])
-        write_report(traces["policy"], cfg.reward.start_step, out, label)
+        write_report(traces["policy"], cfg.reward.start_step, out, label, split)
         plot_trace(traces["policy"], out / "trace_policy.png", title=label)
         if cfg.geometry.dims == 2:
             plot_formation(traces["policy"], out / "formation.png", title=label)

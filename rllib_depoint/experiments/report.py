@@ -41,16 +41,17 @@ def measurement_statistics(trace: dict, start_step: int, thresholds_deg=THRESHOL
     return out
 
 
-def write_report(trace: dict, start_step: int, out: Path, label: str) -> dict[str, float]:
-    """Write ``report.md`` with the figures and plots into ``out``; returns the statistics."""
+def write_report(trace: dict, start_step: int, out: Path, label: str, split: str = "test") -> dict[str, float]:
+    """Write ``report.md`` with the figures and plots into ``out``; returns the statistics.  ``split``: the seed
+    range the episodes came from (``env.seeds``: test or validation), named in the report."""
     out = Path(out)
     stats = measurement_statistics(trace, start_step)
-    plot_trace(trace, out / "report_trace.png", title=f"{label}: true vs measured de-pointing, test episode 0")
+    plot_trace(trace, out / "report_trace.png", title=f"{label}: true vs measured de-pointing, {split} episode 0")
     keep = np.asarray(trace["steps"]) >= start_step
     err = np.linalg.norm(trace["estimate_deg"][:, keep] - trace["true_deg"][:, keep], axis=-1)
     plot_error_cdf({label: err}, out / "report_error_cdf.png", title="measurement error CDF")
     lines = [f"# De-pointing measurement report: {label}", "",
-             f"Test episodes: {trace['true_deg'].shape[0]}; steps counted: >= {start_step}.", "",
+             f"{split.capitalize()} episodes: {trace['true_deg'].shape[0]}; steps counted: >= {start_step}.", "",
              "| figure | value |", "|---|---|"]
     lines += [f"| RMS / p95 / p99 / peak error | {stats['rms_error_deg']:.4f}° / {stats['p95_error_deg']:.4f}° / "
               f"{stats['p99_error_deg']:.4f}° / {stats['peak_error_deg']:.4f}° |"]
