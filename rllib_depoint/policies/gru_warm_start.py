@@ -30,7 +30,8 @@ from .rl_modules import DEP, DEP_NEXT, NEXT_OBS
 #: envs flown together (one batched env); the rows do not depend on it
 WARM_START_ENVS = 100
 #: where the warm start's episode seeds begin inside the training range, one block of seeds per training seed
-#: (the RL's own episodes draw at random from the whole range: sharing a seed with one of them is harmless)
+#: (training seeds 20 apart share theirs; the RL's own episodes draw at random from the whole range: sharing a
+#: seed with one of them is harmless)
 WARM_START_SEED_OFFSET = 7_000_000
 SEEDS_PER_TRAINING_SEED = 100_000
 
