@@ -101,3 +101,45 @@ def test_a_warm_started_gru_measures_the_held_beam_better_than_the_match_where_t
     assert match == match_again  # the same episodes, the same formation
     print(f"GRU on the held beam: warm start {warm:.4f} deg, warm-up alone {cold:.4f}, match {match:.4f}")
     assert warm < match < cold, measured
+
+
+def _candidate_estimate(algo, blocks: np.ndarray) -> np.ndarray:
+    """The GRU candidate's estimates (the one the rounds train, accepted or not) of ``blocks``, degrees."""
+    import torch
+
+    with torch.no_grad():
+        return algo.learner_group._learner._team.candidate(torch.as_tensor(blocks))[:, -1].numpy()
+
+
+@pytest.mark.system  # a tiny training, saved and restored
+def test_a_run_that_keeps_warm_start_rows_resumes_exactly(ray_session, tmp_path):
+    # the kept rows are not checkpointed: the restored run simulates them again (the same rows) and draws from
+    # them with the buffer's checkpointed generator, so its GRU rounds are the uninterrupted run's
+    from rllib_depoint.policies import TD3
+
+    cfg = paper_2d(length=60)
+    over = {"td3.hidden": [16, 16], "estimator.hidden": 8, "td3.warmup_steps": 120, "td3.batch_size": 32,
+            "env_runners.num_envs_per_env_runner": 1, "estimator.warm_start.episodes": 4,
+            "estimator.warm_start.keep": 0.5}
+    probe = np.random.default_rng(0).normal(size=(4,) + BatchedDepointEnv(cfg, num_envs=1).obs_shape)
+    probe = probe.astype(np.float32)
+    algo = make_algorithm_config(cfg, POLICY, seed=0, **over).build_algo()
+    try:
+        for _ in range(3):  # the warm-up ends in the third: the warm start, then GRU rounds that keep its rows
+            algo.train()
+        algo.save_to_path(str(tmp_path / "ckpt"))
+        for _ in range(2):
+            algo.train()
+        policy = load_inference_policy(algo)
+        expected = (policy.estimate_deg(probe), policy.act(probe), _candidate_estimate(algo, probe))
+    finally:
+        algo.stop()
+    restored = TD3.from_checkpoint(str(tmp_path / "ckpt"))
+    try:
+        for _ in range(2):
+            restored.train()
+        policy = load_inference_policy(restored)
+        got = (policy.estimate_deg(probe), policy.act(probe), _candidate_estimate(restored, probe))
+    finally:
+        restored.stop()
+    assert all(np.allclose(a, b, atol=1e-6) for a, b in zip(got, expected, strict=True))
