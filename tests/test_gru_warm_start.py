@@ -111,6 +111,15 @@ def _candidate_estimate(algo, blocks: np.ndarray) -> np.ndarray:
         return algo.learner_group._learner._team.candidate(torch.as_tensor(blocks))[:, -1].numpy()
 
 
+def _two_more_iterations(algo, blocks: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Train two iterations; then the acting GRU's estimates, the actions and the candidate's estimates of
+    ``blocks``."""
+    for _ in range(2):
+        algo.train()
+    policy = load_inference_policy(algo)
+    return policy.estimate_deg(blocks), policy.act(blocks), _candidate_estimate(algo, blocks)
+
+
 @pytest.mark.system  # a tiny training, saved and restored
 def test_a_run_that_keeps_warm_start_rows_resumes_exactly(ray_session, tmp_path):
     # the kept rows are not checkpointed: the restored run simulates them again (the same rows) and draws from
@@ -128,18 +137,12 @@ def test_a_run_that_keeps_warm_start_rows_resumes_exactly(ray_session, tmp_path)
         for _ in range(3):  # the warm-up ends in the third: the warm start, then GRU rounds that keep its rows
             algo.train()
         algo.save_to_path(str(tmp_path / "ckpt"))
-        for _ in range(2):
-            algo.train()
-        policy = load_inference_policy(algo)
-        expected = (policy.estimate_deg(probe), policy.act(probe), _candidate_estimate(algo, probe))
+        expected = _two_more_iterations(algo, probe)
     finally:
         algo.stop()
     restored = TD3.from_checkpoint(str(tmp_path / "ckpt"))
     try:
-        for _ in range(2):
-            restored.train()
-        policy = load_inference_policy(restored)
-        got = (policy.estimate_deg(probe), policy.act(probe), _candidate_estimate(restored, probe))
+        got = _two_more_iterations(restored, probe)
     finally:
         restored.stop()
     assert all(np.allclose(a, b, atol=1e-6) for a, b in zip(got, expected, strict=True))

@@ -180,6 +180,8 @@ class TD3Training(Algorithm):
         obs, dep, dep_next = rows[OBS], rows[DEP], rows[DEP_NEXT]
         ec = self.config.estimator_settings
         warm = self._warm_start_rows() if ec.kind == "gru" and ec.warm_start.episodes else None
+        if warm is not None and ec.warm_start.keep > 0:
+            self._warm = warm  # later GRU rounds draw from them (_warm_pool)
         if warm is not None:
             # the GRU's inputs are scaled for the warm start's formations as well as for the random warm-up
             # (the featurizer's rate statistics stay the warm-up's: it never sees the warm-start rows)
@@ -209,10 +211,7 @@ class TD3Training(Algorithm):
 
     def _warm_start_rows(self) -> Dict[str, np.ndarray]:
         ws = self.config.estimator_settings.warm_start
-        rows = warm_start_rows(self.config.scenario_config(), ws.episodes, ws.action_noise, self.config.seed or 0)
-        if ws.keep > 0:
-            self._warm = rows
-        return rows
+        return warm_start_rows(self.config.scenario_config(), ws.episodes, ws.action_noise, self.config.seed or 0)
 
     def _warm_pool(self) -> Dict[str, np.ndarray] | None:
         """The warm-start rows later GRU rounds draw ``warm_start.keep`` of their rows from (None: not kept).
@@ -221,7 +220,7 @@ class TD3Training(Algorithm):
         if not (ws.episodes and ws.keep > 0):
             return None
         if getattr(self, "_warm", None) is None:
-            self._warm_start_rows()
+            self._warm = self._warm_start_rows()
         return self._warm
 
     def _train_warm_start(self, warm: Dict[str, np.ndarray]) -> None:
